@@ -17,13 +17,14 @@ The multivariate (SPSS GLM / R car::Anova) approach, exact for balanced and unba
 `anova` checks and reshapes a tidy DataFrame and calls `anova_batch` on a batch of one dataset, so
 the single and batched forms share one code path. Sums of squares are in squared units of the dv.
 """
+
 from __future__ import annotations
 
 import itertools
 import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import reduce
-from typing import Sequence
 
 import numpy as np
 import pandas as pd
@@ -31,9 +32,28 @@ from scipy import stats
 
 from morphlab.errors import InputError
 
-ZERO_SS = 1e-20    # sums of squares below this share of sum(y²) are rounding noise of an exact zero
-COLUMNS = ("effect", "SS", "df1", "df2", "MS", "F", "p", "eta2_p", "eta2_g", "eps_GG", "eps_HF",
-           "p_GG", "p_HF", "df1_GG", "df2_GG", "mauchly_W", "mauchly_p", "SS_error", "MSE")
+ZERO_SS = 1e-20  # sums of squares below this share of sum(y²) are rounding noise of an exact zero
+COLUMNS = (
+    "effect",
+    "SS",
+    "df1",
+    "df2",
+    "MS",
+    "F",
+    "p",
+    "eta2_p",
+    "eta2_g",
+    "eps_GG",
+    "eps_HF",
+    "p_GG",
+    "p_HF",
+    "df1_GG",
+    "df2_GG",
+    "mauchly_W",
+    "mauchly_p",
+    "SS_error",
+    "MSE",
+)
 
 
 @dataclass(frozen=True)
@@ -60,16 +80,26 @@ class WideData:
     values: np.ndarray
     subjects: tuple
     within: tuple[str, ...]
-    within_levels: tuple[tuple, ...]     # the levels of each within factor, in cell order
+    within_levels: tuple[tuple, ...]  # the levels of each within factor, in cell order
     between: tuple[str, ...]
     between_levels: tuple[tuple, ...]
-    between_codes: np.ndarray            # (n_subjects, n_between) level index per factor
-    dropped_subjects: tuple              # incomplete subjects removed (listwise deletion)
+    between_codes: np.ndarray  # (n_subjects, n_between) level index per factor
+    dropped_subjects: tuple  # incomplete subjects removed (listwise deletion)
 
 
-def anova(data: pd.DataFrame, dv: str, subject: str, within: Sequence[str] = (),
-          between: Sequence[str] = (), ss_type: int = 3, correction: bool = True, *,
-          observed: Sequence[str] = (), aggregate: bool = False, source: str = "data") -> AnovaResult:
+def anova(
+    data: pd.DataFrame,
+    dv: str,
+    subject: str,
+    within: Sequence[str] = (),
+    between: Sequence[str] = (),
+    ss_type: int = 3,
+    correction: bool = True,
+    *,
+    observed: Sequence[str] = (),
+    aggregate: bool = False,
+    source: str = "data",
+) -> AnovaResult:
     """Repeated-measures, mixed or between-subject ANOVA of tidy (long) data.
 
     data: one row per observation; `dv` numeric (NaN = missing), `subject` the subject id,
@@ -88,35 +118,64 @@ def anova(data: pd.DataFrame, dv: str, subject: str, within: Sequence[str] = (),
     """
     wide = wide_data(data, dv, subject, within, between, aggregate=aggregate, source=source)
     n_between = [len(levels) for levels in wide.between_levels]
-    cells = np.ravel_multi_index(tuple(wide.between_codes.T), n_between) if wide.between else \
-        np.zeros(len(wide.subjects), int)
+    cells = (
+        np.ravel_multi_index(tuple(wide.between_codes.T), n_between)
+        if wide.between
+        else np.zeros(len(wide.subjects), int)
+    )
     empty = np.bincount(cells, minlength=int(np.prod(n_between))) == 0
     if empty.any():
         combo = list(itertools.product(*wide.between_levels))[np.argmax(empty)]
-        raise InputError(source, "between cells", "no complete subject in " + ", ".join(
-            f"{f}={lv!r}" for f, lv in zip(wide.between, combo)) + " (every combination of the "
-            "between factors needs subjects)" + (f"; dropped as incomplete: {list(wide.dropped_subjects)}"
-                                                  if wide.dropped_subjects else ""))
-    out = anova_batch(wide.values[None], cells, tuple(len(lv) for lv in wide.within_levels), ss_type,
-                      between_levels=tuple(n_between), within_names=wide.within,
-                      between_names=wide.between, observed=observed, correction=correction,
-                      source=source)
+        raise InputError(
+            source,
+            "between cells",
+            "no complete subject in "
+            + ", ".join(f"{f}={lv!r}" for f, lv in zip(wide.between, combo, strict=True))
+            + " (every combination of the "
+            "between factors needs subjects)"
+            + (f"; dropped as incomplete: {list(wide.dropped_subjects)}" if wide.dropped_subjects else ""),
+        )
+    out = anova_batch(
+        wide.values[None],
+        cells,
+        tuple(len(lv) for lv in wide.within_levels),
+        ss_type,
+        between_levels=tuple(n_between),
+        within_names=wide.within,
+        between_names=wide.between,
+        observed=observed,
+        correction=correction,
+        source=source,
+    )
     table = pd.DataFrame({"effect": list(out["effects"])})
     for col in COLUMNS[1:]:
         table[col] = np.broadcast_to(out[col], (1, len(out["effects"])))[0]
     no_error = table.loc[table["SS_error"] == 0, "effect"].tolist()
-    notes = (f"error SS is 0 for {', '.join(no_error)}: every subject's values equal the design's cell "
-             "means (no variance left, e.g. constant ratings), so F is infinite where the effect SS is "
-             "positive and undefined (NaN) where it is 0",) if no_error else ()
-    return AnovaResult(table, wide.dropped_subjects, len(wide.subjects),
-                       _design_text(wide, cells, ss_type), notes)
+    notes = (
+        (
+            f"error SS is 0 for {', '.join(no_error)}: every subject's values equal the design's cell "
+            "means (no variance left, e.g. constant ratings), so F is infinite where the effect SS is "
+            "positive and undefined (NaN) where it is 0",
+        )
+        if no_error
+        else ()
+    )
+    return AnovaResult(table, wide.dropped_subjects, len(wide.subjects), _design_text(wide, cells, ss_type), notes)
 
 
-def anova_batch(values: np.ndarray, groups: np.ndarray, within_levels: tuple[int, ...],
-                ss_type: int = 3, *, between_levels: tuple[int, ...] | None = None,
-                within_names: Sequence[str] | None = None, between_names: Sequence[str] | None = None,
-                observed: Sequence[str] = (), correction: bool = True,
-                source: str = "anova_batch") -> dict:
+def anova_batch(
+    values: np.ndarray,
+    groups: np.ndarray,
+    within_levels: tuple[int, ...],
+    ss_type: int = 3,
+    *,
+    between_levels: tuple[int, ...] | None = None,
+    within_names: Sequence[str] | None = None,
+    between_names: Sequence[str] | None = None,
+    observed: Sequence[str] = (),
+    correction: bool = True,
+    source: str = "anova_batch",
+) -> dict:
     """Many datasets of one design in one vectorised call.
 
     values: (n_datasets, n_subjects, n_cells), cells in C order of the within factors
@@ -133,11 +192,13 @@ def anova_batch(values: np.ndarray, groups: np.ndarray, within_levels: tuple[int
     groups = np.asarray(groups)
     within_levels = tuple(int(n) for n in within_levels)
     if y.ndim != 3 or y.shape[2] != int(np.prod(within_levels)):
-        raise InputError(source, "values", f"expected shape (n_datasets, n_subjects, "
-                                           f"{int(np.prod(within_levels))}), found {y.shape}")
+        raise InputError(
+            source, "values", f"expected shape (n_datasets, n_subjects, {int(np.prod(within_levels))}), found {y.shape}"
+        )
     if groups.shape != (y.shape[1],) or not np.issubdtype(groups.dtype, np.integer):
-        raise InputError(source, "groups", f"expected {y.shape[1]} integer codes, found "
-                                           f"{groups.dtype} array of shape {groups.shape}")
+        raise InputError(
+            source, "groups", f"expected {y.shape[1]} integer codes, found {groups.dtype} array of shape {groups.shape}"
+        )
     if between_levels is None:
         codes, groups = np.unique(groups, return_inverse=True)
         between_levels = (len(codes),) if len(codes) > 1 else ()
@@ -145,49 +206,59 @@ def anova_batch(values: np.ndarray, groups: np.ndarray, within_levels: tuple[int
     if ss_type not in (2, 3):
         raise InputError(source, "ss_type", f"expected 2 or 3, found {ss_type!r}")
     if any(n < 2 for n in within_levels + between_levels):
-        raise InputError(source, "levels", f"every factor needs at least two levels, found within "
-                                           f"{within_levels}, between {between_levels}")
+        raise InputError(
+            source,
+            "levels",
+            f"every factor needs at least two levels, found within {within_levels}, between {between_levels}",
+        )
     within_names = tuple(within_names or (f"W{i + 1}" for i in range(len(within_levels))))
     between_names = tuple(between_names or (f"B{i + 1}" for i in range(len(between_levels))))
     for name in observed:
         if name not in within_names + between_names:
-            raise InputError(source, "observed", f"'{name}' is not a factor of this design (factors: "
-                                                 f"{', '.join(within_names + between_names)})")
+            raise InputError(
+                source,
+                "observed",
+                f"'{name}' is not a factor of this design (factors: {', '.join(within_names + between_names)})",
+            )
     n_cells_b = int(np.prod(between_levels))
     if groups.min(initial=0) < 0 or groups.max(initial=0) >= n_cells_b:
-        raise InputError(source, "groups", f"codes must lie in [0, {n_cells_b}), found "
-                                           f"{groups.min()}..{groups.max()}")
+        raise InputError(source, "groups", f"codes must lie in [0, {n_cells_b}), found {groups.min()}..{groups.max()}")
     counts = np.bincount(groups, minlength=n_cells_b)
     if np.any(counts == 0):
         empty = np.unravel_index(np.flatnonzero(counts == 0)[0], between_levels)
-        raise InputError(source, "groups", "between cell " + ", ".join(
-            f"{n}=level {i}" for n, i in zip(between_names, empty)) + " has no subjects")
+        raise InputError(
+            source,
+            "groups",
+            "between cell "
+            + ", ".join(f"{n}=level {i}" for n, i in zip(between_names, empty, strict=True))
+            + " has no subjects",
+        )
     n_subjects = y.shape[1]
     df_err = n_subjects - n_cells_b
     if df_err < 1:
-        raise InputError(source, "subjects", f"{n_subjects} subjects in {n_cells_b} between cells "
-                                             "leave no error degrees of freedom")
+        raise InputError(
+            source, "subjects", f"{n_subjects} subjects in {n_cells_b} between cells leave no error degrees of freedom"
+        )
 
     w_terms = _terms(len(within_levels))
     b_terms = _terms(len(between_levels))
-    basis = _within_basis(within_levels, w_terms)                        # (K, K)
+    basis = _within_basis(within_levels, w_terms)  # (K, K)
     zb, z_err = _between_bases(groups, between_levels, b_terms, ss_type)
-    t = y @ basis                                                        # (D, N, K)
-    resid = z_err.T @ t                                                  # (D, df_err, K)
-    hyp = {b: zb[b].T @ t for b in b_terms}                              # (D, df_B, K)
+    t = y @ basis  # (D, N, K)
+    resid = z_err.T @ t  # (D, df_err, K)
+    hyp = {b: zb[b].T @ t for b in b_terms}  # (D, df_B, K)
 
-    names, df1, df2, cols = [], [], [], {c: [] for c in COLUMNS[1:]
-                                              if c not in ("df1", "df2", "eta2_g")}
+    names, df1, df2, cols = [], [], [], {c: [] for c in COLUMNS[1:] if c not in ("df1", "df2", "eta2_g")}
     sse_strata = []
     observed = set(observed)
     is_obs = []
     # Sums of squares at rounding level are exact zeros (e.g. constant ratings): F is then inf or
     # NaN, not a ratio of rounding errors.
-    tiny = ZERO_SS * np.sum(y ** 2, axis=(1, 2))                         # (D,)
-    for w, wcols in zip(w_terms, _term_columns(within_levels, w_terms)):
+    tiny = ZERO_SS * np.sum(y**2, axis=(1, 2))  # (D,)
+    for w, wcols in zip(w_terms, _term_columns(within_levels, w_terms), strict=True):
         p_w = len(wcols)
         r = resid[:, :, wcols]
-        s = np.swapaxes(r, 1, 2) @ r                                     # (D, p_w, p_w)
+        s = np.swapaxes(r, 1, 2) @ r  # (D, p_w, p_w)
         sse = np.trace(s, axis1=1, axis2=2)
         zero = sse <= tiny
         sse = np.where(zero, 0.0, sse)
@@ -196,14 +267,13 @@ def anova_batch(values: np.ndarray, groups: np.ndarray, within_levels: tuple[int
         gg, hf, mw, mp = _sphericity(s, df_err, y.shape[2]) if w else (np.full_like(sse, np.nan),) * 4
         for b in b_terms:
             if not w and not b:
-                continue                                                 # the grand mean
+                continue  # the grand mean
             ss = np.sum(hyp[b][:, :, wcols] ** 2, axis=(1, 2))
             ss = np.where(ss <= tiny, 0.0, ss)
             d1 = p_w * zb[b].shape[1]
             d2 = p_w * df_err
             names.append(":".join([between_names[i] for i in b] + [within_names[i] for i in w]))
-            is_obs.append(any(between_names[i] in observed for i in b)
-                          or any(within_names[i] in observed for i in w))
+            is_obs.append(any(between_names[i] in observed for i in b) or any(within_names[i] in observed for i in w))
             df1.append(d1)
             df2.append(d2)
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -211,13 +281,13 @@ def anova_batch(values: np.ndarray, groups: np.ndarray, within_levels: tuple[int
             cols["SS"].append(ss)
             cols["MS"].append(ss / d1)
             cols["F"].append(f_val)
-            cols["p"].append(stats.f.sf(f_val, d1, d2))          # inf -> 0, NaN -> NaN
+            cols["p"].append(stats.f.sf(f_val, d1, d2))  # inf -> 0, NaN -> NaN
             with np.errstate(divide="ignore", invalid="ignore"):
                 cols["eta2_p"].append(ss / (ss + sse))
             cols["SS_error"].append(sse)
             cols["MSE"].append(sse / d2)
             eps = [gg, hf] if correction else [np.full_like(sse, np.nan)] * 2
-            for label, e in zip(("GG", "HF"), eps):
+            for label, e in zip(("GG", "HF"), eps, strict=True):
                 cols[f"eps_{label}"].append(e)
                 cols[f"p_{label}"].append(stats.f.sf(f_val, e * d1, e * d2))
             cols["df1_GG"].append(eps[0] * d1)
@@ -234,8 +304,16 @@ def anova_batch(values: np.ndarray, groups: np.ndarray, within_levels: tuple[int
     return out
 
 
-def wide_data(data: pd.DataFrame, dv: str, subject: str, within: Sequence[str] = (),
-              between: Sequence[str] = (), *, aggregate: bool = False, source: str = "data") -> WideData:
+def wide_data(
+    data: pd.DataFrame,
+    dv: str,
+    subject: str,
+    within: Sequence[str] = (),
+    between: Sequence[str] = (),
+    *,
+    aggregate: bool = False,
+    source: str = "data",
+) -> WideData:
     """Check tidy data and reshape it to one row per complete subject (see `anova`)."""
     within = [within] if isinstance(within, str) else list(within)
     between = [between] if isinstance(between, str) else list(between)
@@ -244,27 +322,36 @@ def wide_data(data: pd.DataFrame, dv: str, subject: str, within: Sequence[str] =
     named = [dv, subject, *within, *between]
     for col in named:
         if named.count(col) > 1:
-            raise InputError(source, f"column '{col}'", "named more than once (dv, subject, within "
-                                                        "and between must be different columns)")
+            raise InputError(
+                source,
+                f"column '{col}'",
+                "named more than once (dv, subject, within and between must be different columns)",
+            )
         if col not in data.columns:
-            raise InputError(source, f"column '{col}'", "not in the data; columns present: "
-                                                        + ", ".join(map(str, data.columns)))
+            raise InputError(
+                source, f"column '{col}'", "not in the data; columns present: " + ", ".join(map(str, data.columns))
+            )
     if not within and not between:
         raise InputError(source, "factors", "no within or between factor given")
     if len(within) > 2 or len(between) > 2:
-        raise InputError(source, "factors", f"at most two within and two between factors are "
-                                            f"supported, found within {within}, between {between}")
+        raise InputError(
+            source,
+            "factors",
+            f"at most two within and two between factors are supported, found within {within}, between {between}",
+        )
     values = _numeric(data[dv], dv, source)
     for col in [subject, *within, *between]:
         missing = data[col].isna().to_numpy()
         if missing.any():
-            raise InputError(source, f"row {data.index[np.argmax(missing)]}, column '{col}'",
-                             "expected a factor level or subject id, found a missing value")
+            raise InputError(
+                source,
+                f"row {data.index[np.argmax(missing)]}, column '{col}'",
+                "expected a factor level or subject id, found a missing value",
+            )
     levels = {f: _levels(data[f]) for f in within + between}
     for f, lv in levels.items():
         if len(lv) < 2:
-            raise InputError(source, f"column '{f}'", f"a factor needs at least two levels, found "
-                                                      f"only {lv[0]!r}")
+            raise InputError(source, f"column '{f}'", f"a factor needs at least two levels, found only {lv[0]!r}")
 
     subj_codes, subj_ids = pd.factorize(data[subject])
     n_subj = len(subj_ids)
@@ -275,14 +362,20 @@ def wide_data(data: pd.DataFrame, dv: str, subject: str, within: Sequence[str] =
         clash = codes != codes[first_row][subj_codes]
         if clash.any():
             i = np.argmax(clash)
-            raise InputError(source, f"subject '{subj_ids[subj_codes[i]]}'",
-                             f"in two levels of between factor '{f}': "
-                             f"{levels[f][codes[first_row][subj_codes[i]]]!r} and {levels[f][codes[i]]!r}")
+            raise InputError(
+                source,
+                f"subject '{subj_ids[subj_codes[i]]}'",
+                f"in two levels of between factor '{f}': "
+                f"{levels[f][codes[first_row][subj_codes[i]]]!r} and {levels[f][codes[i]]!r}",
+            )
         b_codes[:, j] = codes[first_row]
 
     shape = tuple(len(levels[f]) for f in within)
-    cell = np.ravel_multi_index(tuple(pd.Categorical(data[f], categories=levels[f]).codes
-                                      for f in within), shape) if within else np.zeros(len(data), int)
+    cell = (
+        np.ravel_multi_index(tuple(pd.Categorical(data[f], categories=levels[f]).codes for f in within), shape)
+        if within
+        else np.zeros(len(data), int)
+    )
     n_cells = int(np.prod(shape))
     ok = ~np.isnan(values)
     flat = subj_codes[ok] * n_cells + cell[ok]
@@ -290,27 +383,43 @@ def wide_data(data: pd.DataFrame, dv: str, subject: str, within: Sequence[str] =
     sums = np.bincount(flat, weights=values[ok], minlength=n_subj * n_cells).reshape(n_subj, n_cells)
     if not aggregate and (counts > 1).any():
         s, c = np.argwhere(counts > 1)[0]
-        where = ", ".join(f"{f}={levels[f][i]!r}" for f, i in zip(within, np.unravel_index(c, shape)))
-        raise InputError(source, f"subject '{subj_ids[s]}'" + (f", cell {where}" if where else ""),
-                         f"{counts[s, c]} rows for one subject and cell, expected one "
-                         "(pass aggregate=True to average them)")
+        where = ", ".join(f"{f}={levels[f][i]!r}" for f, i in zip(within, np.unravel_index(c, shape), strict=True))
+        raise InputError(
+            source,
+            f"subject '{subj_ids[s]}'" + (f", cell {where}" if where else ""),
+            f"{counts[s, c]} rows for one subject and cell, expected one (pass aggregate=True to average them)",
+        )
     complete = (counts > 0).all(axis=1)
     if not complete.any():
         empty = np.flatnonzero((counts == 0).all(axis=0))
-        detail = (" (no value at all in cell " + ", ".join(
-            f"{f}={levels[f][i]!r}" for f, i in zip(within, np.unravel_index(empty[0], shape))) + ")"
-            if len(empty) else "")
-        raise InputError(source, f"column '{subject}'", "no subject has data in every within cell "
-                                                        f"({n_cells} cells){detail}")
+        detail = (
+            " (no value at all in cell "
+            + ", ".join(f"{f}={levels[f][i]!r}" for f, i in zip(within, np.unravel_index(empty[0], shape), strict=True))
+            + ")"
+            if len(empty)
+            else ""
+        )
+        raise InputError(
+            source, f"column '{subject}'", f"no subject has data in every within cell ({n_cells} cells){detail}"
+        )
     kept = np.flatnonzero(complete)
-    wide = WideData(values=sums[kept] / counts[kept], subjects=tuple(subj_ids[kept]),
-                    within=tuple(within), within_levels=tuple(levels[f] for f in within),
-                    between=tuple(between), between_levels=tuple(levels[f] for f in between),
-                    between_codes=b_codes[kept], dropped_subjects=tuple(subj_ids[~complete]))
+    wide = WideData(
+        values=sums[kept] / counts[kept],
+        subjects=tuple(subj_ids[kept]),
+        within=tuple(within),
+        within_levels=tuple(levels[f] for f in within),
+        between=tuple(between),
+        between_levels=tuple(levels[f] for f in between),
+        between_codes=b_codes[kept],
+        dropped_subjects=tuple(subj_ids[~complete]),
+    )
     for j, f in enumerate(between):
         if len(np.unique(wide.between_codes[:, j])) < 2:
-            raise InputError(source, f"column '{f}'", "fewer than two levels left after dropping "
-                                                      f"incomplete subjects {list(wide.dropped_subjects)}")
+            raise InputError(
+                source,
+                f"column '{f}'",
+                f"fewer than two levels left after dropping incomplete subjects {list(wide.dropped_subjects)}",
+            )
     return wide
 
 
@@ -356,17 +465,14 @@ def _numeric(col: pd.Series, dv: str, source: str) -> np.ndarray:
     if pd.api.types.is_numeric_dtype(col) and not pd.api.types.is_bool_dtype(col):
         values = col.to_numpy(dtype=float, na_value=np.nan)
     else:
-        bad = col.map(lambda v: not (pd.isna(v) or (isinstance(v, numbers.Real)
-                                                    and not isinstance(v, bool))))
+        bad = col.map(lambda v: not (pd.isna(v) or (isinstance(v, numbers.Real) and not isinstance(v, bool))))
         if bad.any():
             i = bad.to_numpy().argmax()
-            raise InputError(source, f"row {col.index[i]}, column '{dv}'",
-                             f"expected a number, found {col.iloc[i]!r}")
+            raise InputError(source, f"row {col.index[i]}, column '{dv}'", f"expected a number, found {col.iloc[i]!r}")
         values = col.to_numpy(dtype=float, na_value=np.nan)
     if np.isinf(values).any():
         i = np.isinf(values).argmax()
-        raise InputError(source, f"row {col.index[i]}, column '{dv}'",
-                         f"expected a finite number, found {values[i]}")
+        raise InputError(source, f"row {col.index[i]}, column '{dv}'", f"expected a finite number, found {values[i]}")
     return values
 
 
@@ -397,33 +503,39 @@ def _helmert(n: int) -> np.ndarray:
 
 def _within_basis(levels: tuple[int, ...], terms) -> np.ndarray:
     """(K, K) orthonormal basis of the cells, grouped by within term (columns of _term_columns)."""
-    blocks = [reduce(np.kron, [(_helmert(n) if i in t else np.full((n, 1), n ** -0.5))
-                               for i, n in enumerate(levels)], np.ones((1, 1))) for t in terms]
+    blocks = [
+        reduce(
+            np.kron,
+            [(_helmert(n) if i in t else np.full((n, 1), n**-0.5)) for i, n in enumerate(levels)],
+            np.ones((1, 1)),
+        )
+        for t in terms
+    ]
     return np.hstack(blocks)
 
 
 def _term_columns(levels: tuple[int, ...], terms) -> list[np.ndarray]:
     sizes = [int(np.prod([levels[i] - 1 for i in t])) for t in terms]
     edges = np.cumsum([0] + sizes)
-    return [np.arange(a, b) for a, b in zip(edges[:-1], edges[1:])]
+    return [np.arange(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
 
 
 def _between_bases(cells: np.ndarray, levels: tuple[int, ...], terms, ss_type: int):
     """Orthonormal bases Z_B (N, df_B) of each between term's hypothesis space, and of the error."""
     codes = np.unravel_index(cells, levels) if levels else ()
     cols = {}
-    for t in terms:                                   # sum-to-zero coding, interactions as products
+    for t in terms:  # sum-to-zero coding, interactions as products
         x = np.ones((len(cells), 1))
         for i in t:
             contrast = np.vstack([np.eye(levels[i] - 1), -np.ones(levels[i] - 1)])[codes[i]]
             x = (x[:, :, None] * contrast[:, None, :]).reshape(len(cells), -1)
         cols[t] = x
-    full = np.hstack([cols[t] for t in terms])        # full rank: every between cell is filled
+    full = np.hstack([cols[t] for t in terms])  # full rank: every between cell is filled
     bases = {}
     for t in terms:
         if ss_type == 3:
             rest = [s for s in terms if s != t]
-        else:                                         # type II: terms not containing t
+        else:  # type II: terms not containing t
             rest = [s for s in terms if s != t and not set(t) <= set(s)]
         x = cols[t]
         if rest:
@@ -431,7 +543,7 @@ def _between_bases(cells: np.ndarray, levels: tuple[int, ...], terms, ss_type: i
             x = x - q0 @ (q0.T @ x)
         u, sv, _ = np.linalg.svd(x, full_matrices=False)
         bases[t] = u[:, sv > sv[0] * 1e-10]
-    return bases, np.linalg.qr(full, mode="complete")[0][:, full.shape[1]:]
+    return bases, np.linalg.qr(full, mode="complete")[0][:, full.shape[1] :]
 
 
 def _sphericity(s: np.ndarray, df_err: int, n_cells: int):
@@ -446,19 +558,18 @@ def _sphericity(s: np.ndarray, df_err: int, n_cells: int):
         return ones, ones, ones * np.nan, ones * np.nan
     tr = np.trace(s, axis1=1, axis2=2)
     with np.errstate(divide="ignore", invalid="ignore"):
-        gg = tr ** 2 / (p * np.sum(s * s, axis=(1, 2)))               # NaN for a zero error SSP
+        gg = tr**2 / (p * np.sum(s * s, axis=(1, 2)))  # NaN for a zero error SSP
         num = (df_err + 1) * p * gg - 2
         den = p * (df_err - p * gg)
         hf = np.where(np.isnan(gg), np.nan, np.where(den > 0, np.minimum(num / den, 1.0), 1.0))
-    if p > df_err:                                    # singular SSP: no Mauchly test
+    if p > df_err:  # singular SSP: no Mauchly test
         nan = np.full(s.shape[0], np.nan)
         return gg, hf, nan, nan
     sign, logdet = np.linalg.slogdet(s)
     with np.errstate(divide="ignore", invalid="ignore"):
         log_w = np.where(tr == 0, np.nan, np.where(sign > 0, logdet - p * np.log(tr / p), -np.inf))
-    rho = 1 - (2 * p ** 2 + p + 2) / (6 * p * df_err)
-    w2 = ((p + 2) * (p - 1) * (p - 2) * (2 * p ** 3 + 6 * p ** 2 + 3 * n_cells + 2)
-          / (288 * (df_err * p * rho) ** 2))
+    rho = 1 - (2 * p**2 + p + 2) / (6 * p * df_err)
+    w2 = (p + 2) * (p - 1) * (p - 2) * (2 * p**3 + 6 * p**2 + 3 * n_cells + 2) / (288 * (df_err * p * rho) ** 2)
     z = -df_err * rho * log_w
     f = p * (p + 1) / 2 - 1
     p1, p2 = stats.chi2.sf(z, f), stats.chi2.sf(z, f + 4)
@@ -468,19 +579,26 @@ def _sphericity(s: np.ndarray, df_err: int, n_cells: int):
 def _design_text(wide: WideData, cells: np.ndarray, ss_type: int) -> str:
     parts = []
     if wide.within:
-        parts.append("within " + " × ".join(f"{f} ({len(lv)})" for f, lv in
-                                            zip(wide.within, wide.within_levels)))
+        parts.append(
+            "within " + " × ".join(f"{f} ({len(lv)})" for f, lv in zip(wide.within, wide.within_levels, strict=True))
+        )
     if wide.between:
         sizes = np.bincount(cells, minlength=int(np.prod([len(lv) for lv in wide.between_levels])))
         labels = [" & ".join(map(str, combo)) for combo in itertools.product(*wide.between_levels)]
-        parts.append("between " + " × ".join(f"{f} ({len(lv)})" for f, lv in
-                                             zip(wide.between, wide.between_levels))
-                     + " [n: " + ", ".join(f"{lab} {n}" for lab, n in zip(labels, sizes)) + "]")
-    kind = "mixed" if wide.within and wide.between else ("repeated-measures" if wide.within
-                                                         else "between-subjects")
-    text = (f"{kind} ANOVA, " + "; ".join(parts) + f"; {len(wide.subjects)} subjects; type "
-            f"{'III' if ss_type == 3 else 'II'} sums of squares")
+        parts.append(
+            "between "
+            + " × ".join(f"{f} ({len(lv)})" for f, lv in zip(wide.between, wide.between_levels, strict=True))
+            + " [n: "
+            + ", ".join(f"{lab} {n}" for lab, n in zip(labels, sizes, strict=True))
+            + "]"
+        )
+    kind = "mixed" if wide.within and wide.between else ("repeated-measures" if wide.within else "between-subjects")
+    text = (
+        f"{kind} ANOVA, " + "; ".join(parts) + f"; {len(wide.subjects)} subjects; type "
+        f"{'III' if ss_type == 3 else 'II'} sums of squares"
+    )
     if wide.dropped_subjects:
-        text += (f"; {len(wide.dropped_subjects)} incomplete subject(s) dropped: "
-                 + ", ".join(map(str, wide.dropped_subjects)))
+        text += f"; {len(wide.dropped_subjects)} incomplete subject(s) dropped: " + ", ".join(
+            map(str, wide.dropped_subjects)
+        )
     return text

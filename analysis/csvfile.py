@@ -10,6 +10,7 @@ One reader for all of them, so that every file gets the same leniency and the sa
 - rows whose every cell is empty, and trailing header columns without a name whose cells are all
   empty (Excel exports), are ignored; a cell with content under a nameless column is an error.
 """
+
 from __future__ import annotations
 
 import csv
@@ -27,8 +28,8 @@ ALTERNATIVE_DELIMITERS = (";", "\t")
 
 @dataclass(frozen=True)
 class CsvCells:
-    frame: pd.DataFrame       # every cell as str, columns named by the header
-    where: np.ndarray         # "line N" of each row (the line the record starts on)
+    frame: pd.DataFrame  # every cell as str, columns named by the header
+    where: np.ndarray  # "line N" of each row (the line the record starts on)
     delimiter: str
 
     @property
@@ -50,41 +51,56 @@ def read_cells(path: str | Path, what: str = "CSV file", required: tuple[str, ..
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         line = data[: exc.start].count(b"\n") + 1
-        raise InputError(path, line, f"expected UTF-8 text, found byte 0x{data[exc.start]:02x} ({exc.reason}); "
-                         "save the file as 'CSV UTF-8' (Excel) or UTF-8 text") from None
+        raise InputError(
+            path,
+            line,
+            f"expected UTF-8 text, found byte 0x{data[exc.start]:02x} ({exc.reason}); "
+            "save the file as 'CSV UTF-8' (Excel) or UTF-8 text",
+        ) from None
     if not text.strip():
         raise InputError(path, None, "empty file; expected a header line naming the columns and rows below it")
     first = text.splitlines()[0]
     delimiter = next((d for d in ALTERNATIVE_DELIMITERS if "," not in first and d in first), ",")
     # strict: an unclosed quote is an error, not a field that swallows the rest of the file
     reader = csv.reader(io.StringIO(text, newline=""), delimiter=delimiter, strict=True)
-    start = 1                                       # the line the current record starts on
+    start = 1  # the line the current record starts on
     try:
         header = next(reader, None)
         if not header or not any(h.strip() for h in header):
             raise InputError(path, 1, "expected a header line naming the columns, found an empty line")
         header = [h.strip() for h in header]
-        while header and not header[-1]:            # Excel's trailing empty columns
+        while header and not header[-1]:  # Excel's trailing empty columns
             header.pop()
         if required and not set(required) & set(header):
-            raise InputError(path, 1, f"expected a header line with the columns {', '.join(required)}; found "
-                             f"{', '.join(map(repr, header[:6]))}{', ...' if len(header) > 6 else ''} "
-                             "(is the header line missing?)")
+            raise InputError(
+                path,
+                1,
+                f"expected a header line with the columns {', '.join(required)}; found "
+                f"{', '.join(map(repr, header[:6]))}{', ...' if len(header) > 6 else ''} "
+                "(is the header line missing?)",
+            )
         rows, lines = [], []
         start = reader.line_num + 1
         for row in reader:
             if any(cell.strip() for cell in row):
-                beyond = [c for c in row[len(header):] if c.strip()]
+                beyond = [c for c in row[len(header) :] if c.strip()]
                 if len(row) < len(header) or beyond:
-                    raise InputError(path, start, f"expected {len(header)} fields (as in the header), found "
-                                     f"{len(row)}" + (f": {beyond[0]!r} lies beyond the last named column"
-                                                      if beyond else ""))
+                    raise InputError(
+                        path,
+                        start,
+                        f"expected {len(header)} fields (as in the header), found "
+                        f"{len(row)}" + (f": {beyond[0]!r} lies beyond the last named column" if beyond else ""),
+                    )
                 rows.append(row[: len(header)])
                 lines.append(start)
             start = reader.line_num + 1
     except csv.Error as exc:
-        raise InputError(path, start, f"not valid CSV: {exc} (a quote opened in this record is not closed, "
-                         "or a closing quote is not followed by the delimiter)") from None
+        raise InputError(
+            path,
+            start,
+            f"not valid CSV: {exc} (a quote opened in this record is not closed, "
+            "or a closing quote is not followed by the delimiter)",
+        ) from None
     unnamed = [i + 1 for i, h in enumerate(header) if not h]
     if unnamed:
         raise InputError(path, 1, f"header column {unnamed[0]} has no name")

@@ -14,6 +14,7 @@ free-report rows for one movie are pooled.
 Manual coding CSV (the human coder's sheet): columns participant, block, stimulus and one column per
 category id holding 0 or 1; one row per coded movie report.
 """
+
 from __future__ import annotations
 
 import re
@@ -23,11 +24,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis import responses as rsp
-from analysis.csvfile import read_cells, stripped
+from morphlab.analysis import responses as rsp
+from morphlab.analysis.csvfile import read_cells, stripped
 from morphlab.errors import InputError
 
-UNIT = ("participant", "block", "stimulus")   # one coded report = one participant's report on one movie
+UNIT = ("participant", "block", "stimulus")  # one coded report = one participant's report on one movie
 _UMLAUTS = str.maketrans({"ä": "ae", "ö": "oe", "ü": "ue"})
 _CLAUSE_BREAK = r".,;:!?"
 
@@ -35,10 +36,11 @@ _CLAUSE_BREAK = r".,;:!?"
 @dataclass(frozen=True)
 class Category:
     """An artifact category of the free reports with its keyword lists (one per language)."""
+
     id: str
     label: str
-    words: dict[str, tuple[str, ...]]      # language -> keywords
-    paper: str = ""                        # what the paper reported for it
+    words: dict[str, tuple[str, ...]]  # language -> keywords
+    paper: str = ""  # what the paper reported for it
 
     @property
     def keywords(self) -> tuple[str, ...]:
@@ -48,6 +50,7 @@ class Category:
 @dataclass(frozen=True)
 class FreeReportSpec:
     """The plan's free-report section: categories, the group column, the column for per-level counts."""
+
     categories: tuple[Category, ...]
     group: str = "group"
     by: str = "method"
@@ -76,11 +79,20 @@ def code_reports(reports: pd.DataFrame, spec: FreeReportSpec) -> pd.DataFrame:
     Returns the unit columns, the group and `by` columns, the pooled text, and one int column per category.
     """
     keep = list(dict.fromkeys([*UNIT, *(c for c in (spec.group, spec.by) if c in reports.columns)]))
-    pooled = (reports.groupby(keep, sort=False, observed=True)["text"]
-              .agg(lambda t: " | ".join(x for x in t if x)).reset_index())
+    pooled = (
+        reports.groupby(keep, sort=False, observed=True)["text"]
+        .agg(lambda t: " | ".join(x for x in t if x))
+        .reset_index()
+    )
     text = pooled["text"].map(normalise)
-    negation = (rf"\b(?:{'|'.join(re.escape(normalise(n)) for n in spec.negations)})\b"
-                rf"(?:[^\w{_CLAUSE_BREAK}]+\w+){{0,2}}?[^\w{_CLAUSE_BREAK}]+\w*?") if spec.negations else None
+    negation = (
+        (
+            rf"\b(?:{'|'.join(re.escape(normalise(n)) for n in spec.negations)})\b"
+            rf"(?:[^\w{_CLAUSE_BREAK}]+\w+){{0,2}}?[^\w{_CLAUSE_BREAK}]+\w*?"
+        )
+        if spec.negations
+        else None
+    )
     for cat in spec.categories:
         pattern = keyword_pattern(cat.keywords)
         hits = text.str.count(pattern)
@@ -100,10 +112,14 @@ def read_manual_coding(path: str | Path, spec: FreeReportSpec) -> pd.DataFrame:
     missing = [c for c in expected if c not in raw.columns]
     unknown = [c for c in raw.columns if c not in expected]
     if missing or unknown:
-        raise InputError(path, "header", f"expected columns {', '.join(expected)}; "
-                         + (f"missing {', '.join(missing)}" if missing else "")
-                         + ("; " if missing and unknown else "")
-                         + (f"unknown {', '.join(unknown)}" if unknown else ""))
+        raise InputError(
+            path,
+            "header",
+            f"expected columns {', '.join(expected)}; "
+            + (f"missing {', '.join(missing)}" if missing else "")
+            + ("; " if missing and unknown else "")
+            + (f"unknown {', '.join(unknown)}" if unknown else ""),
+        )
     if raw.empty:
         raise InputError(path, None, "no coded reports after the header")
     for col in UNIT:
@@ -113,12 +129,16 @@ def read_manual_coding(path: str | Path, spec: FreeReportSpec) -> pd.DataFrame:
     for col in ids:
         bad = np.flatnonzero(~raw[col].isin(("0", "1")).to_numpy())
         if len(bad):
-            raise InputError(path, f"{sheet.where[bad[0]]}, column '{col}'",
-                             f"expected 0 or 1, found {raw[col].iloc[bad[0]]!r}")
+            raise InputError(
+                path, f"{sheet.where[bad[0]]}, column '{col}'", f"expected 0 or 1, found {raw[col].iloc[bad[0]]!r}"
+            )
     dup = np.flatnonzero(raw.duplicated(list(UNIT)).to_numpy())
     if len(dup):
-        raise InputError(path, sheet.where[dup[0]], f"expected one row per {', '.join(UNIT)}; found "
-                         f"{'/'.join(raw.loc[dup[0], list(UNIT)])} again")
+        raise InputError(
+            path,
+            sheet.where[dup[0]],
+            f"expected one row per {', '.join(UNIT)}; found {'/'.join(raw.loc[dup[0], list(UNIT)])} again",
+        )
     return raw[expected].astype({c: int for c in ids})
 
 
@@ -127,13 +147,20 @@ def match_coding(keyword: pd.DataFrame, manual: pd.DataFrame, source: str | Path
     merged = keyword[list(UNIT)].merge(manual, on=list(UNIT), how="outer", indicator=True)
     only_manual = merged[merged["_merge"] == "right_only"]
     if len(only_manual):
-        raise InputError(source, "/".join(only_manual.iloc[0][list(UNIT)]),
-                         f"the manual coding has {len(only_manual)} report(s) that the response data lack "
-                         f"(first: participant/block/stimulus {'/'.join(only_manual.iloc[0][list(UNIT)])})")
+        raise InputError(
+            source,
+            "/".join(only_manual.iloc[0][list(UNIT)]),
+            f"the manual coding has {len(only_manual)} report(s) that the response data lack "
+            f"(first: participant/block/stimulus {'/'.join(only_manual.iloc[0][list(UNIT)])})",
+        )
     only_data = merged[merged["_merge"] == "left_only"]
     if len(only_data):
-        raise InputError(source, None, f"the manual coding lacks {len(only_data)} report(s) of the response data "
-                         f"(first: participant/block/stimulus {'/'.join(only_data.iloc[0][list(UNIT)])})")
+        raise InputError(
+            source,
+            None,
+            f"the manual coding lacks {len(only_data)} report(s) of the response data "
+            f"(first: participant/block/stimulus {'/'.join(only_data.iloc[0][list(UNIT)])})",
+        )
     return keyword[list(UNIT)].merge(manual, on=list(UNIT), how="left")
 
 
@@ -143,7 +170,7 @@ def cohen_kappa(a, b) -> float:
     if a.shape != b.shape or a.ndim != 1 or len(a) == 0:
         raise ValueError(f"cohen_kappa: expected two equal-length 1-d codings, found {a.shape} and {b.shape}")
     labels, codes = np.unique(np.concatenate([a, b]), return_inverse=True)
-    ca, cb = codes[: len(a)], codes[len(a):]
+    ca, cb = codes[: len(a)], codes[len(a) :]
     table = np.zeros((len(labels), len(labels)))
     np.add.at(table, (ca, cb), 1)
     table /= len(a)
@@ -157,19 +184,29 @@ def agreement_table(keyword: pd.DataFrame, manual: pd.DataFrame, spec: FreeRepor
     rows = []
     for cat in spec.categories:
         a, b = keyword[cat.id].to_numpy(), manual[cat.id].to_numpy()
-        rows.append(dict(category=cat.id, label=cat.label, n_reports=len(a), keyword_positive=int(a.sum()),
-                         manual_positive=int(b.sum()), agreement=float(np.mean(a == b)), kappa=cohen_kappa(a, b)))
+        rows.append(
+            dict(
+                category=cat.id,
+                label=cat.label,
+                n_reports=len(a),
+                keyword_positive=int(a.sum()),
+                manual_positive=int(b.sum()),
+                agreement=float(np.mean(a == b)),
+                kappa=cohen_kappa(a, b),
+            )
+        )
     return pd.DataFrame(rows)
 
 
-def share_table(coded: pd.DataFrame, participants: pd.DataFrame, spec: FreeReportSpec,
-                coding: str = "keywords") -> pd.DataFrame:
+def share_table(
+    coded: pd.DataFrame, participants: pd.DataFrame, spec: FreeReportSpec, coding: str = "keywords"
+) -> pd.DataFrame:
     """Share of each group's participants who reported each category at least once (any movie).
 
     participants: one row per participant with the group column (every participant of the data, so
     those who wrote nothing count in the denominator).
     """
-    groups = participants[[ "participant", spec.group]].drop_duplicates("participant")
+    groups = participants[["participant", spec.group]].drop_duplicates("participant")
     ids = [c.id for c in spec.categories]
     per_person = coded.groupby("participant", observed=True)[ids].max()
     per_person = groups.set_index("participant").join(per_person).fillna(0)
@@ -177,8 +214,18 @@ def share_table(coded: pd.DataFrame, participants: pd.DataFrame, spec: FreeRepor
     for group, members in per_person.groupby(spec.group, sort=False, observed=True):
         for cat in spec.categories:
             k = int(members[cat.id].sum())
-            rows.append(dict(coding=coding, group=group, category=cat.id, label=cat.label,
-                             n_group=len(members), n_reporting=k, share=k / len(members), paper=cat.paper))
+            rows.append(
+                dict(
+                    coding=coding,
+                    group=group,
+                    category=cat.id,
+                    label=cat.label,
+                    n_group=len(members),
+                    n_reporting=k,
+                    share=k / len(members),
+                    paper=cat.paper,
+                )
+            )
     return pd.DataFrame(rows)
 
 

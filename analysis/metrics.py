@@ -6,6 +6,7 @@ non-numeric (e.g. a method or file name) are carried but not correlated. For eac
 averaged per stimulus over participants (and parts), then Pearson's r and Spearman's rho with each
 metric are computed across the stimuli of each block that both tables share.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -14,11 +15,11 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from analysis import responses as rsp
-from analysis.csvfile import numbers, read_cells, stripped
+from morphlab.analysis import responses as rsp
+from morphlab.analysis.csvfile import numbers, read_cells, stripped
 from morphlab.errors import InputError
 
-MIN_STIMULI = 3   # fewer shared stimuli give no correlation (NaN)
+MIN_STIMULI = 3  # fewer shared stimuli give no correlation (NaN)
 
 
 def read_metrics(path: str | Path) -> pd.DataFrame:
@@ -32,15 +33,18 @@ def read_metrics(path: str | Path) -> pd.DataFrame:
         raise InputError(path, None, "no stimulus rows after the header")
     dup = np.flatnonzero(raw["stimulus"].duplicated().to_numpy())
     if len(dup):
-        raise InputError(path, f"{sheet.where[dup[0]]}, column 'stimulus'",
-                         f"expected one row per stimulus, found {raw['stimulus'].iloc[dup[0]]!r} again")
+        raise InputError(
+            path,
+            f"{sheet.where[dup[0]]}, column 'stimulus'",
+            f"expected one row per stimulus, found {raw['stimulus'].iloc[dup[0]]!r} again",
+        )
     out = raw[["stimulus"]].copy()
     for col in raw.columns.drop("stimulus"):
         cells = raw[col]
         num = numbers(cells, sheet.decimal)
         bad = num.isna() & (cells != "") & ~cells.str.lower().isin(("nan", "na"))
         if bad.all():
-            out[col] = cells                    # a label column, not a metric
+            out[col] = cells  # a label column, not a metric
             continue
         if bad.any():
             i = np.flatnonzero(bad.to_numpy())[0]
@@ -59,8 +63,11 @@ def stimulus_means(data: pd.DataFrame, scales) -> pd.DataFrame:
     """Mean rating per stimulus (over participants and parts) for each scale: stimulus, block, scale, mean, n."""
     rows = rsp.ratings(data)
     rows = rows[rows["scale"].isin(scales)]
-    return (rows.groupby(["block", "stimulus", "scale"], sort=False, observed=True)["value"]
-            .agg(mean="mean", n="count").reset_index())
+    return (
+        rows.groupby(["block", "stimulus", "scale"], sort=False, observed=True)["value"]
+        .agg(mean="mean", n="count")
+        .reset_index()
+    )
 
 
 def correlation_table(means: pd.DataFrame, metrics: pd.DataFrame) -> pd.DataFrame:
@@ -72,15 +79,24 @@ def correlation_table(means: pd.DataFrame, metrics: pd.DataFrame) -> pd.DataFram
         for metric in metric_columns(metrics):
             ok = part[metric].notna()
             x, y = part.loc[ok, metric].to_numpy(), part.loc[ok, "mean"].to_numpy()
-            row = dict(block=block, scale=scale, metric=metric, n=len(x), pearson_r=np.nan, pearson_p=np.nan,
-                       spearman_rho=np.nan, spearman_p=np.nan)
+            row = dict(
+                block=block,
+                scale=scale,
+                metric=metric,
+                n=len(x),
+                pearson_r=np.nan,
+                pearson_p=np.nan,
+                spearman_rho=np.nan,
+                spearman_p=np.nan,
+            )
             if len(x) >= MIN_STIMULI and np.ptp(x) > 0 and np.ptp(y) > 0:
                 r = stats.pearsonr(x, y)
                 rho = stats.spearmanr(x, y)
-                row.update(pearson_r=r.statistic, pearson_p=r.pvalue,
-                           spearman_rho=rho.statistic, spearman_p=rho.pvalue)
+                row.update(pearson_r=r.statistic, pearson_p=r.pvalue, spearman_rho=rho.statistic, spearman_p=rho.pvalue)
             out.append(row)
-    return pd.DataFrame(out, columns=["block", "scale", "metric", "n", "pearson_r", "pearson_p", "spearman_rho", "spearman_p"])
+    return pd.DataFrame(
+        out, columns=["block", "scale", "metric", "n", "pearson_r", "pearson_p", "spearman_rho", "spearman_p"]
+    )
 
 
 def unmatched_stimuli(means: pd.DataFrame, metrics: pd.DataFrame) -> list[str]:

@@ -5,6 +5,7 @@ comparisons of one level against the others, free-report keyword rules and the s
 stimulus metrics. Every bad field is an InputError naming the plan file and the field; every column
 the plan names but the data lack is an InputError naming the data file, the column and the plan field.
 """
+
 from __future__ import annotations
 
 import difflib
@@ -16,12 +17,12 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from analysis import free_reports as fr
-from analysis import metrics as mx
-from analysis import responses as rsp
-from analysis.anova import AnovaResult, anova
-from analysis.free_reports import Category, FreeReportSpec
-from analysis.posthoc import PADJUST, adjust_p, pairwise_tests
+from morphlab.analysis import free_reports as fr
+from morphlab.analysis import metrics as mx
+from morphlab.analysis import responses as rsp
+from morphlab.analysis.anova import AnovaResult, anova
+from morphlab.analysis.free_reports import Category, FreeReportSpec
+from morphlab.analysis.posthoc import PADJUST, adjust_p, pairwise_tests
 from morphlab.errors import InputError, load_toml
 
 
@@ -34,12 +35,13 @@ class AnovaSpec:
     within: tuple[str, ...]
     between: tuple[str, ...] = ()
     paper: str = ""
-    where: str = ""                 # the spec's place in the plan file, for messages
+    where: str = ""  # the spec's place in the plan file, for messages
 
 
 @dataclass(frozen=True)
 class PosthocSpec:
     """Paired comparisons of `reference` against every other level of `factor`, on an ANOVA's data."""
+
     id: str
     title: str
     anova: str
@@ -84,9 +86,13 @@ class _Fields:
         unknown = sorted(set(table) - set(allowed)) if allowed is not None else []
         if unknown:
             near = difflib.get_close_matches(unknown[0], allowed, n=1)
-            raise InputError(source, f"{where}.{unknown[0]}", "unknown field"
-                             + (f" (did you mean '{near[0]}'?)" if near else "")
-                             + f"; expected one of {', '.join(allowed)}")
+            raise InputError(
+                source,
+                f"{where}.{unknown[0]}",
+                "unknown field"
+                + (f" (did you mean '{near[0]}'?)" if near else "")
+                + f"; expected one of {', '.join(allowed)}",
+            )
         self.table = table
 
     def get(self, key: str, kind: type, default=_REQUIRED):
@@ -98,8 +104,9 @@ class _Fields:
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         if not isinstance(value, kind) or isinstance(value, bool) is not (kind is bool):
-            raise InputError(self.source, f"{self.where}.{key}",
-                             f"expected {kind.__name__}, found {type(value).__name__} {value!r}")
+            raise InputError(
+                self.source, f"{self.where}.{key}", f"expected {kind.__name__}, found {type(value).__name__} {value!r}"
+            )
         if kind is str and not value.strip():
             raise InputError(self.source, f"{self.where}.{key}", "expected a non-empty string, found ''")
         return value
@@ -110,7 +117,9 @@ class _Fields:
             return value
         bad = [v for v in value if not isinstance(v, str) or not v.strip()]
         if bad:
-            raise InputError(self.source, f"{self.where}.{key}", f"expected a list of non-empty strings, found {bad[0]!r}")
+            raise InputError(
+                self.source, f"{self.where}.{key}", f"expected a list of non-empty strings, found {bad[0]!r}"
+            )
         if len(set(value)) != len(value):
             raise InputError(self.source, f"{self.where}.{key}", f"expected distinct entries, found {value}")
         return tuple(value)
@@ -119,12 +128,14 @@ class _Fields:
 def read_plan(path: str | Path) -> Plan:
     """Read and check an analysis plan TOML file."""
     path = Path(path)
-    doc = _Fields(path, "top level", load_toml(path),
-                  ("plan", "levels", "anova", "posthoc", "free_reports", "metrics"))
+    doc = _Fields(path, "top level", load_toml(path), ("plan", "levels", "anova", "posthoc", "free_reports", "metrics"))
     for key in ("anova", "posthoc"):
         if isinstance(doc.table.get(key), dict):
-            raise InputError(path, f"[{key}]", f"expected [[{key}]] tables (double brackets, one per analysis), "
-                             f"found a single [{key}] table")
+            raise InputError(
+                path,
+                f"[{key}]",
+                f"expected [[{key}]] tables (double brackets, one per analysis), found a single [{key}] table",
+            )
     head = _Fields(path, "[plan]", doc.get("plan", dict), ("name", "subject", "ss_type"))
     ss_type = head.get("ss_type", int, 3)
     if ss_type not in (2, 3):
@@ -139,11 +150,19 @@ def read_plan(path: str | Path) -> Plan:
     _unique_ids(path, "[[posthoc]]", [p.id for p in posthocs])
     free = doc.get("free_reports", dict, None)
     metrics = doc.get("metrics", dict, None)
-    return Plan(name=head.get("name", str), source=str(path), anovas=anovas, posthocs=posthocs,
-                free_reports=None if free is None else _free_reports(path, free),
-                metrics=None if metrics is None else MetricsSpec(
-                    _Fields(path, "[metrics]", metrics, ("scales",)).strings("scales")),
-                levels=levels, subject=head.get("subject", str, "participant"), ss_type=ss_type)
+    return Plan(
+        name=head.get("name", str),
+        source=str(path),
+        anovas=anovas,
+        posthocs=posthocs,
+        free_reports=None if free is None else _free_reports(path, free),
+        metrics=None
+        if metrics is None
+        else MetricsSpec(_Fields(path, "[metrics]", metrics, ("scales",)).strings("scales")),
+        levels=levels,
+        subject=head.get("subject", str, "participant"),
+        ss_type=ss_type,
+    )
 
 
 def _unique_ids(path, where, ids) -> None:
@@ -161,35 +180,57 @@ def _anova(path: Path, i: int, table) -> AnovaSpec:
     if not within and not between:
         raise InputError(path, f"{where}.within", "expected at least one within or between factor, found none")
     if len(within) > 2 or len(between) > 2:
-        raise InputError(path, where, f"expected at most two within and two between factors, found "
-                         f"{len(within)} and {len(between)}")
+        raise InputError(
+            path, where, f"expected at most two within and two between factors, found {len(within)} and {len(between)}"
+        )
     both = set(within) & set(between)
     if both:
         raise InputError(path, f"{where}.between", f"factor {sorted(both)[0]!r} is also within-subject")
-    return AnovaSpec(id=f.get("id", str), title=f.get("title", str, f.get("id", str)), block=f.get("block", str),
-                     scale=f.get("scale", str), within=within, between=between,
-                     paper=f.get("paper", str, ""), where=where)
+    return AnovaSpec(
+        id=f.get("id", str),
+        title=f.get("title", str, f.get("id", str)),
+        block=f.get("block", str),
+        scale=f.get("scale", str),
+        within=within,
+        between=between,
+        paper=f.get("paper", str, ""),
+        where=where,
+    )
 
 
 def _posthoc(path: Path, i: int, table, anovas) -> PosthocSpec:
-    f = _Fields(path, f"[[posthoc]] #{i + 1}", table,
-                ("id", "title", "anova", "factor", "reference", "padjust", "paper"))
+    f = _Fields(
+        path, f"[[posthoc]] #{i + 1}", table, ("id", "title", "anova", "factor", "reference", "padjust", "paper")
+    )
     f.where = where = f"[[posthoc]] #{i + 1} ({f.get('id', str)})"
     anova_id = f.get("anova", str)
     match = [a for a in anovas if a.id == anova_id]
     if not match:
-        raise InputError(path, f"{where}.anova", f"expected the id of an [[anova]] ({', '.join(a.id for a in anovas)}), "
-                         f"found {anova_id!r}")
+        raise InputError(
+            path,
+            f"{where}.anova",
+            f"expected the id of an [[anova]] ({', '.join(a.id for a in anovas)}), found {anova_id!r}",
+        )
     factor = f.get("factor", str)
     if factor not in match[0].within:
-        raise InputError(path, f"{where}.factor", f"expected a within factor of {anova_id} "
-                         f"({', '.join(match[0].within)}), found {factor!r}")
+        raise InputError(
+            path,
+            f"{where}.factor",
+            f"expected a within factor of {anova_id} ({', '.join(match[0].within)}), found {factor!r}",
+        )
     padjust = f.get("padjust", str, "holm")  # the engine's names: holm, bonf, none
     if padjust not in PADJUST:
         raise InputError(path, f"{where}.padjust", f"expected one of {', '.join(PADJUST)}, found {padjust!r}")
-    return PosthocSpec(id=f.get("id", str), title=f.get("title", str, f.get("id", str)), anova=anova_id,
-                       factor=factor, reference=f.get("reference", str), padjust=padjust,
-                       paper=f.get("paper", str, ""), where=where)
+    return PosthocSpec(
+        id=f.get("id", str),
+        title=f.get("title", str, f.get("id", str)),
+        anova=anova_id,
+        factor=factor,
+        reference=f.get("reference", str),
+        padjust=padjust,
+        paper=f.get("paper", str, ""),
+        where=where,
+    )
 
 
 def _free_reports(path: Path, table) -> FreeReportSpec:
@@ -205,11 +246,16 @@ def _free_reports(path: Path, table) -> FreeReportSpec:
         categories.append(Category(cid, c.get("label", str, cid), words, c.get("paper", str, "")))
     if not categories:
         raise InputError(path, "[free_reports.categories]", "expected at least one category, found none")
-    return FreeReportSpec(tuple(categories), group=f.get("group", str, "group"), by=f.get("by", str, "method"),
-                          negations=f.strings("negations", ()))
+    return FreeReportSpec(
+        tuple(categories),
+        group=f.get("group", str, "group"),
+        by=f.get("by", str, "method"),
+        negations=f.strings("negations", ()),
+    )
 
 
 # --- checking a plan against data ----------------------------------------------------------
+
 
 def check_columns(plan: Plan, data: pd.DataFrame, source: str | Path) -> None:
     """Every column the plan names must be in the data (InputError naming column and plan field)."""
@@ -220,9 +266,12 @@ def check_columns(plan: Plan, data: pd.DataFrame, source: str | Path) -> None:
         named += [(plan.free_reports.group, "[free_reports].group"), (plan.free_reports.by, "[free_reports].by")]
     for column, where in named:
         if column not in data.columns:
-            raise InputError(source, f"column '{column}'",
-                             f"the plan {plan.source} ({where}) names column '{column}', which the data lack; "
-                             f"columns found: {', '.join(map(str, data.columns))}")
+            raise InputError(
+                source,
+                f"column '{column}'",
+                f"the plan {plan.source} ({where}) names column '{column}', which the data lack; "
+                f"columns found: {', '.join(map(str, data.columns))}",
+            )
 
 
 def select(spec: AnovaSpec, plan: Plan, data: pd.DataFrame, source: str | Path) -> pd.DataFrame:
@@ -230,19 +279,27 @@ def select(spec: AnovaSpec, plan: Plan, data: pd.DataFrame, source: str | Path) 
     rows = data[(data["block"] == spec.block) & (data["scale"] == spec.scale)]
     if rows.empty:
         rated = rsp.ratings(data)
-        pairs = sorted(set(zip(rated["block"], rated["scale"])))
-        raise InputError(source, None, f"the plan {plan.source} ({spec.where}) analyses block '{spec.block}', "
-                         f"scale '{spec.scale}'; the data have no such ratings (block/scale found: "
-                         f"{', '.join('/'.join(p) for p in pairs)})")
+        pairs = sorted(set(zip(rated["block"], rated["scale"], strict=True)))
+        raise InputError(
+            source,
+            None,
+            f"the plan {plan.source} ({spec.where}) analyses block '{spec.block}', "
+            f"scale '{spec.scale}'; the data have no such ratings (block/scale found: "
+            f"{', '.join('/'.join(p) for p in pairs)})",
+        )
     keys = [plan.subject, *spec.between, *spec.within]
     for col in keys:
         empty = rows[col].isna() | (rows[col].astype(str).str.strip() == "")
         if empty.any():
             who = sorted(set(rows.loc[empty, plan.subject].astype(str)))
-            raise InputError(source, f"column '{col}'", f"the plan {plan.source} ({spec.where}) uses '{col}' as a "
-                             f"factor; expected a level on every row of block '{spec.block}', scale '{spec.scale}', "
-                             f"found {int(empty.sum())} empty (participant(s) {', '.join(who[:5])}"
-                             f"{', ...' if len(who) > 5 else ''})")
+            raise InputError(
+                source,
+                f"column '{col}'",
+                f"the plan {plan.source} ({spec.where}) uses '{col}' as a "
+                f"factor; expected a level on every row of block '{spec.block}', scale '{spec.scale}', "
+                f"found {int(empty.sum())} empty (participant(s) {', '.join(who[:5])}"
+                f"{', ...' if len(who) > 5 else ''})",
+            )
     return rows.groupby(keys, sort=False, observed=True)["value"].mean().reset_index()
 
 
@@ -254,8 +311,9 @@ def level_order(plan: Plan, column: str, present) -> list[str]:
 
 
 def _natural_key(text: str) -> list:
-    return [(0, float(part), "") if i % 2 else (1, 0.0, part)
-            for i, part in enumerate(re.split(r"(\d+(?:\.\d+)?)", text))]
+    return [
+        (0, float(part), "") if i % 2 else (1, 0.0, part) for i, part in enumerate(re.split(r"(\d+(?:\.\d+)?)", text))
+    ]
 
 
 def level_notes(plan: Plan, spec: AnovaSpec, cells: pd.DataFrame) -> list[str]:
@@ -277,6 +335,7 @@ def level_notes(plan: Plan, spec: AnovaSpec, cells: pd.DataFrame) -> list[str]:
 
 # --- descriptive statistics ----------------------------------------------------------------
 
+
 def cell_summary(cells: pd.DataFrame, factors: list[str], dv: str = "value") -> pd.DataFrame:
     """Mean, SD, n and 95% t confidence interval of the subjects' cell values for each factor combination."""
     g = cells.groupby(factors, sort=False, observed=True)[dv]
@@ -288,35 +347,36 @@ def cell_summary(cells: pd.DataFrame, factors: list[str], dv: str = "value") -> 
 
 # --- running -------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class AnovaOutcome:
     spec: AnovaSpec
     result: AnovaResult
-    cells: pd.DataFrame       # the ANOVA's input: one value per subject and design cell
-    summary: pd.DataFrame     # per design cell: mean, sd, n, 95% CI of the subjects' values
+    cells: pd.DataFrame  # the ANOVA's input: one value per subject and design cell
+    summary: pd.DataFrame  # per design cell: mean, sd, n, 95% CI of the subjects' values
 
 
 @dataclass(frozen=True)
 class PosthocOutcome:
     spec: PosthocSpec
-    table: pd.DataFrame       # reference vs each other level: paired t, p_unc, p_corr, cohen_d
+    table: pd.DataFrame  # reference vs each other level: paired t, p_unc, p_corr, cohen_d
 
 
 @dataclass(frozen=True)
 class FreeReportOutcome:
-    coded: pd.DataFrame                   # keyword codes, one row per participant and movie
-    shares: pd.DataFrame                  # share of each group reporting each category (per coding)
-    by_level: pd.DataFrame                # report counts per level of spec.by and group (per coding)
-    manual: pd.DataFrame | None = None    # manual codes aligned to `coded`
-    agreement: pd.DataFrame | None = None # keyword vs manual: agreement and Cohen's kappa per category
+    coded: pd.DataFrame  # keyword codes, one row per participant and movie
+    shares: pd.DataFrame  # share of each group reporting each category (per coding)
+    by_level: pd.DataFrame  # report counts per level of spec.by and group (per coding)
+    manual: pd.DataFrame | None = None  # manual codes aligned to `coded`
+    agreement: pd.DataFrame | None = None  # keyword vs manual: agreement and Cohen's kappa per category
 
 
 @dataclass(frozen=True)
 class MetricsOutcome:
-    means: pd.DataFrame           # mean rating per stimulus and scale
-    metrics: pd.DataFrame         # the metrics table as read
-    correlations: pd.DataFrame    # scale x metric: n, Pearson r and p, Spearman rho and p
-    unmatched: tuple[str, ...]    # rated stimuli missing from the metrics table
+    means: pd.DataFrame  # mean rating per stimulus and scale
+    metrics: pd.DataFrame  # the metrics table as read
+    correlations: pd.DataFrame  # scale x metric: n, Pearson r and p, Spearman rho and p
+    unmatched: tuple[str, ...]  # rated stimuli missing from the metrics table
 
 
 @dataclass(frozen=True)
@@ -332,8 +392,13 @@ class PlanResult:
     notes: tuple[str, ...]
 
 
-def run_plan(plan: Plan, data: pd.DataFrame, source: str | Path, coding: str | Path | None = None,
-             metrics: str | Path | None = None) -> PlanResult:
+def run_plan(
+    plan: Plan,
+    data: pd.DataFrame,
+    source: str | Path,
+    coding: str | Path | None = None,
+    metrics: str | Path | None = None,
+) -> PlanResult:
     """Run every analysis of the plan on validated tidy responses (responses.read_responses).
 
     coding: a manual coding CSV of the free reports (compared with the keyword coding);
@@ -348,32 +413,46 @@ def run_plan(plan: Plan, data: pd.DataFrame, source: str | Path, coding: str | P
         for col in (*spec.within, *spec.between):
             cells[col] = pd.Categorical(cells[col].astype(str), level_order(plan, col, cells[col].astype(str)))
         notes += level_notes(plan, spec, cells)
-        result = anova(cells, "value", plan.subject, spec.within, spec.between, plan.ss_type,
-                       source=f"{source} ({spec.id})")
+        result = anova(
+            cells, "value", plan.subject, spec.within, spec.between, plan.ss_type, source=f"{source} ({spec.id})"
+        )
         notes += [f"{spec.id}: {n}" for n in result.notes]
         if result.dropped_subjects:
-            notes.append(f"{spec.id}: {len(result.dropped_subjects)} subject(s) without an answer in every cell "
-                         f"dropped (listwise): {', '.join(map(str, result.dropped_subjects))}")
+            notes.append(
+                f"{spec.id}: {len(result.dropped_subjects)} subject(s) without an answer in every cell "
+                f"dropped (listwise): {', '.join(map(str, result.dropped_subjects))}"
+            )
         kept = cells[~cells[plan.subject].isin(result.dropped_subjects)]
         outcomes.append(AnovaOutcome(spec, result, kept, cell_summary(kept, [*spec.within, *spec.between])))
     by_id = {o.spec.id: o for o in outcomes}
     posthocs = tuple(_posthoc_vs_reference(p, by_id[p.anova].cells, plan, source) for p in plan.posthocs)
-    return PlanResult(plan, source, rsp.is_simulated(data), fr.participants_of(data), tuple(outcomes), posthocs,
-                      _free(plan, data, coding) if plan.free_reports else None,
-                      _metrics(plan, data, metrics) if metrics is not None and plan.metrics else None,
-                      tuple(dict.fromkeys(notes)))
+    return PlanResult(
+        plan,
+        source,
+        rsp.is_simulated(data),
+        fr.participants_of(data),
+        tuple(outcomes),
+        posthocs,
+        _free(plan, data, coding) if plan.free_reports else None,
+        _metrics(plan, data, metrics) if metrics is not None and plan.metrics else None,
+        tuple(dict.fromkeys(notes)),
+    )
 
 
 def _posthoc_vs_reference(spec: PosthocSpec, cells: pd.DataFrame, plan: Plan, source: str) -> PosthocOutcome:
     """Paired t-tests of the reference level against each other level, corrected over those tests."""
     levels = list(cells[spec.factor].cat.categories)
     if spec.reference not in levels:
-        raise InputError(plan.source, f"{spec.where}.reference",
-                         f"expected a level of {spec.factor} in the data ({', '.join(levels)}), found {spec.reference!r}")
-    pairs = pairwise_tests(cells, "value", plan.subject, within=spec.factor, padjust="none",
-                           source=f"{source} ({spec.id})")
+        raise InputError(
+            plan.source,
+            f"{spec.where}.reference",
+            f"expected a level of {spec.factor} in the data ({', '.join(levels)}), found {spec.reference!r}",
+        )
+    pairs = pairwise_tests(
+        cells, "value", plan.subject, within=spec.factor, padjust="none", source=f"{source} ({spec.id})"
+    )
     mine = pairs[(pairs["A"] == spec.reference) | (pairs["B"] == spec.reference)].copy()
-    flip = (mine["B"] == spec.reference).to_numpy()   # orient every row as reference minus other
+    flip = (mine["B"] == spec.reference).to_numpy()  # orient every row as reference minus other
     for a, b in (("A", "B"), ("mean_A", "mean_B"), ("n_A", "n_B")):
         mine.loc[flip, [a, b]] = mine.loc[flip, [b, a]].to_numpy()
     mine.loc[flip, ["T", "cohen_d"]] *= -1
@@ -396,8 +475,9 @@ def _free(plan: Plan, data: pd.DataFrame, coding) -> FreeReportOutcome:
         agreement = fr.agreement_table(coded, manual, spec)
         shares.append(fr.share_table(manual, people, spec, coding="manual"))
         by_level.append(fr.by_level_table(manual, spec, coding="manual"))
-    return FreeReportOutcome(coded, pd.concat(shares, ignore_index=True), pd.concat(by_level, ignore_index=True),
-                             manual, agreement)
+    return FreeReportOutcome(
+        coded, pd.concat(shares, ignore_index=True), pd.concat(by_level, ignore_index=True), manual, agreement
+    )
 
 
 def _metrics(plan: Plan, data: pd.DataFrame, path) -> MetricsOutcome:
@@ -405,7 +485,11 @@ def _metrics(plan: Plan, data: pd.DataFrame, path) -> MetricsOutcome:
     rated = set(rsp.ratings(data)["scale"])
     absent = [s for s in plan.metrics.scales if s not in rated]
     if absent:
-        raise InputError(plan.source, "[metrics].scales", f"expected scales the data rate ({', '.join(sorted(rated))}), "
-                         f"found {', '.join(map(repr, absent))}, which has no rating rows")
+        raise InputError(
+            plan.source,
+            "[metrics].scales",
+            f"expected scales the data rate ({', '.join(sorted(rated))}), "
+            f"found {', '.join(map(repr, absent))}, which has no rating rows",
+        )
     means = mx.stimulus_means(data, plan.metrics.scales)
     return MetricsOutcome(means, table, mx.correlation_table(means, table), tuple(mx.unmatched_stimuli(means, table)))

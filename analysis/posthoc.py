@@ -9,16 +9,17 @@ Pairwise tests (as pingouin.pairwise_tests with effsize="cohen"):
 Subjects missing a level are dropped first (listwise, as in `anova`). p values are corrected
 within each family (one contrast block).
 """
+
 from __future__ import annotations
 
 import itertools
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
 from scipy import stats
 
-from analysis.anova import anova, wide_data
+from morphlab.analysis.anova import anova, wide_data
 from morphlab.errors import InputError
 
 PADJUST = ("holm", "bonf", "none")
@@ -40,9 +41,18 @@ def adjust_p(p: np.ndarray, method: str = "holm") -> np.ndarray:
     return out
 
 
-def pairwise_tests(data: pd.DataFrame, dv: str, subject: str, within: str | None = None,
-                   between: str | None = None, padjust: str = "holm", *, welch: bool = True,
-                   within_first: bool = True, source: str = "data") -> pd.DataFrame:
+def pairwise_tests(
+    data: pd.DataFrame,
+    dv: str,
+    subject: str,
+    within: str | None = None,
+    between: str | None = None,
+    padjust: str = "holm",
+    *,
+    welch: bool = True,
+    within_first: bool = True,
+    source: str = "data",
+) -> pd.DataFrame:
     """All pairwise t-tests of the levels of one within and/or one between factor.
 
     With both factors: the within main effect (paired), the between main effect (independent, on
@@ -56,8 +66,9 @@ def pairwise_tests(data: pd.DataFrame, dv: str, subject: str, within: str | None
         raise InputError(source, "padjust", f"expected one of {', '.join(PADJUST)}, found {padjust!r}")
     if within is None and between is None:
         raise InputError(source, "factors", "pairwise_tests needs a within or a between factor")
-    wide = wide_data(data, dv, subject, [within] if within else [], [between] if between else [],
-                     aggregate=True, source=source)
+    wide = wide_data(
+        data, dv, subject, [within] if within else [], [between] if between else [], aggregate=True, source=source
+    )
     blocks = []
     if within:
         w_levels = wide.within_levels[0]
@@ -70,25 +81,53 @@ def pairwise_tests(data: pd.DataFrame, dv: str, subject: str, within: str | None
         blocks = blocks if within_first else blocks[::-1]
         name = f"{within} * {between}" if within_first else f"{between} * {within}"
         if within_first:
-            parts = [_independent(wide.values[:, j], groups, g_levels, name, lv, welch)
-                     for j, lv in enumerate(w_levels)]
+            parts = [
+                _independent(wide.values[:, j], groups, g_levels, name, lv, welch) for j, lv in enumerate(w_levels)
+            ]
         else:
-            parts = [_paired(wide.values[groups == g], w_levels, name, lv)
-                     for g, lv in enumerate(g_levels)]
+            parts = [_paired(wide.values[groups == g], w_levels, name, lv) for g, lv in enumerate(g_levels)]
         blocks.append(pd.concat(parts, ignore_index=True))
     for block in blocks:
         block["p_corr"] = adjust_p(block["p_unc"].to_numpy(), padjust)
         block["p_adjust"] = padjust
     out = pd.concat(blocks, ignore_index=True)
     out.attrs["dropped_subjects"] = wide.dropped_subjects
-    return out[["contrast", "at", "A", "B", "mean_A", "mean_B", "n_A", "n_B", "T", "dof", "p_unc",
-                "p_corr", "p_adjust", "cohen_d", "test"]]
+    return out[
+        [
+            "contrast",
+            "at",
+            "A",
+            "B",
+            "mean_A",
+            "mean_B",
+            "n_A",
+            "n_B",
+            "T",
+            "dof",
+            "p_unc",
+            "p_corr",
+            "p_adjust",
+            "cohen_d",
+            "test",
+        ]
+    ]
 
 
-def simple_effects(data: pd.DataFrame, dv: str, subject: str, within: Sequence[str] = (),
-                   between: Sequence[str] = (), by: str | None = None, *, ss_type: int = 3,
-                   correction: bool = True, observed: Sequence[str] = (), padjust: str = "none",
-                   aggregate: bool = False, source: str = "data") -> pd.DataFrame:
+def simple_effects(
+    data: pd.DataFrame,
+    dv: str,
+    subject: str,
+    within: Sequence[str] = (),
+    between: Sequence[str] = (),
+    by: str | None = None,
+    *,
+    ss_type: int = 3,
+    correction: bool = True,
+    observed: Sequence[str] = (),
+    padjust: str = "none",
+    aggregate: bool = False,
+    source: str = "data",
+) -> pd.DataFrame:
     """ANOVA of the other factors at each level of `by` (a within or between factor).
 
     Each level gets its own ANOVA with its own error term (not the omnibus pooled error), on the
@@ -105,16 +144,24 @@ def simple_effects(data: pd.DataFrame, dv: str, subject: str, within: Sequence[s
         raise InputError(source, "by", "simple effects need a second factor besides 'by'")
     wide = wide_data(data, dv, subject, within, between, aggregate=aggregate, source=source)
     complete = data[data[subject].isin(wide.subjects)]
-    levels = dict(zip(wide.within + wide.between, wide.within_levels + wide.between_levels))[by]
+    levels = dict(zip(wide.within + wide.between, wide.within_levels + wide.between_levels, strict=True))[by]
     tables = []
     for level in levels:
-        res = anova(complete[complete[by] == level], dv, subject, rest_w, rest_b, ss_type, correction,
-                    observed=[f for f in observed if f != by], aggregate=aggregate,
-                    source=f"{source} ({by} = {level})")
+        res = anova(
+            complete[complete[by] == level],
+            dv,
+            subject,
+            rest_w,
+            rest_b,
+            ss_type,
+            correction,
+            observed=[f for f in observed if f != by],
+            aggregate=aggregate,
+            source=f"{source} ({by} = {level})",
+        )
         tables.append(res.table.assign(by=by, level=level))
     out = pd.concat(tables, ignore_index=True)
-    out["p_corr"] = out.groupby("effect", sort=False)["p"].transform(
-        lambda p: adjust_p(p.to_numpy(), padjust))
+    out["p_corr"] = out.groupby("effect", sort=False)["p"].transform(lambda p: adjust_p(p.to_numpy(), padjust))
     out.attrs["dropped_subjects"] = wide.dropped_subjects
     return out[["by", "level", *out.columns[:-3], "p_corr"]]
 
@@ -126,37 +173,63 @@ def _paired(values: np.ndarray, levels: tuple, contrast: str, at) -> pd.DataFram
     n = values.shape[0]
     d = x - y
     dof = np.full(len(i), n - 1.0)
-    with np.errstate(divide="ignore", invalid="ignore"):   # no variance: t = ±inf, or NaN for d = 0
+    with np.errstate(divide="ignore", invalid="ignore"):  # no variance: t = ±inf, or NaN for d = 0
         t = d.mean(axis=0) / (d.std(axis=0, ddof=1) / np.sqrt(n))
         cohen = (x.mean(axis=0) - y.mean(axis=0)) / np.sqrt((x.var(axis=0, ddof=1) + y.var(axis=0, ddof=1)) / 2)
-    return _rows(contrast, at, levels, i, j, x.mean(axis=0), y.mean(axis=0), np.full(len(i), n),
-                 np.full(len(i), n), t, dof, cohen, "paired")
+    return _rows(
+        contrast,
+        at,
+        levels,
+        i,
+        j,
+        x.mean(axis=0),
+        y.mean(axis=0),
+        np.full(len(i), n),
+        np.full(len(i), n),
+        t,
+        dof,
+        cohen,
+        "paired",
+    )
 
 
-def _independent(values: np.ndarray, groups: np.ndarray, levels: tuple, contrast: str, at,
-                 welch: bool) -> pd.DataFrame:
+def _independent(values: np.ndarray, groups: np.ndarray, levels: tuple, contrast: str, at, welch: bool) -> pd.DataFrame:
     """Independent t-tests of every pair of groups; values (n_subjects,), groups level codes."""
     i, j = np.array(list(itertools.combinations(range(len(levels)), 2))).T
     n = np.bincount(groups, minlength=len(levels)).astype(float)
     mean = np.bincount(groups, weights=values, minlength=len(levels)) / n
     diff = mean[i] - mean[j]
-    with np.errstate(divide="ignore", invalid="ignore"):   # one-subject groups or no variance: NaN/inf
+    with np.errstate(divide="ignore", invalid="ignore"):  # one-subject groups or no variance: NaN/inf
         var = np.bincount(groups, weights=(values - mean[groups]) ** 2, minlength=len(levels)) / (n - 1)
         pooled = ((n[i] - 1) * var[i] + (n[j] - 1) * var[j]) / (n[i] + n[j] - 2)
         if welch:
             a, b = var[i] / n[i], var[j] / n[j]
             t = diff / np.sqrt(a + b)
-            dof = (a + b) ** 2 / (a ** 2 / (n[i] - 1) + b ** 2 / (n[j] - 1))
+            dof = (a + b) ** 2 / (a**2 / (n[i] - 1) + b**2 / (n[j] - 1))
         else:
             t = diff / np.sqrt(pooled * (1 / n[i] + 1 / n[j]))
             dof = n[i] + n[j] - 2
         cohen = diff / np.sqrt(pooled)
-    return _rows(contrast, at, levels, i, j, mean[i], mean[j], n[i], n[j], t, dof,
-                 cohen, "welch" if welch else "pooled")
+    return _rows(
+        contrast, at, levels, i, j, mean[i], mean[j], n[i], n[j], t, dof, cohen, "welch" if welch else "pooled"
+    )
 
 
 def _rows(contrast, at, levels, i, j, mean_a, mean_b, n_a, n_b, t, dof, cohen, test) -> pd.DataFrame:
-    return pd.DataFrame({"contrast": contrast, "at": at, "A": [levels[k] for k in i],
-                         "B": [levels[k] for k in j], "mean_A": mean_a, "mean_B": mean_b,
-                         "n_A": n_a.astype(int), "n_B": n_b.astype(int), "T": t, "dof": dof,
-                         "p_unc": 2 * stats.t.sf(np.abs(t), dof), "cohen_d": cohen, "test": test})
+    return pd.DataFrame(
+        {
+            "contrast": contrast,
+            "at": at,
+            "A": [levels[k] for k in i],
+            "B": [levels[k] for k in j],
+            "mean_A": mean_a,
+            "mean_B": mean_b,
+            "n_A": n_a.astype(int),
+            "n_B": n_b.astype(int),
+            "T": t,
+            "dof": dof,
+            "p_unc": 2 * stats.t.sf(np.abs(t), dof),
+            "cohen_d": cohen,
+            "test": test,
+        }
+    )

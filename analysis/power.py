@@ -5,20 +5,28 @@ points, subject and noise SDs, 5-point rounding); studies are simulated in batch
 and analysed with the vectorised engine (analysis.anova.anova_batch). Each power comes with a 95%
 Wilson interval for its binomial error; power_GG uses the Greenhouse-Geisser corrected p.
 """
+
 from __future__ import annotations
 
 import itertools
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 from scipy import stats
 
-from analysis.anova import anova_batch
-from analysis.plan import Plan, level_order
-from analysis.simulate import PAPER_SCALES, QUESTIONS, ScaleModel, paper_participants, paper_stimuli, simulate_cells
+from morphlab.analysis.anova import anova_batch
+from morphlab.analysis.plan import Plan, level_order
+from morphlab.analysis.simulate import (
+    PAPER_SCALES,
+    QUESTIONS,
+    ScaleModel,
+    paper_participants,
+    paper_stimuli,
+    simulate_cells,
+)
 
-CHUNK = 2500   # studies per engine call (bounds memory: CHUNK x subjects x cells floats)
+CHUNK = 2500  # studies per engine call (bounds memory: CHUNK x subjects x cells floats)
 
 
 def wilson_interval(k: np.ndarray, n: int, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
@@ -30,9 +38,16 @@ def wilson_interval(k: np.ndarray, n: int, level: float = 0.95) -> tuple[np.ndar
     return centre - half, centre + half
 
 
-def simulate_power(model: ScaleModel, subjects: pd.DataFrame, within: Mapping[str, Sequence[str]],
-                   between: Sequence[str] = (), n_sims: int = 10_000, alpha: float = 0.05, seed: int = 0,
-                   cells: pd.DataFrame | None = None) -> pd.DataFrame:
+def simulate_power(
+    model: ScaleModel,
+    subjects: pd.DataFrame,
+    within: Mapping[str, Sequence[str]],
+    between: Sequence[str] = (),
+    n_sims: int = 10_000,
+    alpha: float = 0.05,
+    seed: int = 0,
+    cells: pd.DataFrame | None = None,
+) -> pd.DataFrame:
     """Power of every effect of one design under `model`.
 
     subjects: one row per simulated subject with the between columns (and any column the model's
@@ -45,35 +60,55 @@ def simulate_power(model: ScaleModel, subjects: pd.DataFrame, within: Mapping[st
     design = pd.DataFrame(list(itertools.product(*within.values())), columns=names)
     cells = design if cells is None else cells
     sizes_w = tuple(len(v) for v in within.values())
-    index = (np.ravel_multi_index(tuple(pd.Categorical(cells[f].astype(str), list(within[f])).codes
-                                        for f in names), sizes_w) if names else np.zeros(len(cells), int))
+    index = (
+        np.ravel_multi_index(tuple(pd.Categorical(cells[f].astype(str), list(within[f])).codes for f in names), sizes_w)
+        if names
+        else np.zeros(len(cells), int)
+    )
     average = np.zeros((len(cells), len(design)))
     average[np.arange(len(cells)), index] = 1.0
-    average /= average.sum(axis=0, keepdims=True)            # rated cells -> design cell means
+    average /= average.sum(axis=0, keepdims=True)  # rated cells -> design cell means
     codes = [pd.Categorical(subjects[b].astype(str)) for b in between]
     sizes = tuple(len(c.categories) for c in codes)
-    groups = (np.ravel_multi_index(tuple(c.codes for c in codes), sizes) if between
-              else np.zeros(len(subjects), int)).astype(int)
+    groups = (
+        np.ravel_multi_index(tuple(c.codes for c in codes), sizes) if between else np.zeros(len(subjects), int)
+    ).astype(int)
     rng = np.random.default_rng(seed)
     parts = []
     for start in range(0, n_sims, CHUNK):
         values = simulate_cells(model, subjects, cells, min(CHUNK, n_sims - start), rng) @ average
-        parts.append(anova_batch(values, groups, sizes_w, between_levels=sizes, within_names=names,
-                                 between_names=list(between)))
+        parts.append(
+            anova_batch(values, groups, sizes_w, between_levels=sizes, within_names=names, between_names=list(between))
+        )
     out = parts[0]
     p, p_gg = (np.concatenate([x[k] for x in parts]) for k in ("p", "p_GG"))
     f, eta = (np.concatenate([x[k] for x in parts]) for k in ("F", "eta2_p"))
     hits = (p < alpha).sum(axis=0)
     low, high = wilson_interval(hits, n_sims)
-    return pd.DataFrame({"effect": list(out["effects"]), "df1": out["df1"], "df2": out["df2"], "n_sims": n_sims,
-                         "power": hits / n_sims, "power_low": low, "power_high": high,
-                         "power_GG": (np.where(np.isnan(p_gg), p, p_gg) < alpha).mean(axis=0),
-                         "median_F": np.nanmedian(f, axis=0), "mean_eta2_p": np.nanmean(eta, axis=0)})
+    return pd.DataFrame(
+        {
+            "effect": list(out["effects"]),
+            "df1": out["df1"],
+            "df2": out["df2"],
+            "n_sims": n_sims,
+            "power": hits / n_sims,
+            "power_low": low,
+            "power_high": high,
+            "power_GG": (np.where(np.isnan(p_gg), p, p_gg) < alpha).mean(axis=0),
+            "median_F": np.nanmedian(f, axis=0),
+            "mean_eta2_p": np.nanmean(eta, axis=0),
+        }
+    )
 
 
-def plan_power(plan: Plan, subjects: pd.DataFrame | None = None,
-               scales: Mapping[tuple[str, str], ScaleModel] = PAPER_SCALES, n_sims: int = 10_000,
-               alpha: float = 0.05, seed: int = 0) -> pd.DataFrame:
+def plan_power(
+    plan: Plan,
+    subjects: pd.DataFrame | None = None,
+    scales: Mapping[tuple[str, str], ScaleModel] = PAPER_SCALES,
+    n_sims: int = 10_000,
+    alpha: float = 0.05,
+    seed: int = 0,
+) -> pd.DataFrame:
     """Power of every effect of every plan ANOVA whose block and scale the model covers.
 
     The design cells are the paper's movies and parts (analysis.simulate). subjects: e.g. the data's
@@ -92,7 +127,8 @@ def plan_power(plan: Plan, subjects: pd.DataFrame | None = None,
         if model is None:
             continue
         cells = movies[movies["block"] == spec.block].merge(
-            pd.DataFrame({"part": QUESTIONS[(spec.block, spec.scale)]}), how="cross")
+            pd.DataFrame({"part": QUESTIONS[(spec.block, spec.scale)]}), how="cross"
+        )
         within = {f: level_order(plan, f, cells[f].astype(str)) for f in spec.within}
         table = simulate_power(model, subjects, within, spec.between, n_sims, alpha, seed + k, cells=cells)
         table.insert(0, "analysis", spec.id)

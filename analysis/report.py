@@ -5,23 +5,25 @@ cell means with 95% confidence intervals (t interval of the subjects' cell value
 group), the free-report shares per group, and ratings against stimulus metrics. Data from simulated
 observers carry a SIMULATED DATA banner at the top of the page and the text.
 """
+
 from __future__ import annotations
 
 import base64
 import html
 import io
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 import matplotlib
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from analysis import metrics as mx  # noqa: E402
-from analysis import responses as rsp  # noqa: E402
-from analysis.anova import format_effect, format_p  # noqa: E402
-from analysis.plan import AnovaOutcome, PlanResult  # noqa: E402
+from morphlab.analysis import metrics as mx  # noqa: E402
+from morphlab.analysis import responses as rsp  # noqa: E402
+from morphlab.analysis.anova import format_effect, format_p  # noqa: E402
+from morphlab.analysis.plan import AnovaOutcome, PlanResult  # noqa: E402
 
 SIMULATED = "SIMULATED DATA: these responses come from simulated observers (analysis/simulate.py), not from people."
 MAUCHLY_ALPHA = 0.05
@@ -29,21 +31,32 @@ MAUCHLY_ALPHA = 0.05
 
 # --- text ----------------------------------------------------------------------------------
 
+
 def sphericity_note(row) -> str:
     """How sphericity bears on one effect (empty for effects with one df or between-only effects)."""
     if np.isnan(row["eps_GG"]) or row["df1"] <= 1 or row["eps_GG"] >= 1:
         return ""
     test = "" if np.isnan(row["mauchly_p"]) else f"Mauchly W = {row['mauchly_W']:.2f}, {format_p(row['mauchly_p'])}"
     violated = not np.isnan(row["mauchly_p"]) and row["mauchly_p"] < MAUCHLY_ALPHA
-    verdict = ("sphericity rejected: read the Greenhouse-Geisser test" if violated else
-               "sphericity not rejected" if test else "no Mauchly test (too few subjects)")
-    return (f"{test + '; ' if test else ''}{verdict}; ε_GG = {row['eps_GG']:.2f}, ε_HF = {row['eps_HF']:.2f}; "
-            f"GG: {format_effect(row, correction='GG')}")
+    verdict = (
+        "sphericity rejected: read the Greenhouse-Geisser test"
+        if violated
+        else "sphericity not rejected"
+        if test
+        else "no Mauchly test (too few subjects)"
+    )
+    return (
+        f"{test + '; ' if test else ''}{verdict}; ε_GG = {row['eps_GG']:.2f}, ε_HF = {row['eps_HF']:.2f}; "
+        f"GG: {format_effect(row, correction='GG')}"
+    )
 
 
 def anova_text(o: AnovaOutcome) -> str:
-    lines = [f"{o.spec.id}: {o.spec.title}", f"  {o.result.design}",
-             f"  data: block '{o.spec.block}', scale '{o.spec.scale}'"]
+    lines = [
+        f"{o.spec.id}: {o.spec.title}",
+        f"  {o.result.design}",
+        f"  data: block '{o.spec.block}', scale '{o.spec.scale}'",
+    ]
     if o.spec.paper:
         lines.append(f"  paper: {o.spec.paper}")
     width = max(len(e) for e in o.result.table["effect"])
@@ -56,8 +69,11 @@ def anova_text(o: AnovaOutcome) -> str:
 
 
 def posthoc_rows(table: pd.DataFrame) -> list[str]:
-    return [f"{r.A} vs {r.B}: M = {r.mean_A:.2f} vs {r.mean_B:.2f}, t({r.dof:.0f}) = {r.T:.2f}, "
-            f"p = {r.p_unc:.3f}, p_{r.p_adjust} = {r.p_corr:.3f}, d = {r.cohen_d:.2f}" for r in table.itertuples()]
+    return [
+        f"{r.A} vs {r.B}: M = {r.mean_A:.2f} vs {r.mean_B:.2f}, t({r.dof:.0f}) = {r.T:.2f}, "
+        f"p = {r.p_unc:.3f}, p_{r.p_adjust} = {r.p_corr:.3f}, d = {r.cohen_d:.2f}"
+        for r in table.itertuples()
+    ]
 
 
 def text_report(res: PlanResult, power: pd.DataFrame | None = None) -> str:
@@ -76,27 +92,39 @@ def text_report(res: PlanResult, power: pd.DataFrame | None = None) -> str:
         for coding, part in fro.shares.groupby("coding", sort=False):
             out.append(f"  coding: {coding}")
             for cat, rows in part.groupby("label", sort=False):
-                cells = ", ".join(f"{r.group} {r.n_reporting}/{r.n_group} ({100 * r.share:.0f}%)" for r in rows.itertuples())
+                cells = ", ".join(
+                    f"{r.group} {r.n_reporting}/{r.n_group} ({100 * r.share:.0f}%)" for r in rows.itertuples()
+                )
                 paper = rows["paper"].iloc[0]
                 out.append(f"    {cat}: {cells}" + (f"   [paper: {paper}]" if paper else ""))
         if fro.agreement is not None:
             out.append("  keyword vs manual coding (Cohen's kappa):")
-            out += [f"    {r.label}: kappa = {r.kappa:.2f}, agreement {100 * r.agreement:.1f}% of {r.n_reports} reports "
-                    f"({r.keyword_positive} vs {r.manual_positive} positive)" for r in fro.agreement.itertuples()]
+            out += [
+                f"    {r.label}: kappa = {r.kappa:.2f}, agreement {100 * r.agreement:.1f}% of {r.n_reports} reports "
+                f"({r.keyword_positive} vs {r.manual_positive} positive)"
+                for r in fro.agreement.itertuples()
+            ]
         out.append("")
     if res.metrics:
         out.append("Ratings vs stimulus metrics (stimulus means)")
-        out += [f"  {r.block} {r.scale} ~ {r.metric}: n = {r.n}, Pearson r = {r.pearson_r:.2f} (p = {r.pearson_p:.3f}), "
-                f"Spearman rho = {r.spearman_rho:.2f} (p = {r.spearman_p:.3f})" for r in res.metrics.correlations.itertuples()]
+        out += [
+            f"  {r.block} {r.scale} ~ {r.metric}: n = {r.n}, Pearson r = {r.pearson_r:.2f} (p = {r.pearson_p:.3f}), "
+            f"Spearman rho = {r.spearman_rho:.2f} (p = {r.spearman_p:.3f})"
+            for r in res.metrics.correlations.itertuples()
+        ]
         if res.metrics.unmatched:
             out.append(f"  rated stimuli without metrics: {', '.join(res.metrics.unmatched)}")
         out.append("")
     if power is not None:
-        out.append(f"Power by simulation ({int(power['n_sims'].iloc[0])} studies per analysis, alpha = .05, "
-                   f"participants: {power['subjects'].iloc[0]})")
-        out += [f"  {r.analysis} {r.effect}: F({r.df1:.0f}, {r.df2:.0f}) power = {r.power:.3f} "
-                f"[{r.power_low:.3f}, {r.power_high:.3f}], GG {r.power_GG:.3f}, median F = {r.median_F:.2f}"
-                for r in power.itertuples()]
+        out.append(
+            f"Power by simulation ({int(power['n_sims'].iloc[0])} studies per analysis, alpha = .05, "
+            f"participants: {power['subjects'].iloc[0]})"
+        )
+        out += [
+            f"  {r.analysis} {r.effect}: F({r.df1:.0f}, {r.df2:.0f}) power = {r.power:.3f} "
+            f"[{r.power_low:.3f}, {r.power_high:.3f}], GG {r.power_GG:.3f}, median F = {r.median_F:.2f}"
+            for r in power.itertuples()
+        ]
         out.append("")
     if res.notes:
         out += ["Notes"] + [f"  {n}" for n in res.notes]
@@ -112,6 +140,7 @@ def _sample_text(res: PlanResult) -> str:
 
 
 # --- figures -------------------------------------------------------------------------------
+
 
 def _png(fig) -> bytes:
     buf = io.BytesIO()
@@ -133,8 +162,14 @@ def anova_figure(o: AnovaOutcome) -> bytes:
         key = key if isinstance(key, tuple) else (key,)
         part = part.set_index(x_factor).reindex(levels)
         x = np.arange(len(levels)) + offsets[k]
-        ax.errorbar(x, part["mean"], yerr=[part["mean"] - part["ci_low"], part["ci_high"] - part["mean"]],
-                    marker="o", capsize=3, label=" / ".join(map(str, key)) or "all")
+        ax.errorbar(
+            x,
+            part["mean"],
+            yerr=[part["mean"] - part["ci_low"], part["ci_high"] - part["mean"]],
+            marker="o",
+            capsize=3,
+            label=" / ".join(map(str, key)) or "all",
+        )
     ax.set_xticks(np.arange(len(levels)), [str(v) for v in levels], rotation=20, ha="right", fontsize=8)
     ax.set_ylabel(f"{o.spec.scale} (mean, 95% CI)")
     ax.set_ylim(0.8, rsp.SCALE_POINTS + 0.2)
@@ -147,8 +182,7 @@ def anova_figure(o: AnovaOutcome) -> bytes:
 def shares_figure(shares: pd.DataFrame) -> bytes:
     """Bars: share of each group reporting each category (first coding: manual if present)."""
     coding = "manual" if (shares["coding"] == "manual").any() else "keywords"
-    table = shares[shares["coding"] == coding].pivot_table(index="label", columns="group", values="share",
-                                                            sort=False)
+    table = shares[shares["coding"] == coding].pivot_table(index="label", columns="group", values="share", sort=False)
     fig, ax = plt.subplots(figsize=(6.5, 3.2), constrained_layout=True)
     width = 0.8 / table.shape[1]
     for k, group in enumerate(table.columns):
@@ -167,8 +201,9 @@ def metrics_figure(means: pd.DataFrame, metrics: pd.DataFrame) -> bytes | None:
     if joined.empty:
         return None
     cols, scales = mx.metric_columns(metrics), list(dict.fromkeys(joined["scale"]))
-    fig, axes = plt.subplots(len(scales), len(cols), figsize=(3.0 * len(cols), 2.6 * len(scales)),
-                             squeeze=False, constrained_layout=True)
+    fig, axes = plt.subplots(
+        len(scales), len(cols), figsize=(3.0 * len(cols), 2.6 * len(scales)), squeeze=False, constrained_layout=True
+    )
     blocks = list(dict.fromkeys(joined["block"]))
     for i, scale in enumerate(scales):
         part = joined[joined["scale"] == scale]
@@ -215,9 +250,12 @@ def _table(frame: pd.DataFrame, table_id: str, floats: int = 3) -> str:
         if isinstance(v, float):
             return "" if np.isnan(v) else f"{v:.0f}" if count and v.is_integer() else f"{v:.{floats}f}"
         return html.escape(str(v))
+
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in frame.columns)
-    body = "".join("<tr>" + "".join(f"<td>{cell(v, k)}</td>" for v, k in zip(row, counts)) + "</tr>"
-                   for row in frame.itertuples(index=False))
+    body = "".join(
+        "<tr>" + "".join(f"<td>{cell(v, k)}</td>" for v, k in zip(row, counts, strict=True)) + "</tr>"
+        for row in frame.itertuples(index=False)
+    )
     return f'<table id="{table_id}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
 
 
@@ -228,21 +266,39 @@ def _img(png: bytes, alt: str) -> str:
 def _anova_section(o: AnovaOutcome, png: bytes) -> str:
     rows = []
     for _, r in o.result.table.iterrows():
-        rows.append({"effect": r["effect"], "test": format_effect(r), "η²G": r["eta2_g"],
-                     "ε GG": r["eps_GG"], "ε HF": r["eps_HF"], "GG-corrected": format_effect(r, correction="GG")
-                     if not np.isnan(r["eps_GG"]) and r["eps_GG"] < 1 else "",
-                     "Mauchly W": r["mauchly_W"], "Mauchly p": r["mauchly_p"]})
-    notes = [f"<li>{html.escape(r['effect'])}: {html.escape(n)}</li>" for _, r in o.result.table.iterrows()
-             if (n := sphericity_note(r))]
+        rows.append(
+            {
+                "effect": r["effect"],
+                "test": format_effect(r),
+                "η²G": r["eta2_g"],
+                "ε GG": r["eps_GG"],
+                "ε HF": r["eps_HF"],
+                "GG-corrected": format_effect(r, correction="GG")
+                if not np.isnan(r["eps_GG"]) and r["eps_GG"] < 1
+                else "",
+                "Mauchly W": r["mauchly_W"],
+                "Mauchly p": r["mauchly_p"],
+            }
+        )
+    notes = [
+        f"<li>{html.escape(r['effect'])}: {html.escape(n)}</li>"
+        for _, r in o.result.table.iterrows()
+        if (n := sphericity_note(r))
+    ]
     summary = o.summary.rename(columns={"ci_low": "95% CI low", "ci_high": "95% CI high"})
-    parts = [f'<section id="anova-{o.spec.id}"><h2>{html.escape(o.spec.title)}</h2>',
-             f'<p class="note">{html.escape(o.result.design)}; block {html.escape(o.spec.block)}, '
-             f'scale {html.escape(o.spec.scale)}</p>']
+    parts = [
+        f'<section id="anova-{o.spec.id}"><h2>{html.escape(o.spec.title)}</h2>',
+        f'<p class="note">{html.escape(o.result.design)}; block {html.escape(o.spec.block)}, '
+        f"scale {html.escape(o.spec.scale)}</p>",
+    ]
     if o.spec.paper:
         parts.append(f"<p><b>Paper:</b> {html.escape(o.spec.paper)}</p>")
     parts.append(_table(pd.DataFrame(rows), f"table-anova-{o.spec.id}"))
-    parts.append("<p><b>Sphericity:</b></p><ul class='note'>" + ("".join(notes) or
-                 "<li>no within effect with more than one df</li>") + "</ul>")
+    parts.append(
+        "<p><b>Sphericity:</b></p><ul class='note'>"
+        + ("".join(notes) or "<li>no within effect with more than one df</li>")
+        + "</ul>"
+    )
     parts.append(_img(png, f"cell means of {o.spec.id}"))
     parts.append(_table(summary, f"table-cells-{o.spec.id}"))
     return "".join(parts) + "</section>"
@@ -255,42 +311,64 @@ def html_report(res: PlanResult, power: pd.DataFrame | None = None, figs: dict[s
     body = []
     if res.simulated:
         body.append(f'<div class="simulated" id="simulated-banner">{html.escape(SIMULATED)}</div>')
-    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    body.append(f"<h1>{html.escape(title)}</h1><p class='note'>plan {html.escape(res.plan.source)}; data "
-                f"{html.escape(res.data_source)}; {html.escape(_sample_text(res))}; written {stamp}. "
-                "Cell means with 95% t confidence intervals of the subjects' cell values; p values "
-                "uncorrected unless marked GG (Greenhouse-Geisser) or Holm/Bonferroni.</p>")
+    stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    body.append(
+        f"<h1>{html.escape(title)}</h1><p class='note'>plan {html.escape(res.plan.source)}; data "
+        f"{html.escape(res.data_source)}; {html.escape(_sample_text(res))}; written {stamp}. "
+        "Cell means with 95% t confidence intervals of the subjects' cell values; p values "
+        "uncorrected unless marked GG (Greenhouse-Geisser) or Holm/Bonferroni.</p>"
+    )
     if res.notes:
         body.append("<ul class='note'>" + "".join(f"<li>{html.escape(n)}</li>" for n in res.notes) + "</ul>")
     body += [_anova_section(o, figs[f"anova_{o.spec.id}"]) for o in res.anovas]
     for p in res.posthocs:
-        body.append(f'<section id="posthoc-{p.spec.id}"><h2>Post hoc: {html.escape(p.spec.title)}</h2>'
-                    + (f"<p><b>Paper:</b> {html.escape(p.spec.paper)}</p>" if p.spec.paper else "")
-                    + _table(p.table, f"table-posthoc-{p.spec.id}") + "</section>")
+        body.append(
+            f'<section id="posthoc-{p.spec.id}"><h2>Post hoc: {html.escape(p.spec.title)}</h2>'
+            + (f"<p><b>Paper:</b> {html.escape(p.spec.paper)}</p>" if p.spec.paper else "")
+            + _table(p.table, f"table-posthoc-{p.spec.id}")
+            + "</section>"
+        )
     if res.free_reports:
         fro = res.free_reports
-        body.append('<section id="free-reports"><h2>Free reports</h2>'
-                    "<p class='note'>Share of each group's participants who reported the category at least "
-                    "once (any movie).</p>" + _table(fro.shares, "table-free-shares")
-                    + _img(figs["free_reports_shares"], "free-report shares per group")
-                    + "<p class='note'>Reports naming each category, per method and group.</p>"
-                    + _table(fro.by_level, "table-free-by-level", floats=0))
+        body.append(
+            '<section id="free-reports"><h2>Free reports</h2>'
+            "<p class='note'>Share of each group's participants who reported the category at least "
+            "once (any movie).</p>"
+            + _table(fro.shares, "table-free-shares")
+            + _img(figs["free_reports_shares"], "free-report shares per group")
+            + "<p class='note'>Reports naming each category, per method and group.</p>"
+            + _table(fro.by_level, "table-free-by-level", floats=0)
+        )
         if fro.agreement is not None:
-            body.append("<p class='note'>Keyword coding against the manual coding: percent agreement and "
-                        "Cohen's kappa per category.</p>" + _table(fro.agreement, "table-free-kappa"))
+            body.append(
+                "<p class='note'>Keyword coding against the manual coding: percent agreement and "
+                "Cohen's kappa per category.</p>" + _table(fro.agreement, "table-free-kappa")
+            )
         body.append("</section>")
     if res.metrics:
         m = res.metrics
-        body.append('<section id="metrics"><h2>Ratings vs stimulus metrics</h2>'
-                    "<p class='note'>Mean rating per stimulus against each artifact metric; Pearson and "
-                    "Spearman correlations across stimuli.</p>" + _table(m.correlations, "table-metrics")
-                    + (_img(figs["ratings_vs_metrics"], "ratings against metrics") if "ratings_vs_metrics" in figs else "")
-                    + (f"<p class='note'>Rated stimuli without metrics: {html.escape(', '.join(m.unmatched))}</p>"
-                       if m.unmatched else "") + "</section>")
+        body.append(
+            '<section id="metrics"><h2>Ratings vs stimulus metrics</h2>'
+            "<p class='note'>Mean rating per stimulus against each artifact metric; Pearson and "
+            "Spearman correlations across stimuli.</p>"
+            + _table(m.correlations, "table-metrics")
+            + (_img(figs["ratings_vs_metrics"], "ratings against metrics") if "ratings_vs_metrics" in figs else "")
+            + (
+                f"<p class='note'>Rated stimuli without metrics: {html.escape(', '.join(m.unmatched))}</p>"
+                if m.unmatched
+                else ""
+            )
+            + "</section>"
+        )
     if power is not None:
-        body.append(f'<section id="power"><h2>Power by simulation</h2><p class="note">{int(power["n_sims"].iloc[0])} '
-                    "simulated studies per analysis under the simulated-observer response model "
-                    "(analysis/simulate.py), alpha = .05; 95% Wilson intervals.</p>"
-                    + _table(power, "table-power") + "</section>")
-    return (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>'
-            f'<link rel="icon" href="data:,"><style>{_CSS}</style></head><body>{"".join(body)}</body></html>\n')
+        body.append(
+            f'<section id="power"><h2>Power by simulation</h2><p class="note">{int(power["n_sims"].iloc[0])} '
+            "simulated studies per analysis under the simulated-observer response model "
+            "(analysis/simulate.py), alpha = .05; 95% Wilson intervals.</p>"
+            + _table(power, "table-power")
+            + "</section>"
+        )
+    return (
+        f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>'
+        f'<link rel="icon" href="data:,"><style>{_CSS}</style></head><body>{"".join(body)}</body></html>\n'
+    )

@@ -5,6 +5,7 @@ code writes exactly these columns, the SQLite schema is derived from them). Ever
 reported as an InputError naming the CSV line (or SQLite rowid), the column, what was expected and
 what was found.
 """
+
 from __future__ import annotations
 
 import sqlite3
@@ -14,22 +15,22 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.csvfile import numbers, read_cells, stripped
+from morphlab.analysis.csvfile import numbers, read_cells, stripped
 from morphlab.errors import InputError
 
-FREE_REPORT = "free_report"   # the scale of free-text rows (value empty, text holds the report)
-SCALE_POINTS = 5              # ratings are integers 1..SCALE_POINTS
-TABLE = "responses"           # SQLite table name
+FREE_REPORT = "free_report"  # the scale of free-text rows (value empty, text holds the report)
+SCALE_POINTS = 5  # ratings are integers 1..SCALE_POINTS
+TABLE = "responses"  # SQLite table name
 SQLITE_SUFFIXES = (".db", ".sqlite", ".sqlite3")
 
 
 @dataclass(frozen=True)
 class Column:
     name: str
-    kind: str        # "str" (non-empty text), "text" (may be empty), "int", "rating", "seconds", "flag"
+    kind: str  # "str" (non-empty text), "text" (may be empty), "int", "rating", "seconds", "flag"
     required: bool
     doc: str
-    low: int = 0     # smallest allowed value of an "int" column
+    low: int = 0  # smallest allowed value of an "int" column
 
 
 COLUMNS: tuple[Column, ...] = (
@@ -51,8 +52,8 @@ COLUMNS: tuple[Column, ...] = (
 )
 REQUIRED = tuple(c.name for c in COLUMNS if c.required)
 PARTICIPANT_FIELDS = ("group", "age", "sex", "martial_arts", "simulated")  # constant per participant
-STIMULUS_FIELDS = ("method",)                                            # constant per (block, stimulus)
-ANSWER_KEY = ("participant", "block", "stimulus", "part", "scale")       # one rating per key
+STIMULUS_FIELDS = ("method",)  # constant per (block, stimulus)
+ANSWER_KEY = ("participant", "block", "stimulus", "part", "scale")  # one rating per key
 FLAGS = ("yes", "no")
 
 _SQL_TYPES = {"int": "INTEGER", "rating": "INTEGER", "seconds": "REAL"}
@@ -62,7 +63,7 @@ def sqlite_schema(columns: list[str] | tuple[str, ...] = REQUIRED) -> str:
     """CREATE TABLE statement for the responses table with these columns (names quoted: 'group' is SQL)."""
     kinds = {c.name: c.kind for c in COLUMNS}
     cols = [f'"{c}" {_SQL_TYPES.get(kinds.get(c, "str"), "TEXT")}' for c in columns]
-    return f'CREATE TABLE IF NOT EXISTS {TABLE} ({", ".join(cols)})'
+    return f"CREATE TABLE IF NOT EXISTS {TABLE} ({', '.join(cols)})"
 
 
 def read_responses(path: str | Path) -> pd.DataFrame:
@@ -72,9 +73,9 @@ def read_responses(path: str | Path) -> pd.DataFrame:
         raise InputError(path, None, "response file not found")
     if path.suffix.lower() in SQLITE_SUFFIXES:
         raw, where = _read_sqlite(path)
-        return validate(raw, path, where)
+        return check_responses(raw, path, where)
     cells = read_cells(path, "response file", REQUIRED)
-    return validate(cells.frame, path, cells.where, decimal=cells.decimal)
+    return check_responses(cells.frame, path, cells.where, decimal=cells.decimal)
 
 
 def write_responses(frame: pd.DataFrame, path: str | Path) -> Path:
@@ -113,6 +114,7 @@ def free_reports(frame: pd.DataFrame) -> pd.DataFrame:
 
 # --- reading -------------------------------------------------------------------------------
 
+
 def _read_sqlite(path: Path) -> tuple[pd.DataFrame, np.ndarray]:
     try:
         with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as con:
@@ -127,15 +129,22 @@ def _read_sqlite(path: Path) -> tuple[pd.DataFrame, np.ndarray]:
     optional = [c for c in frame.columns if c not in REQUIRED]
     frame = frame.drop(columns=[c for c in optional if frame[c].isna().all()])  # NULL column = absent
     # SQLite gives typed values; validate strings like the CSV path so both behave the same.
-    text = frame.astype(object).map(lambda v: "" if v is None or (isinstance(v, float) and np.isnan(v)) else
-                                    (str(int(v)) if isinstance(v, float) and v.is_integer() else str(v)))
+    text = frame.astype(object).map(
+        lambda v: (
+            ""
+            if v is None or (isinstance(v, float) and np.isnan(v))
+            else (str(int(v)) if isinstance(v, float) and v.is_integer() else str(v))
+        )
+    )
     return text, where
 
 
 # --- validation ----------------------------------------------------------------------------
 
-def validate(raw: pd.DataFrame, source: str | Path, where: np.ndarray | None = None,
-             decimal: str = ".") -> pd.DataFrame:
+
+def check_responses(
+    raw: pd.DataFrame, source: str | Path, where: np.ndarray | None = None, decimal: str = "."
+) -> pd.DataFrame:
     """Check tidy responses (cells as strings or typed) and return them typed.
 
     where[i] names row i for messages ('line 7'); default: CSV line numbers (header = line 1).
@@ -146,8 +155,12 @@ def validate(raw: pd.DataFrame, source: str | Path, where: np.ndarray | None = N
     where = np.array([f"line {i + 2}" for i in range(len(raw))], dtype=object) if where is None else where
     missing = [c for c in REQUIRED if c not in raw.columns]
     if missing:
-        raise InputError(source, "header", f"missing column(s) {', '.join(missing)}; expected at least "
-                         f"{', '.join(REQUIRED)}; found {', '.join(map(str, raw.columns))}" + _header_hint(raw, missing))
+        raise InputError(
+            source,
+            "header",
+            f"missing column(s) {', '.join(missing)}; expected at least "
+            f"{', '.join(REQUIRED)}; found {', '.join(map(str, raw.columns))}" + _header_hint(raw, missing),
+        )
     if raw.empty:
         raise InputError(source, None, "no response rows after the header")
     raw = raw.reset_index(drop=True).astype(object)
@@ -169,22 +182,40 @@ def validate(raw: pd.DataFrame, source: str | Path, where: np.ndarray | None = N
         elif col.kind == "rating":
             num = numbers(s, decimal)
             good = (num % 1 == 0) & (num >= 1) & (num <= SCALE_POINTS)
-            _fail_where(source, where, ~is_free & ~good, col.name,
-                        f"an integer rating 1..{SCALE_POINTS}", s)
-            _fail_where(source, where, is_free & (s != ""), col.name,
-                        f"an empty value on a {FREE_REPORT} row (the report goes in 'text')", s)
+            _fail_where(source, where, ~is_free & ~good, col.name, f"an integer rating 1..{SCALE_POINTS}", s)
+            _fail_where(
+                source,
+                where,
+                is_free & (s != ""),
+                col.name,
+                f"an empty value on a {FREE_REPORT} row (the report goes in 'text')",
+                s,
+            )
             out[col.name] = num
         elif col.kind == "seconds":
             num = numbers(s, decimal)
-            _fail_where(source, where, (s != "") & ~(num >= 0), col.name,
-                        "a response time in seconds >= 0, or empty", s)
+            _fail_where(
+                source, where, (s != "") & ~(num >= 0), col.name, "a response time in seconds >= 0, or empty", s
+            )
             out[col.name] = num
         elif col.kind == "flag":
-            _fail_where(source, where, ~s.isin(FLAGS) & ~((s == "") & (col.name == "simulated")),
-                        col.name, " or ".join(FLAGS), s)
+            _fail_where(
+                source,
+                where,
+                ~s.isin(FLAGS) & ~((s == "") & (col.name == "simulated")),
+                col.name,
+                " or ".join(FLAGS),
+                s,
+            )
         elif col.kind == "text":
-            _fail_where(source, where, ~is_free & (s != ""), col.name,
-                        f"empty text on a rating row (text belongs to {FREE_REPORT} rows)", s)
+            _fail_where(
+                source,
+                where,
+                ~is_free & (s != ""),
+                col.name,
+                f"empty text on a rating row (text belongs to {FREE_REPORT} rows)",
+                s,
+            )
             out[col.name] = text[col.name]
     _check_constant(source, where, cells, "participant", [c for c in PARTICIPANT_FIELDS if c in cells.columns])
     _check_constant(source, where, cells, ["block", "stimulus"], list(STIMULUS_FIELDS))
@@ -210,8 +241,9 @@ def _fail_where(source, where, bad: pd.Series, column: str, expected: str, found
     if len(idx) > 1:
         shown = ", ".join(str(w) for w in where[idx[1:6]])
         more = f" ({len(idx) - 1} more row(s) like this: {shown}{', ...' if len(idx) > 6 else ''})"
-    raise InputError(source, f"{where[first]}, column '{column}'",
-                     f"expected {expected}, found {found.iloc[first]!r}{more}")
+    raise InputError(
+        source, f"{where[first]}, column '{column}'", f"expected {expected}, found {found.iloc[first]!r}{more}"
+    )
 
 
 def _check_constant(source, where, cells: pd.DataFrame, key, fields: list[str]) -> None:
@@ -225,9 +257,12 @@ def _check_constant(source, where, cells: pd.DataFrame, key, fields: list[str]) 
         if len(bad):
             j = bad[0]
             label = "/".join(cells.loc[j, key])
-            raise InputError(source, f"{where[j]}, column '{f}'",
-                             f"expected one {f} per {' + '.join(key)} ({label!r}): {where[first_pos[j]]} "
-                             f"has {first_value[j]!r}, found {cells.loc[j, f]!r}")
+            raise InputError(
+                source,
+                f"{where[j]}, column '{f}'",
+                f"expected one {f} per {' + '.join(key)} ({label!r}): {where[first_pos[j]]} "
+                f"has {first_value[j]!r}, found {cells.loc[j, f]!r}",
+            )
 
 
 def _check_duplicates(source, where, cells: pd.DataFrame) -> None:
@@ -236,6 +271,9 @@ def _check_duplicates(source, where, cells: pd.DataFrame) -> None:
     if dup.any():
         first = cells.loc[dup, list(ANSWER_KEY)].iloc[0]
         same = cells.index[(cells[list(ANSWER_KEY)] == first).all(axis=1)]
-        raise InputError(source, f"{where[same[1]]}, columns {', '.join(ANSWER_KEY)}",
-                         f"expected one rating per participant, block, stimulus, part and scale; found "
-                         f"{'/'.join(first.astype(str))} again (first at {where[same[0]]})")
+        raise InputError(
+            source,
+            f"{where[same[1]]}, columns {', '.join(ANSWER_KEY)}",
+            f"expected one rating per participant, block, stimulus, part and scale; found "
+            f"{'/'.join(first.astype(str))} again (first at {where[same[0]]})",
+        )

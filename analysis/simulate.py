@@ -24,25 +24,32 @@ locomotion block: walking and limping prototypes and the five equal-weight morph
 naturalness, quality and walking (1) to limping (5); a free report on every movie. Every row carries
 simulated = yes, so reports of these data are labelled SIMULATED DATA.
 """
+
 from __future__ import annotations
 
 import itertools
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 import pandas as pd
 
-from analysis import responses as rsp
+from morphlab.analysis import responses as rsp
 
 METHODS = ("hstmm-constant", "hstmm-constant-notw", "hstmm-continuous", "hstmm-continuous-notw", "pca")
 PARTS = ("beginning", "end")
 # (block, scale) -> the parts it is rated for, in questionnaire order (section 5.1)
-QUESTIONS = {("kata", "naturalness"): ("whole",), ("kata", "skill"): PARTS, ("kata", "speed"): PARTS,
-             ("kata", "quality"): ("whole",), ("locomotion", "naturalness"): ("whole",),
-             ("locomotion", "quality"): ("whole",), ("locomotion", "walk_limp"): ("whole",)}
+QUESTIONS = {
+    ("kata", "naturalness"): ("whole",),
+    ("kata", "skill"): PARTS,
+    ("kata", "speed"): PARTS,
+    ("kata", "quality"): ("whole",),
+    ("locomotion", "naturalness"): ("whole",),
+    ("locomotion", "quality"): ("whole",),
+    ("locomotion", "walk_limp"): ("whole",),
+}
 
 
 def _frozen(d: Mapping) -> Mapping:
@@ -52,6 +59,7 @@ def _frozen(d: Mapping) -> Mapping:
 @dataclass(frozen=True)
 class ScaleModel:
     """Ratings of one scale (see module doc); shifts, sd_subject and sd_noise in scale points."""
+
     base: float = 3.0
     effects: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
     sd_subject: float = 0.5
@@ -64,6 +72,7 @@ class ScaleModel:
 @dataclass(frozen=True)
 class ReportModel:
     """Free reports (see module doc): probabilities per category and group, and per category and method."""
+
     notice: Mapping[str, Mapping[str, float]]
     visibility: Mapping[str, Mapping[str, float]]
     p_german: float = 0.6
@@ -78,79 +87,146 @@ def _loco(shifts: Mapping[str, float]) -> dict[str, float]:
 
 
 # Effects chosen so that typical simulated F values resemble the paper's (section 5.2).
-PAPER_SCALES: Mapping[tuple[str, str], ScaleModel] = MappingProxyType({
-    ("kata", "naturalness"): ScaleModel(3.0, {"method": {"hstmm-continuous": 0.5, "pca": -0.2,
-                                                         "hstmm-constant": -0.1}, "group": {"expert": -0.1}},
-                                        sd_subject=0.6, sd_noise=0.9),
-    ("kata", "skill"): ScaleModel(3.0, {"part": {"beginning": -0.14, "end": 0.14},
-                                        "method": {"hstmm-continuous": 0.32, "hstmm-continuous-notw": 0.11,
-                                                   "pca": -0.32},
-                                        "martial_arts": {"yes": -0.22, "no": 0.22}}, sd_subject=0.3, sd_noise=0.8),
-    ("kata", "speed"): ScaleModel(3.0, {"part": {"beginning": -0.32, "end": 0.32},
-                                        "method": {"hstmm-constant-notw": -0.44, "hstmm-continuous-notw": -0.44,
-                                                   "pca": 0.44, "hstmm-continuous": 0.22}},
-                                  sd_subject=0.4, sd_noise=0.8),
-    ("kata", "quality"): ScaleModel(2.8, {"method": {"hstmm-continuous": 0.1, "pca": -0.1}},
-                                    sd_subject=0.7, sd_noise=1.0),
-    ("locomotion", "naturalness"): ScaleModel(3.0, {"stimulus": _loco({"walk": 0.85, "limp": 0.53,
-                                                                       "hstmm-constant": -0.32,
-                                                                       "hstmm-continuous": -0.32})},
-                                              sd_subject=0.5, sd_noise=0.9),
-    ("locomotion", "quality"): ScaleModel(2.9, {"stimulus": _loco({"walk": 0.6, "limp": 0.4,
-                                                                   "hstmm-constant": -0.3,
-                                                                   "hstmm-continuous": -0.2})},
-                                          sd_subject=0.6, sd_noise=0.9),
-    ("locomotion", "walk_limp"): ScaleModel(3.0, {"stimulus": _loco({"walk": -2.1, "limp": 2.1})},
-                                            sd_subject=0.3, sd_noise=0.7),
-})
+PAPER_SCALES: Mapping[tuple[str, str], ScaleModel] = MappingProxyType(
+    {
+        ("kata", "naturalness"): ScaleModel(
+            3.0,
+            {"method": {"hstmm-continuous": 0.5, "pca": -0.2, "hstmm-constant": -0.1}, "group": {"expert": -0.1}},
+            sd_subject=0.6,
+            sd_noise=0.9,
+        ),
+        ("kata", "skill"): ScaleModel(
+            3.0,
+            {
+                "part": {"beginning": -0.14, "end": 0.14},
+                "method": {"hstmm-continuous": 0.32, "hstmm-continuous-notw": 0.11, "pca": -0.32},
+                "martial_arts": {"yes": -0.22, "no": 0.22},
+            },
+            sd_subject=0.3,
+            sd_noise=0.8,
+        ),
+        ("kata", "speed"): ScaleModel(
+            3.0,
+            {
+                "part": {"beginning": -0.32, "end": 0.32},
+                "method": {
+                    "hstmm-constant-notw": -0.44,
+                    "hstmm-continuous-notw": -0.44,
+                    "pca": 0.44,
+                    "hstmm-continuous": 0.22,
+                },
+            },
+            sd_subject=0.4,
+            sd_noise=0.8,
+        ),
+        ("kata", "quality"): ScaleModel(
+            2.8, {"method": {"hstmm-continuous": 0.1, "pca": -0.1}}, sd_subject=0.7, sd_noise=1.0
+        ),
+        ("locomotion", "naturalness"): ScaleModel(
+            3.0,
+            {"stimulus": _loco({"walk": 0.85, "limp": 0.53, "hstmm-constant": -0.32, "hstmm-continuous": -0.32})},
+            sd_subject=0.5,
+            sd_noise=0.9,
+        ),
+        ("locomotion", "quality"): ScaleModel(
+            2.9,
+            {"stimulus": _loco({"walk": 0.6, "limp": 0.4, "hstmm-constant": -0.3, "hstmm-continuous": -0.2})},
+            sd_subject=0.6,
+            sd_noise=0.9,
+        ),
+        ("locomotion", "walk_limp"): ScaleModel(
+            3.0, {"stimulus": _loco({"walk": -2.1, "limp": 2.1})}, sd_subject=0.3, sd_noise=0.7
+        ),
+    }
+)
 
 # Notice probabilities are the paper's shares (section 5.2); visibility follows its remarks (sliding
 # mostly for PCA and constant weights with time warping).
 PAPER_REPORTS = ReportModel(
-    notice={"foot_sliding": {"naive": 0.0, "expert": 0.4}, "self_collision": {"naive": 0.125, "expert": 0.4},
-            "kinematic_violation": {"naive": 0.25, "expert": 0.5}, "jerky_slow": {"naive": 0.15, "expert": 0.12},
-            "posture_error": {"naive": 0.15, "expert": 0.12}},
-    visibility={"foot_sliding": {"pca": 0.9, "hstmm-constant": 0.8, "hstmm-continuous-notw": 0.2,
-                                 "hstmm-constant-notw": 0.2},
-                "self_collision": {m: 0.35 for m in METHODS},
-                "kinematic_violation": {m: 0.3 for m in METHODS},
-                "jerky_slow": {"hstmm-constant": 0.4, "hstmm-constant-notw": 0.4, "pca": 0.3},
-                "posture_error": {"pca": 0.5, "hstmm-constant": 0.2}})
+    notice={
+        "foot_sliding": {"naive": 0.0, "expert": 0.4},
+        "self_collision": {"naive": 0.125, "expert": 0.4},
+        "kinematic_violation": {"naive": 0.25, "expert": 0.5},
+        "jerky_slow": {"naive": 0.15, "expert": 0.12},
+        "posture_error": {"naive": 0.15, "expert": 0.12},
+    },
+    visibility={
+        "foot_sliding": {"pca": 0.9, "hstmm-constant": 0.8, "hstmm-continuous-notw": 0.2, "hstmm-constant-notw": 0.2},
+        "self_collision": {m: 0.35 for m in METHODS},
+        "kinematic_violation": {m: 0.3 for m in METHODS},
+        "jerky_slow": {"hstmm-constant": 0.4, "hstmm-constant-notw": 0.4, "pca": 0.3},
+        "posture_error": {"pca": 0.5, "hstmm-constant": 0.2},
+    },
+)
 
 # Report phrases; the last of each list escapes the paper plan's keyword rules.
 PHRASES = {
-    "foot_sliding": {"en": ["the feet slide over the floor", "feet are skating", "the left foot slips during the kick",
-                            "the standing foot is not planted"],
-                     "de": ["Füße rutschen über den Boden", "Fußrutschen bei der Drehung", "Standbein gleitet weg",
-                            "die Füße kleben nicht am Boden"]},
-    "self_collision": {"en": ["the arm goes through the body", "hands intersect the torso",
-                              "the fist disappears in the chest"],
-                       "de": ["Arm geht durch den Körper", "Hand durchdringt die Brust", "Arm verschwindet im Oberkörper"]},
-    "kinematic_violation": {"en": ["the knee bends the wrong way", "elbow joint overstretched",
-                                   "foot goes into the floor", "the shoulder looks strange"],
-                            "de": ["Knie knickt in die falsche Richtung", "Ellbogen überstreckt", "Fuß im Boden",
-                                   "Schulter sieht komisch aus"]},
-    "jerky_slow": {"en": ["movement is jerky", "motion looks slow", "the transitions are not fluent"],
-                   "de": ["Bewegung ruckelt", "zu langsam", "Übergänge wirken hakelig"]},
-    "posture_error": {"en": ["posture looks wrong", "body leans too far", "upper body looks odd"],
-                      "de": ["Haltung unnatürlich", "Oberkörper schief", "Oberkörper sieht seltsam aus"]},
+    "foot_sliding": {
+        "en": [
+            "the feet slide over the floor",
+            "feet are skating",
+            "the left foot slips during the kick",
+            "the standing foot is not planted",
+        ],
+        "de": [
+            "Füße rutschen über den Boden",
+            "Fußrutschen bei der Drehung",
+            "Standbein gleitet weg",
+            "die Füße kleben nicht am Boden",
+        ],
+    },
+    "self_collision": {
+        "en": ["the arm goes through the body", "hands intersect the torso", "the fist disappears in the chest"],
+        "de": ["Arm geht durch den Körper", "Hand durchdringt die Brust", "Arm verschwindet im Oberkörper"],
+    },
+    "kinematic_violation": {
+        "en": [
+            "the knee bends the wrong way",
+            "elbow joint overstretched",
+            "foot goes into the floor",
+            "the shoulder looks strange",
+        ],
+        "de": [
+            "Knie knickt in die falsche Richtung",
+            "Ellbogen überstreckt",
+            "Fuß im Boden",
+            "Schulter sieht komisch aus",
+        ],
+    },
+    "jerky_slow": {
+        "en": ["movement is jerky", "motion looks slow", "the transitions are not fluent"],
+        "de": ["Bewegung ruckelt", "zu langsam", "Übergänge wirken hakelig"],
+    },
+    "posture_error": {
+        "en": ["posture looks wrong", "body leans too far", "upper body looks odd"],
+        "de": ["Haltung unnatürlich", "Oberkörper schief", "Oberkörper sieht seltsam aus"],
+    },
 }
 NOTHING = {"en": "nothing noticed", "de": "nichts aufgefallen"}
 
 
-def paper_participants(n_naive: int = 8, n_expert: int = 11, martial_arts: tuple[int, int] = (3, 5),
-                       seed: int = 0) -> pd.DataFrame:
+def paper_participants(
+    n_naive: int = 8, n_expert: int = 11, martial_arts: tuple[int, int] = (3, 5), seed: int = 0
+) -> pd.DataFrame:
     """Participants of the paper's design (section 5.1): ids, group, age, sex, martial_arts, simulated."""
     rng = np.random.default_rng(seed)
     rows = []
-    for group, n, n_ma, females, ages in (("naive", n_naive, martial_arts[0], round(5 / 8 * n_naive), (25, 33)),
-                                          ("expert", n_expert, martial_arts[1], round(2 / 11 * n_expert), (27, 29))):
+    for group, n, n_ma, females, ages in (
+        ("naive", n_naive, martial_arts[0], round(5 / 8 * n_naive), (25, 33)),
+        ("expert", n_expert, martial_arts[1], round(2 / 11 * n_expert), (27, 29)),
+    ):
         ma = np.zeros(n, bool)
         ma[rng.permutation(n)[:n_ma]] = True
         sex = np.where(np.arange(n) < females, "f", "m")[rng.permutation(n)]
         for i in range(n):
-            rows.append(dict(group=group, age=int(rng.integers(ages[0], ages[1] + 1)), sex=sex[i],
-                             martial_arts="yes" if ma[i] else "no"))
+            rows.append(
+                dict(
+                    group=group,
+                    age=int(rng.integers(ages[0], ages[1] + 1)),
+                    sex=sex[i],
+                    martial_arts="yes" if ma[i] else "no",
+                )
+            )
     out = pd.DataFrame(rows)
     out.insert(0, "participant", [f"SIM{i + 1:02d}" for i in range(len(out))])
     out["simulated"] = "yes"
@@ -160,43 +236,54 @@ def paper_participants(n_naive: int = 8, n_expert: int = 11, martial_arts: tuple
 def paper_stimuli() -> pd.DataFrame:
     """The movies in presentation order: block, trial, stimulus, method (always the same order)."""
     kata = [("kata", f"kata_{m}", m) for m in METHODS]
-    loco = [("locomotion", "loco_walk", "prototype"), ("locomotion", "loco_limp", "prototype")] + \
-           [("locomotion", f"loco_{m}", m) for m in METHODS]
+    loco = [("locomotion", "loco_walk", "prototype"), ("locomotion", "loco_limp", "prototype")] + [
+        ("locomotion", f"loco_{m}", m) for m in METHODS
+    ]
     out = pd.DataFrame(kata + loco, columns=["block", "stimulus", "method"])
     out.insert(1, "trial", np.arange(1, len(out) + 1))
     return out
 
 
-def simulate_cells(model: ScaleModel, subjects: pd.DataFrame, cells: pd.DataFrame, n_datasets: int,
-                   rng: np.random.Generator) -> np.ndarray:
+def simulate_cells(
+    model: ScaleModel, subjects: pd.DataFrame, cells: pd.DataFrame, n_datasets: int, rng: np.random.Generator
+) -> np.ndarray:
     """Ratings (n_datasets, n_subjects, n_cells) of the response model; the core of both the tidy
     simulation and the power analysis."""
+
     def shift(table: pd.DataFrame) -> np.ndarray:
         total = np.zeros(len(table))
         for col, levels in model.effects.items():
             if col in table.columns:
                 total += table[col].astype(str).map(dict(levels)).fillna(0.0).to_numpy(float)
         return total
+
     unknown = [c for c in model.effects if c not in subjects.columns and c not in cells.columns]
     if unknown:
         raise ValueError(f"model effects name column(s) {unknown} found in neither subjects nor cells")
     n_s, n_c = len(subjects), len(cells)
-    latent = (model.base + shift(subjects)[None, :, None] + shift(cells)[None, None, :]
-              + model.sd_subject * rng.standard_normal((n_datasets, n_s, 1))
-              + model.sd_noise * rng.standard_normal((n_datasets, n_s, n_c)))
+    latent = (
+        model.base
+        + shift(subjects)[None, :, None]
+        + shift(cells)[None, None, :]
+        + model.sd_subject * rng.standard_normal((n_datasets, n_s, 1))
+        + model.sd_noise * rng.standard_normal((n_datasets, n_s, n_c))
+    )
     return np.clip(np.floor(latent + 0.5), 1, rsp.SCALE_POINTS)
 
 
 @dataclass(frozen=True)
 class SimulatedStudy:
-    responses: pd.DataFrame       # tidy format (analysis/README.md)
-    coding: pd.DataFrame          # the simulated coder's sheet (free_reports manual coding format)
-    metrics: pd.DataFrame         # simulated per-stimulus artifact metrics (stimulus + numeric columns)
+    responses: pd.DataFrame  # tidy format (analysis/README.md)
+    coding: pd.DataFrame  # the simulated coder's sheet (free_reports manual coding format)
+    metrics: pd.DataFrame  # simulated per-stimulus artifact metrics (stimulus + numeric columns)
 
 
-def simulate_study(seed: int = 0, participants: pd.DataFrame | None = None,
-                   scales: Mapping[tuple[str, str], ScaleModel] = PAPER_SCALES,
-                   reports: ReportModel = PAPER_REPORTS) -> SimulatedStudy:
+def simulate_study(
+    seed: int = 0,
+    participants: pd.DataFrame | None = None,
+    scales: Mapping[tuple[str, str], ScaleModel] = PAPER_SCALES,
+    reports: ReportModel = PAPER_REPORTS,
+) -> SimulatedStudy:
     """One simulated study in the paper's design (or the given participants), seeded."""
     rng = np.random.default_rng(seed)
     people = paper_participants(seed=seed) if participants is None else participants
@@ -209,8 +296,11 @@ def simulate_study(seed: int = 0, participants: pd.DataFrame | None = None,
     free, coding = _free_reports(people, movies, reports, rng)
     responses = pd.concat(frames + [free], ignore_index=True)
     order = {q: i for i, q in enumerate(dict.fromkeys(s for _, s in QUESTIONS))}
-    responses = responses.assign(_q=responses["scale"].map(order).fillna(len(order))) \
-        .sort_values(["participant", "trial", "_q", "part"], kind="stable").drop(columns="_q")
+    responses = (
+        responses.assign(_q=responses["scale"].map(order).fillna(len(order)))
+        .sort_values(["participant", "trial", "_q", "part"], kind="stable")
+        .drop(columns="_q")
+    )
     columns = [c.name for c in rsp.COLUMNS]
     return SimulatedStudy(responses[columns].reset_index(drop=True), coding, _metrics(movies, rng))
 
@@ -230,15 +320,19 @@ def _free_reports(people, movies, model: ReportModel, rng) -> tuple[pd.DataFrame
     """Free-report rows (one per participant and movie) and the true codes."""
     cats = list(model.notice)
     n_p, n_m = len(people), len(movies)
-    notice = np.array([[model.notice[c].get(g, 0.0) for c in cats] for g in people["group"]])     # (P, K)
+    notice = np.array([[model.notice[c].get(g, 0.0) for c in cats] for g in people["group"]])  # (P, K)
     visible = np.array([[model.visibility[c].get(m, 0.05) for c in cats] for m in movies["method"]])  # (M, K)
     noticed = rng.random((n_p, 1, len(cats))) < notice[:, None, :]
-    reported = noticed & (rng.random((n_p, n_m, len(cats))) < visible[None])                   # (P, M, K)
+    reported = noticed & (rng.random((n_p, n_m, len(cats))) < visible[None])  # (P, M, K)
     german = rng.random(n_p) < model.p_german
     texts = np.empty((n_p, n_m), dtype=object)
     for p, m in itertools.product(range(n_p), range(n_m)):  # text assembly only; the draws above are vectorised
         lang = "de" if german[p] else "en"
-        phrases = [PHRASES[c][lang][rng.integers(len(PHRASES[c][lang]))] for c, r in zip(cats, reported[p, m]) if r]
+        phrases = [
+            PHRASES[c][lang][rng.integers(len(PHRASES[c][lang]))]
+            for c, r in zip(cats, reported[p, m], strict=True)
+            if r
+        ]
         texts[p, m] = "; ".join(phrases) if phrases else NOTHING[lang]
     rows = people.loc[people.index.repeat(n_m)].reset_index(drop=True)
     rows = pd.concat([rows, pd.concat([movies] * n_p, ignore_index=True)], axis=1)
@@ -253,39 +347,33 @@ def _free_reports(people, movies, model: ReportModel, rng) -> tuple[pd.DataFrame
 
 def _metrics(movies: pd.DataFrame, rng) -> pd.DataFrame:
     """Simulated artifact metrics per stimulus, larger where the report model makes artifacts visible."""
-    vis = {c: movies["method"].map(lambda m, c=c: PAPER_REPORTS.visibility[c].get(m, 0.05)).to_numpy()
-           for c in PAPER_REPORTS.visibility}
+    vis = {
+        c: movies["method"].map(lambda m, c=c: PAPER_REPORTS.visibility[c].get(m, 0.05)).to_numpy()
+        for c in PAPER_REPORTS.visibility
+    }
     n = len(movies)
-    return pd.DataFrame({
-        "stimulus": movies["stimulus"],
-        "foot_sliding_speed_m_s": np.round(0.15 * vis["foot_sliding"] + rng.gamma(2, 0.005, n), 4),
-        "self_collision_depth_m": np.round(0.03 * vis["self_collision"] * rng.uniform(0.5, 1.5, n), 4),
-        "joint_limit_violation_deg": np.round(20 * vis["kinematic_violation"] * rng.uniform(0.5, 1.5, n), 2),
-        "log_dimensionless_jerk": np.round(-8 + 3 * vis["jerky_slow"] + rng.normal(0, 0.3, n), 3),
-        "posture_distance_rad": np.round(0.5 * vis["posture_error"] + rng.gamma(2, 0.02, n), 4),
-    })
+    return pd.DataFrame(
+        {
+            "stimulus": movies["stimulus"],
+            "foot_sliding_speed_m_s": np.round(0.15 * vis["foot_sliding"] + rng.gamma(2, 0.005, n), 4),
+            "self_collision_depth_m": np.round(0.03 * vis["self_collision"] * rng.uniform(0.5, 1.5, n), 4),
+            "joint_limit_violation_deg": np.round(20 * vis["kinematic_violation"] * rng.uniform(0.5, 1.5, n), 2),
+            "log_dimensionless_jerk": np.round(-8 + 3 * vis["jerky_slow"] + rng.normal(0, 0.3, n), 3),
+            "posture_distance_rad": np.round(0.5 * vis["posture_error"] + rng.gamma(2, 0.02, n), 4),
+        }
+    )
 
 
 def write_study(study: SimulatedStudy, out_dir: str | Path) -> dict[str, Path]:
     """Write responses.csv, coding.csv and metrics.csv of a simulated study; returns their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"responses": out / "simulated_responses.csv", "coding": out / "simulated_coding.csv",
-             "metrics": out / "simulated_metrics.csv"}
+    paths = {
+        "responses": out / "simulated_responses.csv",
+        "coding": out / "simulated_coding.csv",
+        "metrics": out / "simulated_metrics.csv",
+    }
     rsp.write_responses(study.responses, paths["responses"])
     study.coding.to_csv(paths["coding"], index=False)
     study.metrics.to_csv(paths["metrics"], index=False)
     return paths
-
-
-def demo_analysis(out_dir: str | Path, seed: int = 0, power_sims: int = 10_000, metrics: Path | None = None) -> Path:
-    """Simulate the paper's observers, run the paper's plan on them, write tables and report.html.
-
-    For `morphlab demo`; returns the report's path. The data, tables and report are labelled simulated;
-    the report includes the power of every test from `power_sims` simulated studies. metrics: a per-stimulus
-    metrics table (e.g. from `morphlab stimuli validate`) to use instead of the simulated one.
-    """
-    from analysis.cli import PAPER_PLAN, analyze   # here, not at the top: analysis.cli imports this module
-    paths = write_study(simulate_study(seed), Path(out_dir) / "data")
-    return analyze(PAPER_PLAN, paths["responses"], Path(out_dir), coding=paths["coding"],
-                   metrics=paths["metrics"] if metrics is None else metrics, power_sims=power_sims, seed=seed)

@@ -1,4 +1,4 @@
-"""Benchmark: space-time correspondence (stimuli.correspondence.correspond) vs dtaidistance's C DTW.
+"""Benchmark: space-time correspondence (morphlab.stimuli.morph.correspondence.correspond) vs dtaidistance's C DTW.
 
 Both sides get the same two smooth random trajectories of N samples x 60 dimensions (N = 200, a primitive
 of the morph, and N = 1000), single-threaded (BLAS limited to one thread before numpy loads), warm (JIT
@@ -9,6 +9,7 @@ slope-limited, time-shift penalty), warp smoothing and the residual X. Goal: rat
 
     /work/venv/bin/python benchmarks/bench_correspondence.py [--repeats 30]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,8 +24,9 @@ import numpy as np  # noqa: E402
 from dtaidistance import dtw_ndim  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from stimuli.correspondence import correspond  # noqa: E402
 from timing import best_of  # noqa: E402
+
+from morphlab.stimuli.morph.correspondence import correspond  # noqa: E402
 
 
 def trajectory(n: int, d: int, rng) -> np.ndarray:
@@ -42,12 +44,12 @@ def main() -> None:
     print(f"{'N x d':>10} {'morphlab ms':>12} {'dtaidistance ms':>16} {'ratio':>7}")
     for n in (200, 1000):
         a, b = trajectory(n, 60, rng), trajectory(n, 60, rng)
-        ours = lambda: correspond(a, b)                                   # noqa: E731
-        peer = lambda: dtw_ndim.warping_path(a, b, use_c=True)            # noqa: E731
-        ours(), peer()                                                    # warm up
+        ours = lambda: correspond(a, b)  # noqa: E731
+        peer = lambda: dtw_ndim.warping_path(a, b, use_c=True)  # noqa: E731
+        ours(), peer()  # warm up
         reps = args.repeats if n <= 200 else max(3, args.repeats // 5)
         t_ours, t_peer = np.inf, np.inf
-        for _ in range(3):                                                # alternate against load changes
+        for _ in range(3):  # alternate against load changes
             t_ours = min(t_ours, best_of(ours, reps))
             t_peer = min(t_peer, best_of(peer, reps))
         print(f"{f'{n} x 60':>10} {t_ours * 1e3:12.3f} {t_peer * 1e3:16.3f} {t_ours / t_peer:7.3f}")

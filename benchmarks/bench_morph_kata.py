@@ -10,6 +10,7 @@ Goal: total < 1 s on the 2-core machine. The first (cold) run is printed too.
 
     /work/venv/bin/python benchmarks/bench_morph_kata.py [--repeats 3]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,12 +25,12 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from stimuli.io.load import load_motion  # noqa: E402
-from stimuli.morph import METHODS, build_model, synthesize  # noqa: E402
-from stimuli.morph_protocol import mocap_dir  # noqa: E402
-from stimuli.schedule import ramp  # noqa: E402
-from stimuli.segmentation import segment_like  # noqa: E402
-from stimuli.segmentation_file import read_segmentation  # noqa: E402
+from morphlab.resources import mocap_dir  # noqa: E402
+from morphlab.stimuli.io.load import load_motion  # noqa: E402
+from morphlab.stimuli.morph.methods import METHODS, build_model, synthesize  # noqa: E402
+from morphlab.stimuli.morph.schedule import ramp  # noqa: E402
+from morphlab.stimuli.morph.segmentation import segment_like  # noqa: E402
+from morphlab.stimuli.morph.segmentation_file import read_segmentation  # noqa: E402
 
 
 def run(protos, template) -> dict[str, float]:
@@ -41,8 +42,7 @@ def run(protos, template) -> dict[str, float]:
     model = build_model(protos, [template, seg_b])
     times["model (trajectories, registration, sampling)"] = time.perf_counter() - t
     t = time.perf_counter()
-    model.correspondences
-    model.displacements
+    _ = model.correspondences, model.displacements  # computed on first use
     times[f"correspondences ({model.n_primitives} primitives)"] = time.perf_counter() - t
     schedule = ramp([1.0, 0.0], [0.0, 1.0])
     for method in METHODS:
@@ -63,8 +63,10 @@ def main() -> None:
     grid = len(build_model(protos, [template, segment_like(protos[0], template, protos[1])]).clock)
     warm = [run(protos, template) for _ in range(args.repeats)]
     best = {k: min(r[k] for r in warm) for k in cold}
-    print(f"kata pair: {protos[0].n_frames} + {protos[1].n_frames} frames at {protos[0].fps:g} Hz, "
-          f"{template.n_primitives} primitives, 200 steps each, {grid} samples on the sample grid")
+    print(
+        f"kata pair: {protos[0].n_frames} + {protos[1].n_frames} frames at {protos[0].fps:g} Hz, "
+        f"{template.n_primitives} primitives, 200 steps each, {grid} samples on the sample grid"
+    )
     print(f"{'stage':<50} {'warm s':>8} {'cold s':>8}")
     for k in cold:
         print(f"{k:<50} {best[k]:8.3f} {cold[k]:8.3f}")

@@ -17,6 +17,7 @@ the same ramp is also run on a control pair whose feet are planted exactly: the 
 
     /work/venv/bin/python benchmarks/study_kata_physics.py --out kata_physics
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,21 +27,34 @@ from pathlib import Path
 
 import pandas as pd
 
-from stimuli.example import builtin_prototypes, gait_cycles
-from stimuli.io.load import load_motion
-from stimuli.morph import METHODS, build_model, synthesize
-from stimuli.schedule import ramp
-from stimuli.segmentation_file import read_segmentation
-from stimuli.validate import table_rows, validate
-from stimuli.validate_io import zmp_figure
+from morphlab.stimuli.example import builtin_prototypes, gait_cycles
+from morphlab.stimuli.io.load import load_motion
+from morphlab.stimuli.morph.methods import METHODS, build_model, synthesize
+from morphlab.stimuli.morph.schedule import ramp
+from morphlab.stimuli.morph.segmentation_file import read_segmentation
+from morphlab.stimuli.physics.validate import table_rows, validate
+from morphlab.stimuli.physics.validate_io import zmp_figure
 
 REPO = Path(__file__).resolve().parents[1]
 PAIR = ("hachaj_kata_pairs/pinian_nidan.bvh", "hachaj_kata_pairs/2-pinian_nidan.bvh")
 SEGMENTATION = REPO / "protocols" / "segmentation" / "pinan_nidan_marcin.toml"
 CONTROL_CYCLES = 8
-COLUMNS = ["kind", "stimulus", "zmp_distance_mean", "zmp_distance_p95", "zmp_distance_ma_max", "zmp_outside_share",
-           "sliding_speed_mean", "sliding_distance", "skating_ratio", "collision_share", "joint_limit_share",
-           "ground_penetration_max", "ldlj_mean", "posture_distance_mean"]
+COLUMNS = [
+    "kind",
+    "stimulus",
+    "zmp_distance_mean",
+    "zmp_distance_p95",
+    "zmp_distance_ma_max",
+    "zmp_outside_share",
+    "sliding_speed_mean",
+    "sliding_distance",
+    "skating_ratio",
+    "collision_share",
+    "joint_limit_share",
+    "ground_penetration_max",
+    "ldlj_mean",
+    "posture_distance_mean",
+]
 
 
 def study(protos, segmentation) -> tuple[pd.DataFrame, list, list]:
@@ -61,14 +75,19 @@ def report(title: str, table: pd.DataFrame) -> None:
     lo, hi = table.loc[table.kind == "prototype", "zmp_distance_mean"].agg(["min", "max"])
     for _, row in table[table.kind == "morph"].iterrows():
         where = "within" if lo <= row.zmp_distance_mean <= hi else ("below" if row.zmp_distance_mean < lo else "above")
-        print(f"{row.stimulus:24s} mean ZMP distance {row.zmp_distance_mean:.3f} m: {where} the prototypes' "
-              f"range [{lo:.3f}, {hi:.3f}]; skating ratio {row.skating_ratio:.3f}, sliding {row.sliding_distance:.2f} m")
+        print(
+            f"{row.stimulus:24s} mean ZMP distance {row.zmp_distance_mean:.3f} m: {where} the prototypes' "
+            f"range [{lo:.3f}, {hi:.3f}]; skating ratio {row.skating_ratio:.3f}, sliding {row.sliding_distance:.2f} m"
+        )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--mocap", default=os.environ.get("MORPHLAB_MOCAP_DIR", REPO.parent / "shared" / "mocap"),
-                    help="motion-capture folder (default ../shared/mocap or MORPHLAB_MOCAP_DIR)")
+    ap.add_argument(
+        "--mocap",
+        default=os.environ.get("MORPHLAB_MOCAP_DIR", REPO.parent / "shared" / "mocap"),
+        help="motion-capture folder (default ../shared/mocap or MORPHLAB_MOCAP_DIR)",
+    )
     ap.add_argument("--out", default="kata_physics", help="output folder for the tables and figure")
     args = ap.parse_args()
     out = Path(args.out)
@@ -79,10 +98,15 @@ def main() -> None:
     seg.check_motion(protos[0])
     table, proto_res, morph_res = study(protos, seg.segmentation)
     table.to_csv(out / "kata_physics.csv", index=False)
-    report(f"kata pair: {protos[0].name} (prototype 0) -> {protos[1].name} (prototype 1), ramp over "
-           f"{seg.segmentation.n_primitives} primitives", table)
-    fig = zmp_figure({"(a) prototypes": proto_res, "(b) morphs (prototype 0 -> 1)": morph_res},
-                     title="Kata Pinan Nidan: distance of ZMP from support polygon (0.5 s moving averages)")
+    report(
+        f"kata pair: {protos[0].name} (prototype 0) -> {protos[1].name} (prototype 1), ramp over "
+        f"{seg.segmentation.n_primitives} primitives",
+        table,
+    )
+    fig = zmp_figure(
+        {"(a) prototypes": proto_res, "(b) morphs (prototype 0 -> 1)": morph_res},
+        title="Kata Pinan Nidan: distance of ZMP from support polygon (0.5 s moving averages)",
+    )
     fig.savefig(out / "fig5_kata_zmp.png", dpi=120)
 
     walks = builtin_prototypes(cycles=CONTROL_CYCLES)
@@ -90,8 +114,10 @@ def main() -> None:
     control, _, _ = study(walks, [gait_cycles(m, CONTROL_CYCLES) for m in walks])
     control.to_csv(out / "walk_control_physics.csv", index=False)
     report(f"control: built-in walk -> limp (feet planted exactly), ramp over {CONTROL_CYCLES} gait cycles", control)
-    print(f"\nwrote {out / 'kata_physics.csv'}, {out / 'walk_control_physics.csv'} and {out / 'fig5_kata_zmp.png'} "
-          f"in {time.perf_counter() - start:.1f} s")
+    print(
+        f"\nwrote {out / 'kata_physics.csv'}, {out / 'walk_control_physics.csv'} and {out / 'fig5_kata_zmp.png'} "
+        f"in {time.perf_counter() - start:.1f} s"
+    )
 
 
 if __name__ == "__main__":

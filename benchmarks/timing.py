@@ -1,4 +1,5 @@
 """Shared timing helper of the benchmark scripts (run as `python benchmarks/<name>.py`)."""
+
 from __future__ import annotations
 
 import time

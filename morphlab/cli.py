@@ -1,20 +1,44 @@
-"""The `morphlab` console command: one subcommand per job (stimuli, session, analyze) plus demo."""
+"""The `morphlab` console command: one subcommand per job (stimuli, session, analyze) plus demo.
+
+Only argument parsers live at this level; each command imports the numeric stack when it runs, so that
+`morphlab --help` answers at once.
+"""
+
 from __future__ import annotations
 
 import argparse
 import sys
 
-from analysis import cli as analysis_cli
-from experiment import cli as experiment_cli
-from stimuli import cli as stimuli_cli
-from morphlab import demo
+from morphlab.analysis import cli as analysis_cli
+from morphlab.experiment import cli as experiment_cli
+from morphlab.stimuli import cli as stimuli_cli
+
+
+def _register_demo(jobs) -> None:
+    p = jobs.add_parser(
+        "demo",
+        help="run the whole chain on the built-in example (no external data)",
+        description="Run morphlab on its built-in procedural walk and limp: BVH export checked "
+        "by loading it back, the five morphing methods at equal weights, physical and "
+        "artifact validation, and the paper's analysis plan on simulated observers "
+        "(HTML report).",
+        epilog="example: morphlab demo --out demo_out",
+    )
+    p.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
+    p.set_defaults(run=_demo)
+
+
+def _demo(args) -> int:
+    from morphlab.demo import run
+
+    return run(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="morphlab",
         description="Psychophysics platform for synthesized human motion: regenerate stimuli, "
-                    "run lab sessions, analyse the results.",
+        "run lab sessions, analyse the results.",
         epilog="example: morphlab demo --out demo_out",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -22,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     stimuli_cli.register(jobs)
     experiment_cli.register(jobs)
     analysis_cli.register(jobs)
-    demo.register(jobs)
+    _register_demo(jobs)
     return parser
 
 

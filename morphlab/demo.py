@@ -4,6 +4,7 @@ prototypes -> BVH (checked by reading back) -> the five morphing methods at equa
 artifact validation of prototypes and morphs -> the paper's analysis plan on simulated observers, with the
 validation metrics as the per-stimulus metrics table.
 """
+
 from __future__ import annotations
 
 from dataclasses import replace
@@ -12,27 +13,24 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.simulate import demo_analysis
-from stimuli.example import builtin_prototypes, gait_cycles
-from stimuli.io.bvh import read_bvh, write_bvh
-from stimuli.morph import METHODS, build_model, synthesize
-from stimuli.motion import Motion, forward_kinematics
-from stimuli.validate import table_rows, validate
+from morphlab.analysis.run import analyze
+from morphlab.analysis.simulate import simulate_study, write_study
+from morphlab.resources import protocol_file
+from morphlab.stimuli.core.motion import Motion, forward_kinematics
+from morphlab.stimuli.example import builtin_prototypes, gait_cycles
+from morphlab.stimuli.io.bvh import read_bvh, write_bvh
+from morphlab.stimuli.morph.methods import METHODS, build_model, synthesize
+from morphlab.stimuli.physics.validate import table_rows, validate
 
 # columns of the printed validation table: metric -> heading
-_SHOWN = {"zmp_distance_mean": "ZMP out (m)", "sliding_speed_mean": "sliding (m/s)", "skating_ratio": "skating",
-          "collision_share": "collisions", "ldlj_mean": "LDLJ", "posture_distance_mean": "posture (m)"}
-
-
-def register(jobs) -> None:
-    p = jobs.add_parser("demo", help="run the whole chain on the built-in example (no external data)",
-                        description="Run morphlab on its built-in procedural walk and limp: BVH export checked "
-                                    "by loading it back, the five morphing methods at equal weights, physical and "
-                                    "artifact validation, and the paper's analysis plan on simulated observers "
-                                    "(HTML report).",
-                        epilog="example: morphlab demo --out demo_out")
-    p.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
-    p.set_defaults(run=run)
+_SHOWN = {
+    "zmp_distance_mean": "ZMP out (m)",
+    "sliding_speed_mean": "sliding (m/s)",
+    "skating_ratio": "skating",
+    "collision_share": "collisions",
+    "ldlj_mean": "LDLJ",
+    "posture_distance_mean": "posture (m)",
+}
 
 
 def _export(motion: Motion, path: Path) -> float:
@@ -41,21 +39,44 @@ def _export(motion: Motion, path: Path) -> float:
     return float(np.max(np.abs(forward_kinematics(read_bvh(path)).positions - forward_kinematics(motion).positions)))
 
 
+def demo_analysis(out_dir: str | Path, seed: int = 0, power_sims: int = 10_000, metrics: Path | None = None) -> Path:
+    """Simulate the paper's observers, run the paper's plan on them, write tables and report.html.
+
+    Returns the report's path. The data, tables and report are labelled simulated; the report includes the
+    power of every test from `power_sims` simulated studies. metrics: a per-stimulus metrics table (e.g. from
+    `morphlab stimuli validate`) to use instead of the simulated one.
+    """
+    paths = write_study(simulate_study(seed), Path(out_dir) / "data")
+    return analyze(
+        protocol_file("paper_analysis.toml"),
+        paths["responses"],
+        Path(out_dir),
+        coding=paths["coding"],
+        metrics=paths["metrics"] if metrics is None else metrics,
+        power_sims=power_sims,
+        seed=seed,
+    )
+
+
 def run(args) -> int:
     out = Path(args.out)
     (out / "motions").mkdir(parents=True, exist_ok=True)
     prototypes = builtin_prototypes()
-    walks = [replace(m, name=f"loco_{name}") for name, m in prototypes.items()]   # stimulus ids of the plan
+    walks = [replace(m, name=f"loco_{name}") for name, m in prototypes.items()]  # stimulus ids of the plan
     print("1. built-in prototypes (procedural, made by morphlab):")
     for m in walks:
         speed = np.linalg.norm(m.root_positions[-1, [0, 2]] - m.root_positions[0, [0, 2]]) / m.duration
-        print(f"   {m.name:12s} {m.n_frames} frames at {m.fps:g} Hz ({m.duration:.2f} s), "
-              f"{m.skeleton.n_joints} joints, {speed:.2f} m/s")
+        print(
+            f"   {m.name:12s} {m.n_frames} frames at {m.fps:g} Hz ({m.duration:.2f} s), "
+            f"{m.skeleton.n_joints} joints, {speed:.2f} m/s"
+        )
 
     model = build_model(walks, [gait_cycles(m) for m in walks])
     morphs = [synthesize(model, method, [0.5, 0.5], name=f"loco_{method}") for method in METHODS]
-    print(f"2. equal-weight morphs of walk and limp by the five methods ({model.n_primitives} gait cycles as "
-          f"primitives, {model.steps} steps each)")
+    print(
+        f"2. equal-weight morphs of walk and limp by the five methods ({model.n_primitives} gait cycles as "
+        f"primitives, {model.steps} steps each)"
+    )
 
     print(f"3. BVH files (open in Blender) in {out / 'motions'}:")
     for m in walks + morphs:
@@ -73,6 +94,8 @@ def run(args) -> int:
     print(table[list(_SHOWN)].rename(columns=_SHOWN).to_string(float_format=lambda v: f"{v:.3f}"))
 
     report = demo_analysis(out / "analysis", metrics=metrics_csv)
-    print("5. the paper's analysis plan on SIMULATED observers (8 naive, 11 experts; not real data), "
-          f"ratings held against the metrics above: {report}")
+    print(
+        "5. the paper's analysis plan on SIMULATED observers (8 naive, 11 experts; not real data), "
+        f"ratings held against the metrics above: {report}"
+    )
     return 0

@@ -1,4 +1,5 @@
 """The project's input error: every bad file or field a user can fix is reported through it."""
+
 from __future__ import annotations
 
 import re

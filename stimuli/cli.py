@@ -1,4 +1,5 @@
 """`morphlab stimuli ...`: make morphs, validate motions, build stimulus sets."""
+
 from __future__ import annotations
 
 import argparse
@@ -9,9 +10,13 @@ HELP = argparse.RawDescriptionHelpFormatter
 
 
 def register(jobs) -> None:
-    p = jobs.add_parser("stimuli", help="regenerate stimuli: morph, validate, build",
-                        description="Regenerate stimuli from prototypes: morphs, physical checks, movies.",
-                        epilog="example: morphlab stimuli morph --help", formatter_class=HELP)
+    p = jobs.add_parser(
+        "stimuli",
+        help="regenerate stimuli: morph, validate, build",
+        description="Regenerate stimuli from prototypes: morphs, physical checks, movies.",
+        epilog="example: morphlab stimuli morph --help",
+        formatter_class=HELP,
+    )
     sub = p.add_subparsers(dest="stimuli_cmd", metavar="CMD", required=True)
     _add_morph(sub)
     _add_validate(sub)
@@ -22,40 +27,63 @@ def _not_implemented(what: str):
     def run(args) -> int:
         print(f"morphlab stimuli {what}: not implemented yet", file=sys.stderr)
         return 2
+
     return run
 
 
 def _add_morph(sub) -> None:
-    p = sub.add_parser("morph", help="write a morph of prototype motions as BVH",
-                       description="Morph prototype motions with one of the five methods (hstmm-constant, "
-                                   "hstmm-constant-notw, hstmm-continuous, hstmm-continuous-notw, pca) and write "
-                                   "BVH. Give a protocol file ([morph] table, see stimuli/morph_protocol.py) or the "
-                                   "prototypes on the command line; options given on the command line override "
-                                   "the protocol's. One segmentation file is the template for the first "
-                                   "prototype (the others are segmented like it); without one every motion is a "
-                                   "single primitive. Weights default to equal weights. A path written "
-                                   "mocap:<path> is taken from the motion-capture folder ($MORPHLAB_MOCAP_DIR, "
-                                   "default ../shared/mocap beside the repository).",
-                       epilog="example: morphlab stimuli morph protocols/morph_kata.toml --out kata.bvh\n"
-                              "example: morphlab stimuli morph --prototype a.bvh --prototype b.bvh "
-                              "--method hstmm-constant --weights 0.3,0.7 --out ab.bvh\n"
-                              "example: morphlab stimuli morph --prototype mocap:hachaj_kata_pairs/pinian_nidan.bvh "
-                              "--prototype mocap:hachaj_kata_pairs/2-pinian_nidan.bvh "
-                              "--segmentation protocols/segmentation/pinan_nidan_marcin.toml --ramp 1,0:0,1 "
-                              "--out kata.bvh", formatter_class=HELP)
+    p = sub.add_parser(
+        "morph",
+        help="write a morph of prototype motions as BVH",
+        description="Morph prototype motions with one of the five methods (hstmm-constant, "
+        "hstmm-constant-notw, hstmm-continuous, hstmm-continuous-notw, pca) and write "
+        "BVH. Give a protocol file ([morph] table, see stimuli/morph_protocol.py) or the "
+        "prototypes on the command line; options given on the command line override "
+        "the protocol's. One segmentation file is the template for the first "
+        "prototype (the others are segmented like it); without one every motion is a "
+        "single primitive. Weights default to equal weights. A path written "
+        "mocap:<path> is taken from the motion-capture folder ($MORPHLAB_MOCAP_DIR, "
+        "default ../shared/mocap beside the repository).",
+        epilog="example: morphlab stimuli morph protocols/morph_kata.toml --out kata.bvh\n"
+        "example: morphlab stimuli morph --prototype a.bvh --prototype b.bvh "
+        "--method hstmm-constant --weights 0.3,0.7 --out ab.bvh\n"
+        "example: morphlab stimuli morph --prototype mocap:hachaj_kata_pairs/pinian_nidan.bvh "
+        "--prototype mocap:hachaj_kata_pairs/2-pinian_nidan.bvh "
+        "--segmentation protocols/segmentation/pinan_nidan_marcin.toml --ramp 1,0:0,1 "
+        "--out kata.bvh",
+        formatter_class=HELP,
+    )
     p.add_argument("protocol", nargs="?", help="morph protocol (.toml)")
-    p.add_argument("--prototype", action="append", default=[], metavar="FILE",
-                   help="prototype motion, .bvh or .amc (repeat; mocap:<path> allowed)")
-    p.add_argument("--segmentation", action="append", default=[], metavar="TOML",
-                   help="segmentation file: one (template for the first prototype) or one per prototype")
+    p.add_argument(
+        "--prototype",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="prototype motion, .bvh or .amc (repeat; mocap:<path> allowed)",
+    )
+    p.add_argument(
+        "--segmentation",
+        action="append",
+        default=[],
+        metavar="TOML",
+        help="segmentation file: one (template for the first prototype) or one per prototype",
+    )
     p.add_argument("--method", help="morph method (default hstmm-continuous)")
     p.add_argument("--weights", metavar="W,W,..", help="constant weights, one per prototype, summing to 1")
     p.add_argument("--ramp", metavar="START:END", help="linear ramp over the sequence, e.g. 1,0:0,1")
-    p.add_argument("--extrapolate", action="store_true", help="with --weights or --ramp: allow weights outside [0, 1] (still summing to 1)")
+    p.add_argument(
+        "--extrapolate",
+        action="store_true",
+        help="with --weights or --ramp: allow weights outside [0, 1] (still summing to 1)",
+    )
     p.add_argument("--steps", type=int, help="correspondence samples per primitive (default 200)")
     p.add_argument("--fps", type=float, help="output frame rate, Hz (default: the first prototype's)")
-    p.add_argument("--lambda", dest="lam", type=float,
-                   help="time-shift penalty of the correspondence, [x]² per primitive duration² (default 1)")
+    p.add_argument(
+        "--lambda",
+        dest="lam",
+        type=float,
+        help="time-shift penalty of the correspondence, [x]² per primitive duration² (default 1)",
+    )
     p.add_argument("--reference", help="correspondence reference: average (default) or a prototype index")
     p.add_argument("--pca-components", type=int, help="PCA components (default: 99%% of the variance)")
     p.add_argument("--out", help="output BVH file")
@@ -68,10 +96,16 @@ def _morph(args) -> int:
     from pathlib import Path
 
     from morphlab.errors import InputError
-    from stimuli.morph import METHODS
-    from stimuli.morph_protocol import (NUMBERS, MorphJob, parse_weights, read_morph_protocol, resolve_path,
-                                        run_job)
-    from stimuli.schedule import constant, ramp
+    from morphlab.stimuli.morph.methods import METHODS
+    from morphlab.stimuli.morph.protocol import (
+        NUMBERS,
+        MorphJob,
+        parse_weights,
+        read_morph_protocol,
+        resolve_path,
+        run_job,
+    )
+    from morphlab.stimuli.morph.schedule import constant, ramp
 
     try:
         if args.protocol:
@@ -97,8 +131,9 @@ def _morph(args) -> int:
                 start, sep, end = args.ramp.partition(":")
                 if not sep:
                     raise InputError("--ramp", None, f"expected START:END such as 1,0:0,1, found {args.ramp!r}")
-                job = replace(job, schedule=ramp(parse_weights(start, "--ramp"), parse_weights(end, "--ramp"),
-                                                 args.extrapolate))
+                job = replace(
+                    job, schedule=ramp(parse_weights(start, "--ramp"), parse_weights(end, "--ramp"), args.extrapolate)
+                )
         except InputError:
             raise
         except ValueError as exc:
@@ -112,8 +147,11 @@ def _morph(args) -> int:
         if args.reference is not None:
             ref = int(args.reference) if args.reference.isdigit() else args.reference
             if ref != "average" and not (isinstance(ref, int) and ref < len(job.prototypes)):
-                raise InputError("--reference", None, f"expected average or a prototype index 0 .. "
-                                                      f"{len(job.prototypes) - 1}, found {args.reference!r}")
+                raise InputError(
+                    "--reference",
+                    None,
+                    f"expected average or a prototype index 0 .. {len(job.prototypes) - 1}, found {args.reference!r}",
+                )
             job = replace(job, reference=ref)
         if args.out:
             job = replace(job, out=Path(args.out))
@@ -123,35 +161,47 @@ def _morph(args) -> int:
     except InputError as exc:
         print(f"morphlab stimuli morph: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {job.out}: {motion.name}, {motion.n_frames} frames at {motion.fps:g} Hz "
-          f"({motion.duration:.2f} s)")
+    print(f"wrote {job.out}: {motion.name}, {motion.n_frames} frames at {motion.fps:g} Hz ({motion.duration:.2f} s)")
     return 0
 
 
 def _add_validate(sub) -> None:
-    p = sub.add_parser("validate", help="physical and artifact checks of motions (ZMP, foot sliding, ...)",
-                       description="Physical and artifact validation of motion files (BVH, ASF/AMC, C3D): ZMP "
-                                   "distance from the support polygon, foot contacts and sliding, self-collision, "
-                                   "joint limits, bone lengths, ground penetration, jerk, posture distance. "
-                                   "Prints a table per motion (each metric with its unit, threshold and meaning) and "
-                                   "writes validation.csv (one row per motion: stimulus + numeric metrics), "
-                                   "validation.json (the same with units, thresholds, details and notes) and "
-                                   "zmp_distance.png (the paper's Fig. 5) into --out. Skeletons of any naming "
-                                   "convention (Mixamo, CMU, Biped, Rigify, ...) get the de Leva mass model from "
-                                   "their joint names and hierarchy.",
-                       epilog="example: morphlab stimuli validate walk.bvh --out checks/\n"
-                              "example: morphlab stimuli validate morph.bvh --prototype a.bvh --prototype b.bvh "
-                              "--out checks/", formatter_class=HELP)
+    p = sub.add_parser(
+        "validate",
+        help="physical and artifact checks of motions (ZMP, foot sliding, ...)",
+        description="Physical and artifact validation of motion files (BVH, ASF/AMC, C3D): ZMP "
+        "distance from the support polygon, foot contacts and sliding, self-collision, "
+        "joint limits, bone lengths, ground penetration, jerk, posture distance. "
+        "Prints a table per motion (each metric with its unit, threshold and meaning) and "
+        "writes validation.csv (one row per motion: stimulus + numeric metrics), "
+        "validation.json (the same with units, thresholds, details and notes) and "
+        "zmp_distance.png (the paper's Fig. 5) into --out. Skeletons of any naming "
+        "convention (Mixamo, CMU, Biped, Rigify, ...) get the de Leva mass model from "
+        "their joint names and hierarchy.",
+        epilog="example: morphlab stimuli validate walk.bvh --out checks/\n"
+        "example: morphlab stimuli validate morph.bvh --prototype a.bvh --prototype b.bvh "
+        "--out checks/",
+        formatter_class=HELP,
+    )
     p.add_argument("motions", nargs="+", metavar="MOTION", help="motion files (.bvh, .amc, .c3d)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--prototype", action="append", default=[], metavar="FILE",
-                   help="prototype motion for the posture distance (repeat for several)")
+    p.add_argument(
+        "--prototype",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="prototype motion for the posture distance (repeat for several)",
+    )
     p.add_argument("--height", type=float, default=1.75, help="body height of the mass model, m (default 1.75)")
     p.add_argument("--mass", type=float, default=79.0, help="body mass of the mass model, kg (default 79)")
     p.add_argument("--sex", choices=("male", "female"), default="male", help="de Leva table (default male)")
-    p.add_argument("--cutoff", type=float, default=6.0,
-                   help="cut-off of the smoothing differentiator for the ZMP (CoM accelerations, segment "
-                        "rotations), Hz (default 6)")
+    p.add_argument(
+        "--cutoff",
+        type=float,
+        default=6.0,
+        help="cut-off of the smoothing differentiator for the ZMP (CoM accelerations, segment "
+        "rotations), Hz (default 6)",
+    )
     p.set_defaults(run=_validate)
 
 
@@ -161,9 +211,9 @@ def _validate(args) -> int:
     from pathlib import Path
 
     from morphlab.errors import InputError
-    from stimuli.io.load import load_motion
-    from stimuli.validate import validate
-    from stimuli.validate_io import format_table, write_results
+    from morphlab.stimuli.io.load import load_motion
+    from morphlab.stimuli.physics.validate import validate
+    from morphlab.stimuli.physics.validate_io import format_table, write_results
 
     try:
         protos = [load_motion(f) for f in args.prototype]
@@ -171,11 +221,19 @@ def _validate(args) -> int:
         for path in args.motions:
             motion = load_motion(path)
             name = motion.name or Path(path).stem
-            if name in names:   # one row per stimulus: disambiguate equal file names by their folder
+            if name in names:  # one row per stimulus: disambiguate equal file names by their folder
                 name = f"{Path(path).parent.name}/{name}"
             names.add(name)
-            results.append(validate(replace(motion, name=name), protos, height=args.height, mass=args.mass,
-                                    sex=args.sex, cutoff_hz=args.cutoff))
+            results.append(
+                validate(
+                    replace(motion, name=name),
+                    protos,
+                    height=args.height,
+                    mass=args.mass,
+                    sex=args.sex,
+                    cutoff_hz=args.cutoff,
+                )
+            )
     except InputError as exc:
         print(f"morphlab stimuli validate: {exc}", file=sys.stderr)
         return 2
@@ -187,8 +245,11 @@ def _validate(args) -> int:
 
 
 def _add_build(sub) -> None:
-    p = sub.add_parser("build", help="render a stimulus set (H.264 movies + manifest) from a protocol",
-                       description="Render the stimulus set a protocol describes.",
-                       epilog="example: morphlab stimuli build protocols/kata.toml --out stimset/",
-                       formatter_class=HELP)
+    p = sub.add_parser(
+        "build",
+        help="render a stimulus set (H.264 movies + manifest) from a protocol",
+        description="Render the stimulus set a protocol describes.",
+        epilog="example: morphlab stimuli build protocols/kata.toml --out stimset/",
+        formatter_class=HELP,
+    )
     p.set_defaults(run=_not_implemented("build"))

@@ -1,4 +1,5 @@
 """Shared fixtures: the real motion-capture folder (MORPHLAB_MOCAP_DIR, default ../shared/mocap)."""
+
 from __future__ import annotations
 
 import os

@@ -1,11 +1,12 @@
 """The check every bad-input test makes: a MotionFormatError naming the file, the line or field, and what was wrong."""
+
 from __future__ import annotations
 
 from contextlib import contextmanager
 
 import pytest
 
-from stimuli.motion import MotionFormatError
+from morphlab.stimuli.core.motion import MotionFormatError
 
 
 @contextmanager

@@ -8,6 +8,7 @@
   and its error SS is the drop when the subject x (its within factors) columns join the full model.
   No shared code with analysis.anova (which works on per-subject contrast scores).
 """
+
 from __future__ import annotations
 
 import itertools
@@ -30,8 +31,7 @@ def mixed_data(sizes, k, seed, n_within2=None) -> pd.DataFrame:
             for j in range(k):
                 for m in levels2:
                     scale = 1 + 0.4 * j + (0.3 * m if m is not None else 0)
-                    row = dict(s=f"s{sid:02d}", g=f"g{g}", w=f"w{j}",
-                               y=offset + rng.normal(scale=scale) + 0.3 * g * j)
+                    row = dict(s=f"s{sid:02d}", g=f"g{g}", w=f"w{j}", y=offset + rng.normal(scale=scale) + 0.3 * g * j)
                     if m is not None:
                         row["v"] = f"v{m}"
                     rows.append(row)
@@ -53,7 +53,7 @@ def factorial_data(cell_sizes, within_levels, seed) -> tuple[pd.DataFrame, list[
             for wc in itertools.product(*map(range, within_levels)):
                 j = wc[0] if wc else 0
                 row = dict(s=f"s{sid:03d}", y=offset + rng.normal() * (1 + 0.3 * j) + 0.4 * cell[0] * j)
-                row.update({f: f"{f}{c}" for f, c in zip(between + within, cell + wc)})
+                row.update({f: f"{f}{c}" for f, c in zip(between + within, cell + wc, strict=True)})
                 rows.append(row)
             sid += 1
     return pd.DataFrame(rows), between, within
@@ -84,6 +84,7 @@ def check_printed(ours: pd.Series, printed: pd.Series, what: str, tol: float | N
 
 # --- brute force: sums of squares from least-squares fits of the long data ------------------
 
+
 def _basis(x: np.ndarray) -> np.ndarray:
     u, sv, _ = np.linalg.svd(x, full_matrices=False)
     return u[:, sv > sv[0] * 1e-10]
@@ -113,8 +114,11 @@ def stratum_anova(data: pd.DataFrame, dv: str, subject: str, within, between, ss
     n = len(data)
     y = data[dv].to_numpy(float)
     coded = {f: _sum_coded(pd.factorize(data[f])[0], data[f].nunique()) for f in factors}
-    terms = {t: _product([coded[f] for f in t], n)
-             for k in range(len(factors) + 1) for t in itertools.combinations(factors, k)}
+    terms = {
+        t: _product([coded[f] for f in t], n)
+        for k in range(len(factors) + 1)
+        for t in itertools.combinations(factors, k)
+    }
     full = np.hstack(list(terms.values()))
     subj = np.eye(data[subject].nunique())[pd.factorize(data[subject])[0]]
     rows = {}
@@ -131,6 +135,7 @@ def stratum_anova(data: pd.DataFrame, dv: str, subject: str, within, between, ss
         error = _product([subj] + [coded[f] for f in w], n) if w else subj
         (rss_base, b0), (rss_err, b1) = _rss(y, base), _rss(y, np.hstack([base, error]))
         ss, sse, df1, df2 = rss_rest - rss_with, rss_base - rss_err, r1 - r0, b1 - b0
-        rows[":".join([f for f in between if f in t] + w)] = dict(SS=ss, df1=df1, SS_error=sse, df2=df2,
-                                                                 F=(ss / df1) / (sse / df2))
+        rows[":".join([f for f in between if f in t] + w)] = dict(
+            SS=ss, df1=df1, SS_error=sse, df2=df2, F=(ss / df1) / (sse / df2)
+        )
     return pd.DataFrame(rows).T

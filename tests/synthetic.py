@@ -1,10 +1,11 @@
 """Small synthetic motions for unit tests that must not depend on any file."""
+
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stimuli.motion import Motion, Skeleton
+from morphlab.stimuli.core.motion import Motion, Skeleton
 
 
 def chain_skeleton(n: int = 5, seed: int = 0) -> Skeleton:
@@ -13,12 +14,19 @@ def chain_skeleton(n: int = 5, seed: int = 0) -> Skeleton:
     parents = np.array([-1] + [int(rng.integers(0, j)) for j in range(1, n)])
     offsets = rng.normal(0, 0.2, (n, 3))
     offsets[0] = 0.0
-    return Skeleton(tuple(f"j{j}" for j in range(n)), parents, offsets,
-                    end_parents=[n - 1], end_offsets=[[0.0, 0.1, 0.0]])
+    return Skeleton(
+        tuple(f"j{j}" for j in range(n)), parents, offsets, end_parents=[n - 1], end_offsets=[[0.0, 0.1, 0.0]]
+    )
 
 
-def smooth_motion(skeleton: Skeleton, frames: int = 200, fps: float = 100.0, seed: int = 0,
-                  amplitude: float = 1.5, animated: bool = False) -> Motion:
+def smooth_motion(
+    skeleton: Skeleton,
+    frames: int = 200,
+    fps: float = 100.0,
+    seed: int = 0,
+    amplitude: float = 1.5,
+    animated: bool = False,
+) -> Motion:
     """Smooth random rotations (large enough to cross angle pi), a turning, walking root."""
     rng = np.random.default_rng(seed)
     t = np.arange(frames) / fps

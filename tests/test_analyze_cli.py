@@ -1,15 +1,17 @@
 """`morphlab analyze`: end to end on CSV and SQLite, the written tables, clear errors, the demo hook."""
+
 import contextlib
 import io
 
 import pandas as pd
 import pytest
 
-from analysis import responses as rsp
-from analysis.anova import format_effect
-from analysis.cli import PAPER_PLAN
-from analysis.simulate import demo_analysis, simulate_study, write_study
+from morphlab.analysis import responses as rsp
+from morphlab.analysis.anova import format_effect
+from morphlab.analysis.simulate import simulate_study, write_study
 from morphlab.cli import main
+from morphlab.demo import demo_analysis
+from morphlab.resources import protocol_file
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +23,7 @@ def files(tmp_path_factory):
 
 
 def _analyze(*args) -> int:
-    return main(["analyze", str(PAPER_PLAN), *map(str, args)])
+    return main(["analyze", str(protocol_file("paper_analysis.toml")), *map(str, args)])
 
 
 @pytest.fixture(scope="module")
@@ -30,16 +32,26 @@ def csv_run(files, tmp_path_factory):
     out = tmp_path_factory.mktemp("res")
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
-        rc = _analyze("--data", files["responses"], "--coding", files["coding"], "--metrics", files["metrics"],
-                      "--out", out)
+        rc = _analyze(
+            "--data", files["responses"], "--coding", files["coding"], "--metrics", files["metrics"], "--out", out
+        )
     return out, rc, printed.getvalue()
 
 
 def test_csv_run_writes_every_table(csv_run):
     out, rc, printed = csv_run
     assert rc == 0 and f"report: {out / 'report.html'}" in printed
-    for name in ("anova", "cell_means", "posthoc", "free_reports_coded", "free_reports_shares",
-                 "free_reports_by_level", "free_reports_agreement", "metrics_correlations", "metrics_stimulus_means"):
+    for name in (
+        "anova",
+        "cell_means",
+        "posthoc",
+        "free_reports_coded",
+        "free_reports_shares",
+        "free_reports_by_level",
+        "free_reports_agreement",
+        "metrics_correlations",
+        "metrics_stimulus_means",
+    ):
         assert len(pd.read_csv(out / f"{name}.csv")) > 0, name
     anova = pd.read_csv(out / "anova.csv")
     assert anova.columns[0] == "analysis" and anova["analysis"].nunique() == 8
@@ -55,7 +67,7 @@ def test_sqlite_input_gives_the_same_tables(files, csv_run, tmp_path):
     assert _analyze("--data", files["db"], "--out", tmp_path) == 0
     for name in ("anova", "cell_means", "posthoc", "free_reports_shares"):
         from_csv = pd.read_csv(csv_run[0] / f"{name}.csv")
-        if name == "free_reports_shares":                 # the CSV run also has the manual coding's shares
+        if name == "free_reports_shares":  # the CSV run also has the manual coding's shares
             from_csv = from_csv[from_csv["coding"] == "keywords"]
         pd.testing.assert_frame_equal(from_csv, pd.read_csv(tmp_path / f"{name}.csv"))
 
@@ -88,9 +100,16 @@ def test_bad_rating_and_bad_metrics_are_reported_with_line(files, tmp_path, caps
 def test_simulate_with_power(tmp_path):
     assert _analyze("--simulate", "--seed", "4", "--power", "300", "--out", tmp_path) == 0
     power = pd.read_csv(tmp_path / "power.csv")
-    assert set(power["analysis"]) == {"kata_naturalness", "kata_skill", "kata_skill_martial_arts", "kata_speed",
-                                      "kata_quality", "locomotion_naturalness", "locomotion_quality",
-                                      "locomotion_walk_limp"}
+    assert set(power["analysis"]) == {
+        "kata_naturalness",
+        "kata_skill",
+        "kata_skill_martial_arts",
+        "kata_speed",
+        "kata_quality",
+        "locomotion_naturalness",
+        "locomotion_quality",
+        "locomotion_walk_limp",
+    }
     assert (power["n_sims"] == 300).all() and power["power"].between(0, 1).all()
     assert (tmp_path / "data" / "simulated_responses.csv").exists()
 

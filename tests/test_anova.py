@@ -1,5 +1,6 @@
 """ANOVA engine against pingouin 0.7, statsmodels, scipy, least-squares fits of the long data, and
 published afex/car, JASP and textbook outputs."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -10,19 +11,22 @@ import statsmodels.formula.api as smf
 from scipy import stats
 from statsmodels.stats.anova import AnovaRM, anova_lm
 
-from analysis.anova import COLUMNS, anova, anova_batch, format_effect, format_p
-from analysis.posthoc import adjust_p
+from morphlab.analysis.anova import COLUMNS, anova, anova_batch, format_effect, format_p
+from morphlab.analysis.posthoc import adjust_p
 from morphlab.errors import InputError
-from tests.stats_data import (REFS, check_printed, factorial_data, mixed_data, obk_long, read_ref,
-                              stratum_anova)
+from tests.stats_data import REFS, check_printed, factorial_data, mixed_data, obk_long, read_ref, stratum_anova
 
 # --- agreement with pingouin 0.7 on random data ---------------------------------------------
+
 
 @pytest.mark.parametrize("sizes,k", [([8, 8], 4), ([8, 11], 5), ([5, 7, 9], 3), ([3, 6, 4, 8], 4)])
 def test_mixed_one_within_one_between_matches_pingouin(sizes, k):
     data = mixed_data(sizes, k, seed=sum(sizes) + k)
-    ref = pg.mixed_anova(data, dv="y", within="w", between="g", subject="s", effsize="ng2",
-                         correction=True).set_index("Source").rename(index={"Interaction": "g:w"})
+    ref = (
+        pg.mixed_anova(data, dv="y", within="w", between="g", subject="s", effsize="ng2", correction=True)
+        .set_index("Source")
+        .rename(index={"Interaction": "g:w"})
+    )
     ref_np2 = pg.mixed_anova(data, dv="y", within="w", between="g", subject="s")["np2"].to_numpy()
     balanced = len(set(sizes)) == 1
     for ss_type in (2, 3):
@@ -35,8 +39,7 @@ def test_mixed_one_within_one_between_matches_pingouin(sizes, k):
         np.testing.assert_allclose(o["F"], r["F"], rtol=1e-10)
         np.testing.assert_allclose(o["p"], r["p_unc"], rtol=1e-8, atol=1e-14)
         np.testing.assert_allclose(o["eta2_g"], r["ng2"], rtol=1e-10)
-        np.testing.assert_allclose(ours.loc[["g", "w", "g:w"], "eta2_p"].iloc[[0, 2]],
-                                   ref_np2[[0, 2]], rtol=1e-10)
+        np.testing.assert_allclose(ours.loc[["g", "w", "g:w"], "eta2_p"].iloc[[0, 2]], ref_np2[[0, 2]], rtol=1e-10)
         within = ["w", "g:w"] if "w" in effects else ["g:w"]
         np.testing.assert_allclose(ours.loc[within, "eps_GG"], ref.loc[within, "eps"], rtol=1e-10)
         np.testing.assert_allclose(ours.loc[within, "p_GG"], ref.loc[within, "p_GG_corr"], rtol=1e-8)
@@ -49,7 +52,7 @@ def test_mixed_one_within_one_between_matches_pingouin(sizes, k):
 
 
 def test_two_level_within_factor_has_no_sphericity_correction():
-    data = mixed_data([2, 9, 5], 2, seed=16)                     # three unequal groups, one of two subjects
+    data = mixed_data([2, 9, 5], 2, seed=16)  # three unequal groups, one of two subjects
     ref = pg.mixed_anova(data, dv="y", within="w", between="g", subject="s").set_index("Source")
     ours = anova(data, "y", "s", within=["w"], between=["g"], ss_type=2).table.set_index("effect")
     np.testing.assert_allclose(ours.loc[["g", "w", "g:w"], "F"], ref["F"], rtol=1e-10)
@@ -62,18 +65,36 @@ def test_two_level_within_factor_has_no_sphericity_correction():
 @pytest.mark.parametrize("levels", [(3, 4), (3, 3)])
 def test_repeated_measures_one_and_two_within_match_pingouin(levels):
     data = mixed_data([12], levels[0], seed=5, n_within2=levels[1])
-    ref2 = pg.rm_anova(data, dv="y", within=["w", "v"], subject="s", correction=True,
-                       effsize="ng2").set_index("Source").rename(index={"w * v": "w:v"})
+    ref2 = (
+        pg.rm_anova(data, dv="y", within=["w", "v"], subject="s", correction=True, effsize="ng2")
+        .set_index("Source")
+        .rename(index={"w * v": "w:v"})
+    )
     ours2 = anova(data, "y", "s", within=["w", "v"]).table.set_index("effect").loc[ref2.index]
-    for col, rcol in [("SS", "SS"), ("F", "F"), ("p", "p_unc"), ("eta2_g", "ng2"), ("eps_GG", "eps"),
-                      ("p_GG", "p_GG_corr"), ("mauchly_W", "W_spher"), ("mauchly_p", "p_spher")]:
+    for col, rcol in [
+        ("SS", "SS"),
+        ("F", "F"),
+        ("p", "p_unc"),
+        ("eta2_g", "ng2"),
+        ("eps_GG", "eps"),
+        ("p_GG", "p_GG_corr"),
+        ("mauchly_W", "W_spher"),
+        ("mauchly_p", "p_spher"),
+    ]:
         np.testing.assert_allclose(ours2[col], ref2[rcol], rtol=1e-8, err_msg=col)
     one = data.groupby(["s", "v"], as_index=False)["y"].mean()
-    ref1 = pg.rm_anova(one, dv="y", within="v", subject="s", correction=True, effsize="ng2",
-                       detailed=True).iloc[0]
+    ref1 = pg.rm_anova(one, dv="y", within="v", subject="s", correction=True, effsize="ng2", detailed=True).iloc[0]
     ours1 = anova(one, "y", "s", within=["v"]).table.iloc[0]
-    for col, rcol in [("SS", "SS"), ("F", "F"), ("p", "p_unc"), ("eta2_g", "ng2"), ("eps_GG", "eps"),
-                      ("p_GG", "p_GG_corr"), ("mauchly_W", "W_spher"), ("mauchly_p", "p_spher")]:
+    for col, rcol in [
+        ("SS", "SS"),
+        ("F", "F"),
+        ("p", "p_unc"),
+        ("eta2_g", "ng2"),
+        ("eps_GG", "eps"),
+        ("p_GG", "p_GG_corr"),
+        ("mauchly_W", "W_spher"),
+        ("mauchly_p", "p_spher"),
+    ]:
         np.testing.assert_allclose(ours1[col], ref1[rcol], rtol=1e-8, err_msg=col)
     # Huynh-Feldt for one group (Lecoutre's form reduces to the original): pingouin.epsilon
     hf = pg.epsilon(one, dv="y", within="v", subject="s", correction="hf")
@@ -104,12 +125,15 @@ def test_between_only_matches_statsmodels_ols(sizes):
         np.testing.assert_allclose(ours["p"], ref["PR(>F)"], rtol=1e-8)
 
 
-@pytest.mark.parametrize("sizes,within", [
-    ([[3, 3], [3, 3], [3, 3]], (4,)),        # 1 within x 2 between, balanced
-    ([[2, 5], [4, 1], [3, 6]], (4,)),        # 1 within x 2 between, unbalanced, a one-subject cell
-    ([4, 4, 4], (3, 2)),                     # 2 within x 1 between, balanced
-    ([2, 5, 7], (3, 4)),                     # 2 within x 1 between, unbalanced
-])
+@pytest.mark.parametrize(
+    "sizes,within",
+    [
+        ([[3, 3], [3, 3], [3, 3]], (4,)),  # 1 within x 2 between, balanced
+        ([[2, 5], [4, 1], [3, 6]], (4,)),  # 1 within x 2 between, unbalanced, a one-subject cell
+        ([4, 4, 4], (3, 2)),  # 2 within x 1 between, balanced
+        ([2, 5, 7], (3, 4)),  # 2 within x 1 between, unbalanced
+    ],
+)
 def test_matches_least_squares_fits_of_the_long_data(sizes, within):
     data, between, within = factorial_data(sizes, within, seed=sum(np.ravel(sizes)))
     for ss_type in (2, 3):
@@ -131,14 +155,16 @@ def test_between_only_matches_scipy_one_way():
 
 # --- published references (O'Brien & Kaiser data; see tests/data/anova_refs/README.md) ------
 
+
 @pytest.fixture(scope="module")
 def obk():
     return obk_long()
 
 
 def obk_table(obk, within, between, ss_type=3, observed=(), aggregate=False):
-    return anova(obk, "value", "id", within=within, between=between, ss_type=ss_type,
-                 observed=observed, aggregate=aggregate).table.set_index("effect")
+    return anova(
+        obk, "value", "id", within=within, between=between, ss_type=ss_type, observed=observed, aggregate=aggregate
+    ).table.set_index("effect")
 
 
 def test_afex_type3_full_design(obk):
@@ -146,16 +172,19 @@ def test_afex_type3_full_design(obk):
     ref = read_ref("obk_afex_full_type3.csv")
     assert list(ours.index) == list(ref.index)
     ours = ours.assign(MSE_unc=ours["SS_error"] / ours["df2"])
-    for col, ocol in [("df1", "df1"), ("df2", "df2"), ("MSE", "MSE_unc"), ("F", "F"),
-                      ("eta2_g", "eta2_g"), ("p", "p")]:
+    for col, ocol in [("df1", "df1"), ("df2", "df2"), ("MSE", "MSE_unc"), ("F", "F"), ("eta2_g", "eta2_g"), ("p", "p")]:
         check_printed(ours[ocol], ref[col], col)
 
 
 def test_afex_type3_greenhouse_geisser_and_pes(obk):
     ours = obk_table(obk, ["phase", "hour"], ["treatment", "gender"], observed=["gender"])
     gg = ours["eps_GG"].fillna(1.0)
-    corrected = ours.assign(df1=ours["df1"] * gg, df2=ours["df2"] * gg, p=ours["p_GG"].fillna(ours["p"]),
-                            MSE=ours["SS_error"] / (ours["df2"] * gg))
+    corrected = ours.assign(
+        df1=ours["df1"] * gg,
+        df2=ours["df2"] * gg,
+        p=ours["p_GG"].fillna(ours["p"]),
+        MSE=ours["SS_error"] / (ours["df2"] * gg),
+    )
     ref = read_ref("obk_afex_full_type3_gg.csv")
     for col in ["df1", "df2", "MSE", "F", "eta2_g", "p"]:
         check_printed(corrected[col], ref[col], col, tol=5e-7)
@@ -170,8 +199,7 @@ def test_car_type2_with_sphericity(obk):
     ours = obk_table(obk, ["phase", "hour"], ["treatment", "gender"], ss_type=2)
     ref = read_ref("obk_car_type2.csv")
     assert list(ours.index) == list(ref.index)
-    for col in ["SS", "df1", "SS_error", "df2", "F", "p", "mauchly_W", "mauchly_p", "eps_GG", "p_GG",
-                "eps_HF", "p_HF"]:
+    for col in ["SS", "df1", "SS_error", "df2", "F", "p", "mauchly_W", "mauchly_p", "eps_GG", "p_GG", "eps_HF", "p_HF"]:
         check_printed(ours[col], ref[col], col)
     # type II differs from type III in this unbalanced design (car's table is not afex's)
     type3 = obk_table(obk, ["phase", "hour"], ["treatment", "gender"])
@@ -184,24 +212,35 @@ def test_afex_one_between_two_within(obk):
     assert list(ours.index) == list(ref.index)
     gg = ours["eps_GG"].fillna(1.0)
     p_gg = ours["p_GG"].fillna(ours["p"])
-    corrected = ours.assign(df1=ours["df1"] * gg, df2=ours["df2"] * gg, p_holm=adjust_p(p_gg, "holm"),
-                            MSE=ours["SS_error"] / (ours["df2"] * gg))
+    corrected = ours.assign(
+        df1=ours["df1"] * gg,
+        df2=ours["df2"] * gg,
+        p_holm=adjust_p(p_gg, "holm"),
+        MSE=ours["SS_error"] / (ours["df2"] * gg),
+    )
     for col in ["df1", "df2", "MSE", "F", "eta2_g", "p_holm"]:
         check_printed(corrected[col], ref[col], col, tol=5e-7)
 
 
-@pytest.mark.parametrize("name,within,between,observed", [
-    ("obk_afex_treatment_gender_x_hour.csv", ["hour"], ["treatment", "gender"], ["gender"]),
-    ("obk_afex_phase_hour.csv", ["phase", "hour"], [], []),
-    ("obk_afex_treatment_gender.csv", [], ["treatment", "gender"], ["gender"]),
-])
+@pytest.mark.parametrize(
+    "name,within,between,observed",
+    [
+        ("obk_afex_treatment_gender_x_hour.csv", ["hour"], ["treatment", "gender"], ["gender"]),
+        ("obk_afex_phase_hour.csv", ["phase", "hour"], [], []),
+        ("obk_afex_treatment_gender.csv", [], ["treatment", "gender"], ["gender"]),
+    ],
+)
 def test_afex_other_designs(obk, name, within, between, observed):
     ours = obk_table(obk, within, between, observed=observed, aggregate=True)
     ref = read_ref(name)
     assert list(ours.index) == list(ref.index)
     gg = ours["eps_GG"].fillna(1.0)
-    corrected = ours.assign(df1=ours["df1"] * gg, df2=ours["df2"] * gg, p=ours["p_GG"].fillna(ours["p"]),
-                            MSE=ours["SS_error"] / (ours["df2"] * gg))
+    corrected = ours.assign(
+        df1=ours["df1"] * gg,
+        df2=ours["df2"] * gg,
+        p=ours["p_GG"].fillna(ours["p"]),
+        MSE=ours["SS_error"] / (ours["df2"] * gg),
+    )
     for col in ["df1", "df2", "MSE", "F", "eta2_g", "p"]:
         check_printed(corrected[col], ref[col], col, tol=5e-7)
 
@@ -220,13 +259,14 @@ def test_maxwell_delaney_two_within_table_12_6():
 
 @pytest.mark.parametrize("name", ["jasp_ranova.csv", "jasp_friedman.csv"])
 def test_jasp_verified_one_way_repeated_measures(name):
-    wide = pd.read_csv(REFS / name, comment="#").reset_index()         # one row per subject
+    wide = pd.read_csv(REFS / name, comment="#").reset_index()  # one row per subject
     long = wide.melt(id_vars="index", value_vars=[c for c in wide.columns if c not in ("index", "Groups")])
     ours = anova(long, "value", "index", within=["variable"]).table.iloc[0]
     check_printed(ours, read_ref("jasp_rm_oneway.csv", index="data").loc[name], name)
 
 
 # --- edge cases ------------------------------------------------------------------------------
+
 
 def test_zero_error_gives_infinite_or_undefined_f_with_a_note():
     data = mixed_data([4, 5], 3, seed=1)
@@ -248,8 +288,11 @@ def test_zero_error_gives_infinite_or_undefined_f_with_a_note():
 
 def test_numeric_subject_ids_and_levels_are_ordered_numerically():
     data = mixed_data([5, 6], 3, seed=12)
-    numeric = data.assign(s=data["s"].str[1:].astype(int), g=data["g"].str[1:].astype(int) + 1,
-                          w=data["w"].map({"w0": 2, "w1": 10, "w2": 1}))
+    numeric = data.assign(
+        s=data["s"].str[1:].astype(int),
+        g=data["g"].str[1:].astype(int) + 1,
+        w=data["w"].map({"w0": 2, "w1": 10, "w2": 1}),
+    )
     res = anova(numeric, "y", "s", within=["w"], between=["g"])
     pd.testing.assert_frame_equal(res.table, anova(data, "y", "s", within=["w"], between=["g"]).table)
     assert "between g (2) [n: 1 5, 2 6]" in res.design
@@ -258,6 +301,7 @@ def test_numeric_subject_ids_and_levels_are_ordered_numerically():
 
 
 # --- invariants and the batch form ---------------------------------------------------------
+
 
 def test_batch_is_the_single_call_per_dataset():
     sizes, k = [8, 11], 5
@@ -269,8 +313,9 @@ def test_batch_is_the_single_call_per_dataset():
     for i, data in enumerate(datasets):
         table = anova(data, "y", "s", within=["w"], between=["g"]).table
         for col in COLUMNS[1:]:
-            np.testing.assert_allclose(np.broadcast_to(out[col], out["F"].shape)[i], table[col],
-                                       rtol=1e-12, err_msg=col)
+            np.testing.assert_allclose(
+                np.broadcast_to(out[col], out["F"].shape)[i], table[col], rtol=1e-12, err_msg=col
+            )
 
 
 def test_batch_two_between_factors_combined_codes(obk):
@@ -279,8 +324,14 @@ def test_batch_two_between_factors_combined_codes(obk):
     gender = wide["gender"].map({"F": 0, "M": 1}).to_numpy()
     # columns pre/post/fup.1-5 -> C order of (phase sorted: fup, post, pre) x hour
     values = wide[[f"{p}.{h}" for p in ["fup", "post", "pre"] for h in range(1, 6)]].to_numpy()
-    out = anova_batch(values[None], treatment * 2 + gender, (3, 5), between_levels=(3, 2),
-                      within_names=["phase", "hour"], between_names=["treatment", "gender"])
+    out = anova_batch(
+        values[None],
+        treatment * 2 + gender,
+        (3, 5),
+        between_levels=(3, 2),
+        within_names=["phase", "hour"],
+        between_names=["treatment", "gender"],
+    )
     table = obk_table(obk, ["phase", "hour"], ["treatment", "gender"])
     np.testing.assert_allclose(out["F"][0], table["F"], rtol=1e-12)
 
@@ -289,7 +340,8 @@ def test_invariant_to_row_order_level_names_and_scale():
     data = mixed_data([6, 9], 4, seed=7)
     base = anova(data, "y", "s", within=["w"], between=["g"]).table
     shuffled = data.sample(frac=1.0, random_state=1).assign(
-        w=lambda d: d["w"].map({"w0": "z", "w1": "b", "w2": "a", "w3": "m"}), y=lambda d: 3 * d["y"] + 5)
+        w=lambda d: d["w"].map({"w0": "z", "w1": "b", "w2": "a", "w3": "m"}), y=lambda d: 3 * d["y"] + 5
+    )
     other = anova(shuffled, "y", "s", within=["w"], between=["g"]).table
     np.testing.assert_allclose(other["SS"], 9 * base["SS"], rtol=1e-10)
     for col in ["F", "p", "eta2_p", "eta2_g", "eps_GG", "eps_HF", "mauchly_W", "mauchly_p"]:
@@ -308,6 +360,7 @@ def test_paper_degrees_of_freedom():
 
 # --- bad input -----------------------------------------------------------------------------
 
+
 def test_incomplete_subject_is_dropped_and_reported():
     data = mixed_data([6, 7], 3, seed=2)
     gap = data.drop(index=data.index[(data["s"] == "s03") & (data["w"] == "w1")])
@@ -323,16 +376,23 @@ def test_incomplete_subject_is_dropped_and_reported():
         anova(everyone_incomplete, "y", "s", within=["w"], between=["g"])
 
 
-@pytest.mark.parametrize("change,match", [
-    (lambda d: d.assign(g="g0"), "needs at least two levels, found only 'g0'"),
-    (lambda d: d.assign(y=d["y"].astype(object).where(d.index != 5, "five")),
-     "row 5, column 'y': expected a number, found 'five'"),
-    (lambda d: d.drop(columns="g"), "column 'g': not in the data"),
-    (lambda d: d.assign(g=np.where(d.index == 0, "g1", d["g"])),
-     "subject 's00': in two levels of between factor 'g'"),
-    (lambda d: pd.concat([d, d.iloc[[0]]]), "subject 's00', cell w='w0': 2 rows for one subject and cell"),
-    (lambda d: d[d["w"] == "w0"], "column 'w': a factor needs at least two levels, found only 'w0'"),
-])
+@pytest.mark.parametrize(
+    "change,match",
+    [
+        (lambda d: d.assign(g="g0"), "needs at least two levels, found only 'g0'"),
+        (
+            lambda d: d.assign(y=d["y"].astype(object).where(d.index != 5, "five")),
+            "row 5, column 'y': expected a number, found 'five'",
+        ),
+        (lambda d: d.drop(columns="g"), "column 'g': not in the data"),
+        (
+            lambda d: d.assign(g=np.where(d.index == 0, "g1", d["g"])),
+            "subject 's00': in two levels of between factor 'g'",
+        ),
+        (lambda d: pd.concat([d, d.iloc[[0]]]), "subject 's00', cell w='w0': 2 rows for one subject and cell"),
+        (lambda d: d[d["w"] == "w0"], "column 'w': a factor needs at least two levels, found only 'w0'"),
+    ],
+)
 def test_bad_input_gives_clear_error(change, match):
     data = mixed_data([6, 5], 3, seed=4)
     with pytest.raises(InputError, match=match):
@@ -352,8 +412,7 @@ def test_error_messages_name_the_source_and_aggregate_averages():
 def test_empty_between_combination_is_an_error(obk):
     no_female_a = obk[~((obk["treatment"] == "A") & (obk["gender"] == "F"))]
     with pytest.raises(InputError, match="no complete subject in treatment='A', gender='F'"):
-        anova(no_female_a, "value", "id", within=["phase"], between=["treatment", "gender"],
-              aggregate=True)
+        anova(no_female_a, "value", "id", within=["phase"], between=["treatment", "gender"], aggregate=True)
 
 
 def test_error_after_deletion_leaves_a_between_factor_with_one_level():
@@ -365,10 +424,16 @@ def test_error_after_deletion_leaves_a_between_factor_with_one_level():
 
 # --- APA text ------------------------------------------------------------------------------
 
+
 def test_format_effect_and_p():
-    row = pd.Series(dict(df1=4.0, df2=68.0, F=2.3049, p=0.0671, eta2_p=0.1192, eta2_g=0.05,
-                         eps_GG=0.7, p_GG=0.091))
+    row = pd.Series(dict(df1=4.0, df2=68.0, F=2.3049, p=0.0671, eta2_p=0.1192, eta2_g=0.05, eps_GG=0.7, p_GG=0.091))
     assert format_effect(row) == "F(4, 68) = 2.30, p = .07, η²p = .12"
     assert format_effect(row, es="eta2_g", correction="GG") == "F(2.80, 47.60) = 2.30, p = .09, η²G = .05"
-    assert [format_p(p) for p in (0.0004, 0.0049, 0.047, 0.052, 0.2349, 1.0)] == \
-        ["p < .001", "p = .005", "p = .047", "p = .052", "p = .23", "p = 1.00"]
+    assert [format_p(p) for p in (0.0004, 0.0049, 0.047, 0.052, 0.2349, 1.0)] == [
+        "p < .001",
+        "p = .005",
+        "p = .047",
+        "p = .052",
+        "p = .23",
+        "p = 1.00",
+    ]

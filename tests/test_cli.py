@@ -1,4 +1,5 @@
 """The console command: every job has help with an example; stubs say so and fail; the demo's BVH loads back."""
+
 import subprocess
 import sys
 
@@ -7,14 +8,25 @@ import pandas as pd
 import pytest
 
 from morphlab.cli import build_parser, main
-from stimuli.example import builtin_prototypes
-from stimuli.io.bvh import read_bvh
-from stimuli.morph import METHODS
-from stimuli.motion import forward_kinematics
+from morphlab.stimuli.core.motion import forward_kinematics
+from morphlab.stimuli.example import builtin_prototypes
+from morphlab.stimuli.io.bvh import read_bvh
+from morphlab.stimuli.morph.methods import METHODS
 
 
-@pytest.mark.parametrize("argv", [[], ["stimuli"], ["stimuli", "morph"], ["stimuli", "validate"],
-                                  ["stimuli", "build"], ["session"], ["analyze"], ["demo"]])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        [],
+        ["stimuli"],
+        ["stimuli", "morph"],
+        ["stimuli", "validate"],
+        ["stimuli", "build"],
+        ["session"],
+        ["analyze"],
+        ["demo"],
+    ],
+)
 def test_help_says_what_and_shows_an_example(argv, capsys):
     with pytest.raises(SystemExit) as exit_:
         main(argv + ["--help"])

@@ -1,4 +1,5 @@
 """Foot contacts, hysteresis, floor tracking, support polygon distance (against scipy.spatial), moving average."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -6,8 +7,15 @@ import pandas as pd
 import pytest
 from scipy.spatial import ConvexHull, Delaunay
 
-from stimuli.contacts import (HEIGHT_ON, detect_contacts, hysteresis, moving_average, polygon_distance,
-                              sole_outline, support_distance)
+from morphlab.stimuli.physics.contacts import (
+    HEIGHT_ON,
+    detect_contacts,
+    hysteresis,
+    moving_average,
+    polygon_distance,
+    sole_outline,
+    support_distance,
+)
 
 FPS = 100.0
 
@@ -26,7 +34,7 @@ def test_hysteresis_switches_on_and_off_and_holds_between():
     on = np.array([0, 1, 0, 0, 0, 0, 1, 0], bool)
     off = np.array([1, 0, 0, 1, 0, 0, 0, 0], bool)
     np.testing.assert_array_equal(hysteresis(on, off), [0, 1, 1, 0, 0, 0, 1, 1])
-    assert not hysteresis(np.zeros(3, bool), np.zeros(3, bool)).any()    # starts off
+    assert not hysteresis(np.zeros(3, bool), np.zeros(3, bool)).any()  # starts off
 
 
 def test_standing_feet_are_in_contact_and_a_jump_is_flight():
@@ -55,8 +63,8 @@ def test_floor_follows_a_drifting_recording_where_a_fixed_floor_loses_the_feet()
 
 def test_raised_still_foot_is_not_in_contact_and_rest_height_of_a_toe_joint_is_allowed():
     pts = feet(200)
-    pts[:, 1, :, 1] += 2 * HEIGHT_ON               # right foot held up, still
-    pts[:, 0, 1, 1] += 0.03                        # left ball is a joint 3 cm above the sole
+    pts[:, 1, :, 1] += 2 * HEIGHT_ON  # right foot held up, still
+    pts[:, 0, 1, 1] += 0.03  # left ball is a joint 3 cm above the sole
     c = detect_contacts(pts, FPS)
     assert c.in_contact[:, 0].all()
     assert not c.in_contact[:, 1].any()
@@ -85,8 +93,8 @@ def test_polygon_distance_matches_scipy_convex_hull():
     f, p = 400, 6
     pts = rng.uniform(-0.3, 0.3, (f, p, 2))
     mask = rng.random((f, p)) < 0.6
-    mask[0] = [True, False, False, False, False, False]         # a single point
-    mask[1] = [True, True, False, False, False, False]          # a segment
+    mask[0] = [True, False, False, False, False, False]  # a single point
+    mask[1] = [True, True, False, False, False, False]  # a segment
     q = rng.uniform(-0.5, 0.5, (f, 2))
     q[2] = pts[2, mask[2]].mean(axis=0) if mask[2].any() else q[2]
     got = polygon_distance(q, pts, mask)
@@ -95,17 +103,17 @@ def test_polygon_distance_matches_scipy_convex_hull():
             assert np.isnan(got[i])
             continue
         assert got[i] == pytest.approx(_hull_distance_reference(q[i], pts[i, mask[i]]), abs=1e-9)
-    assert (got == 0).sum() > 20     # the sample covers inside points too
+    assert (got == 0).sum() > 20  # the sample covers inside points too
 
 
 def test_support_distance_uses_the_soles_breadth():
-    pts = feet(1, left=(0.0, 0.0), right=(0.0, 5.0))   # right foot far away: not a double support polygon
+    pts = feet(1, left=(0.0, 0.0), right=(0.0, 5.0))  # right foot far away: not a double support polygon
     c = detect_contacts(np.repeat(pts, 20, axis=0), FPS)
-    sole = sole_outline(c.points)[0, 0]                  # left foot (3 points, 2 sides, x/z)
+    sole = sole_outline(c.points)[0, 0]  # left foot (3 points, 2 sides, x/z)
     half_ball = np.abs(sole[1, :, 0]).max()
-    assert half_ball == pytest.approx(0.18 * 0.25)       # 0.18 foot lengths either side of the ball
+    assert half_ball == pytest.approx(0.18 * 0.25)  # 0.18 foot lengths either side of the ball
     zmp = np.zeros((20, 3))
-    zmp[:, 0] = half_ball - 0.001                        # just inside the sole at the ball
+    zmp[:, 0] = half_ball - 0.001  # just inside the sole at the ball
     zmp[:, 2] = 0.18
     assert np.all(support_distance(zmp, c) == 0)
     zmp[:, 0] = half_ball + 0.05
@@ -116,7 +124,7 @@ def test_moving_average_matches_pandas_and_skips_nan():
     rng = np.random.default_rng(0)
     x = rng.normal(size=300)
     x[rng.random(300) < 0.2] = np.nan
-    x[100:180] = np.nan                                  # a gap longer than the window
+    x[100:180] = np.nan  # a gap longer than the window
     ref = pd.Series(x).rolling(61, center=True, min_periods=1).mean().to_numpy()
     np.testing.assert_allclose(moving_average(x, 61), ref, atol=1e-12, equal_nan=True)
     assert np.isnan(moving_average(x, 61)[140])

@@ -3,7 +3,14 @@ import itertools
 import numpy as np
 import pytest
 
-from stimuli.correspondence import (average_reference, check_weights, combine, correspond, sample, smooth_warp)
+from morphlab.stimuli.morph.correspondence import (
+    average_reference,
+    check_weights,
+    combine,
+    correspond,
+    sample,
+    smooth_warp,
+)
 
 
 def smooth_signal(n=200, d=12, seed=0):
@@ -26,7 +33,7 @@ def test_recovers_a_known_time_warp_within_two_frames():
     x_r = smooth_signal()
     phi = known_warp()
     assert np.all(np.diff(phi) > 0)
-    x_p = sample(x_r, phi)              # x_p(t) = x_r(t + T(t)) with t + T(t) = phi(t)
+    x_p = sample(x_r, phi)  # x_p(t) = x_r(t + T(t)) with t + T(t) = phi(t)
     c = correspond(x_p, x_r)
     assert np.max(np.abs(c.warp - phi)) < 2.0
     assert np.max(np.abs(c.T - (phi - np.arange(len(phi))))) < 2.0
@@ -38,7 +45,7 @@ def test_warp_is_strictly_monotone_with_bounded_slope_and_fixed_ends(lam, seed):
     a, b = smooth_signal(seed=seed), smooth_signal(seed=seed + 10)
     c = correspond(a, b, lam=lam)
     slope = np.diff(c.warp)
-    assert slope.min() >= 0.5 - 1e-9 and slope.max() <= 2.0 + 1e-9   # T' > -1 with margin
+    assert slope.min() >= 0.5 - 1e-9 and slope.max() <= 2.0 + 1e-9  # T' > -1 with margin
     assert c.warp[0] == 0.0 and c.warp[-1] == len(a) - 1
     # eq. 1 holds exactly with the residual displacement
     np.testing.assert_allclose(sample(b, c.warp) + c.X, a, atol=1e-12)
@@ -48,8 +55,8 @@ def test_larger_lambda_means_smaller_time_shifts():
     a, b = smooth_signal(seed=3), smooth_signal(seed=4)
     shifts = [np.mean(np.abs(correspond(a, b, lam=lam).T)) for lam in (0.0, 1.0, 30.0, 1e6)]
     assert shifts[0] > 0.5
-    assert all(s1 >= s2 - 1e-9 for s1, s2 in zip(shifts, shifts[1:]))
-    assert shifts[-1] < 1e-9                     # a huge penalty on T leaves no warp at all
+    assert all(s1 >= s2 - 1e-9 for s1, s2 in zip(shifts[:-1], shifts[1:], strict=True))
+    assert shifts[-1] < 1e-9  # a huge penalty on T leaves no warp at all
 
 
 def test_identical_trajectories_correspond_without_displacement():
@@ -80,7 +87,7 @@ def test_dynamic_programme_finds_the_minimal_cost_path(lam):
     x_p, x_r = rng.normal(size=(6, 3)), rng.normal(size=(6, 3))
     cost, path = _brute_force(x_p, x_r, lam, 2, 4)
     c = correspond(x_p, x_r, lam=lam, smooth=0)
-    fine_cost = np.sum(c.X ** 2) + lam * np.sum((c.T / 5) ** 2)
+    fine_cost = np.sum(c.X**2) + lam * np.sum((c.T / 5) ** 2)
     assert fine_cost == pytest.approx(cost, rel=1e-9)
     np.testing.assert_allclose(c.warp, path)
 
@@ -89,7 +96,7 @@ def test_per_dimension_weights_ignore_zero_weighted_dimensions():
     x_r = smooth_signal(d=4, seed=8)
     phi = known_warp(amp=10)
     x_p = sample(x_r, phi)
-    x_p[:, 3] = np.random.default_rng(0).normal(size=len(x_p))      # noise in dimension 3 only
+    x_p[:, 3] = np.random.default_rng(0).normal(size=len(x_p))  # noise in dimension 3 only
     c = correspond(x_p, x_r, weights=np.array([1.0, 1.0, 1.0, 0.0]))
     assert np.max(np.abs(c.warp - phi)) < 2.0
 
@@ -120,7 +127,7 @@ def test_combination_interpolates_between_two_warped_copies():
     np.testing.assert_allclose(combine(ref, corrs, [1.0, 0.0]), a, atol=1e-12)
     np.testing.assert_allclose(combine(ref, corrs, [0.0, 1.0]), b, atol=1e-12)
     half = combine(ref, corrs, [0.5, 0.5])
-    halfway = sample(base, 0.5 * (np.arange(len(phi)) + phi))        # base warped half as far
+    halfway = sample(base, 0.5 * (np.arange(len(phi)) + phi))  # base warped half as far
     assert np.max(np.abs(half - halfway)) < 0.05 * np.max(np.abs(base))
 
 

@@ -1,5 +1,6 @@
 """The built-in example walks: gait properties measured through forward kinematics, not read back
 from the generator's own parameters."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -7,11 +8,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from morphlab.errors import InputError
-from stimuli.example import _STYLES, builtin_prototypes, example_skeleton, heel_offset, walk
-from stimuli.motion import Motion, forward_kinematics
+from morphlab.stimuli.core.motion import Motion, forward_kinematics
+from morphlab.stimuli.example import _STYLES, builtin_prototypes, example_skeleton, heel_offset, walk
 
 CYCLES = 4
-ON_GROUND = 1e-5   # m: a sole point this close to y = 0 touches it (a swing leaves and lands tangentially)
+ON_GROUND = 1e-5  # m: a sole point this close to y = 0 touches it (a swing leaves and lands tangentially)
 SIDES = ("Left", "Right")
 
 
@@ -119,7 +120,7 @@ def test_feet_planted_and_above_ground(protos, name):
 def test_stance_symmetric_in_walk_and_shorter_on_the_limping_side(protos):
     duty = {name: {s: contact(p).mean() for s, p in sole(m).items()} for name, m in protos.items()}
     assert duty["walk"]["Left"] == pytest.approx(duty["walk"]["Right"], abs=0.01)
-    assert 0.55 < duty["walk"]["Left"] < 0.68               # ~60 % stance in normal walking
+    assert 0.55 < duty["walk"]["Left"] < 0.68  # ~60 % stance in normal walking
     assert duty["limp"]["Left"] - duty["limp"]["Right"] > 0.15
     assert duty["limp"]["Right"] < 0.5 < duty["limp"]["Left"]
 
@@ -149,8 +150,8 @@ def test_limp_hikes_and_circumducts_the_affected_leg(protos):
         lift[name] = (hips["Right"][swing, 1] - hips["Left"][swing, 1]).max()
         outward = -(pose.positions[:, sk.index("RightFoot"), 0] - m.root_positions[:, 0])
         lift[name + " out"] = outward[swing].max() - outward[~swing].max()
-    assert lift["limp"] > 0.015 > lift["walk"]               # the right hip rises during its swing
-    assert lift["limp out"] > 0.05 > lift["walk out"]         # and its foot swings out
+    assert lift["limp"] > 0.015 > lift["walk"]  # the right hip rises during its swing
+    assert lift["limp out"] > 0.05 > lift["walk out"]  # and its foot swings out
 
 
 @pytest.mark.parametrize("name", ["walk", "limp"])
@@ -163,7 +164,7 @@ def test_cycles_periodic(protos, name):
     r0, r1 = m.root_positions[:-n], m.root_positions[n:]
     assert np.allclose(r1[:, :2], r0[:, :2], atol=1e-12)
     assert np.allclose(r1[:, 2] - r0[:, 2], r1[0, 2] - r0[0, 2], atol=1e-9)
-    for pts in sole(m).values():   # each foot comes down once per cycle, n frames apart
+    for pts in sole(m).values():  # each foot comes down once per cycle, n frames apart
         assert np.all(np.diff(strikes(pts)) == n)
 
 
@@ -174,7 +175,7 @@ def test_speed_cadence_and_step_length_in_human_ranges(protos):
         feet = sole(m)
         stride_time = np.diff(strikes(feet["Left"])).mean() / m.fps
         c = contact(feet["Left"])
-        prints = feet["Left"][c & ~np.roll(c, -1), 1, 2]   # where the ball leaves the ground
+        prints = feet["Left"][c & ~np.roll(c, -1), 1, 2]  # where the ball leaves the ground
         gait[name] = dict(speed=speed, cadence=120 / stride_time, stride=np.diff(prints).mean())
         assert gait[name]["stride"] == pytest.approx(speed * stride_time, rel=1e-6)
     assert 1.0 <= gait["walk"]["speed"] <= 1.2 and 100 <= gait["walk"]["cadence"] <= 120
@@ -215,9 +216,17 @@ def test_deterministic_and_shared_skeleton(protos):
     assert protos["walk"].skeleton is protos["limp"].skeleton
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    (dict(style="run"), "style"), (dict(cycles=0), "cycles"), (dict(fps=5.0), "fps"),
-    (dict(cadence=200.0), "cadence"), (dict(speed=1.8), "speed"), (dict(height=3.0), "height")])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(style="run"), "style"),
+        (dict(cycles=0), "cycles"),
+        (dict(fps=5.0), "fps"),
+        (dict(cadence=200.0), "cadence"),
+        (dict(speed=1.8), "speed"),
+        (dict(height=3.0), "height"),
+    ],
+)
 def test_bad_arguments_name_the_field(kwargs, field):
     with pytest.raises(InputError, match=field):
         walk(**kwargs)

@@ -1,4 +1,5 @@
 """Free reports: keyword rules (English, German, negation), manual coding import, Cohen's kappa, shares."""
+
 from pathlib import Path
 
 import numpy as np
@@ -6,11 +7,12 @@ import pandas as pd
 import pytest
 from sklearn.metrics import cohen_kappa_score
 
-from analysis import free_reports as fr
-from analysis.plan import read_plan
+from morphlab.analysis import free_reports as fr
+from morphlab.analysis.plan import read_plan
 from morphlab.errors import InputError
+from morphlab.resources import protocol_file
 
-PAPER_PLAN = Path(__file__).resolve().parents[1] / "protocols" / "paper_analysis.toml"
+PAPER_PLAN = protocol_file("paper_analysis.toml")
 CATS = ["foot_sliding", "self_collision", "kinematic_violation", "jerky_slow", "posture_error"]
 
 
@@ -21,24 +23,35 @@ def spec():
 
 def _reports(texts, participants=None, group="expert"):
     n = len(texts)
-    return pd.DataFrame({"participant": participants or [f"P{i}" for i in range(n)], "block": "kata",
-                         "stimulus": [f"s{i}" for i in range(n)], "group": group, "method": "pca", "text": texts})
+    return pd.DataFrame(
+        {
+            "participant": participants or [f"P{i}" for i in range(n)],
+            "block": "kata",
+            "stimulus": [f"s{i}" for i in range(n)],
+            "group": group,
+            "method": "pca",
+            "text": texts,
+        }
+    )
 
 
-@pytest.mark.parametrize("text, expected", [
-    ("The feet are sliding on the floor", {"foot_sliding"}),
-    ("Die Füße rutschen", {"foot_sliding"}),
-    ("Fussrutschen am Ende", {"foot_sliding"}),                 # compound, ß written ss
-    ("FUESSE RUTSCHEN", {"foot_sliding"}),                      # umlaut written ue, upper case
-    ("no foot sliding, but the arm goes through the body", {"self_collision"}),
-    ("Keine Fußrutschen. Arm kollidiert mit dem Körper", {"self_collision"}),
-    ("Knie knickt in die falsche Richtung", {"kinematic_violation"}),
-    ("the knee bends the wrong way; movement is jerky", {"kinematic_violation", "jerky_slow"}),
-    ("Bewegung nicht flüssig, Haltung schief", {"jerky_slow", "posture_error"}),
-    ("nothing noticed", set()),
-    ("nichts aufgefallen", set()),
-    ("clean animation", set()),                                  # "lean" must start a word
-])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("The feet are sliding on the floor", {"foot_sliding"}),
+        ("Die Füße rutschen", {"foot_sliding"}),
+        ("Fussrutschen am Ende", {"foot_sliding"}),  # compound, ß written ss
+        ("FUESSE RUTSCHEN", {"foot_sliding"}),  # umlaut written ue, upper case
+        ("no foot sliding, but the arm goes through the body", {"self_collision"}),
+        ("Keine Fußrutschen. Arm kollidiert mit dem Körper", {"self_collision"}),
+        ("Knie knickt in die falsche Richtung", {"kinematic_violation"}),
+        ("the knee bends the wrong way; movement is jerky", {"kinematic_violation", "jerky_slow"}),
+        ("Bewegung nicht flüssig, Haltung schief", {"jerky_slow", "posture_error"}),
+        ("nothing noticed", set()),
+        ("nichts aufgefallen", set()),
+        ("clean animation", set()),  # "lean" must start a word
+    ],
+)
 def test_keyword_rules(spec, text, expected):
     coded = fr.code_reports(_reports([text]), spec)
     assert {c for c in CATS if coded[c].iloc[0]} == expected
@@ -76,8 +89,12 @@ def test_share_table_counts_each_participant_once_and_silent_ones_too(spec):
     texts = ["feet slide", "feet slide again", "skating", "the feet glide", "slipping feet", "fine", "ok"]
     who = ["P0", "P0", "P1", "P2", "P3", "P4", "P5"]
     coded = fr.code_reports(_reports(texts, participants=who), spec)
-    people = pd.DataFrame({"participant": [f"P{i}" for i in range(10)] + [f"N{i}" for i in range(8)],
-                           "group": ["expert"] * 10 + ["naive"] * 8})
+    people = pd.DataFrame(
+        {
+            "participant": [f"P{i}" for i in range(10)] + [f"N{i}" for i in range(8)],
+            "group": ["expert"] * 10 + ["naive"] * 8,
+        }
+    )
     shares = fr.share_table(coded, people, spec).set_index(["group", "category"])
     assert shares.loc[("expert", "foot_sliding"), ["n_group", "n_reporting", "share"]].tolist() == [10, 4, 0.4]
     assert shares.loc[("naive", "foot_sliding"), ["n_group", "n_reporting", "share"]].tolist() == [8, 0, 0.0]
@@ -102,16 +119,28 @@ def test_manual_coding_import_and_agreement(spec, tmp_path):
     assert agree.loc["kinematic_violation", "agreement"] == pytest.approx(2 / 3)
 
 
-@pytest.mark.parametrize("rows, header, where, message", [
-    (["P0,kata,s0,1,0,2,0,0"], None, "line 2, column 'kinematic_violation'", "expected 0 or 1, found '2'"),
-    (["P0,kata,s0,1,0,0,0"], "participant,block,stimulus," + ",".join(CATS[:-1]), "header", "missing posture_error"),
-    (["P0,kata,s0,1,0,0,0,0,1"], "participant,block,stimulus," + ",".join(CATS) + ",other", "header",
-     "unknown other"),
-    (["P0,kata,s0,1,0,0,0,0", "P0,kata,s0,0,0,0,0,0"], None, "line 3", "found P0/kata/s0 again"),
-    ([",kata,s0,1,0,0,0,0"], None, "line 2, column 'participant'", "expected a non-empty value"),
-    (["P0,kata,s0,1,0,0,0,0,1"], None, 2, "expected 8 fields (as in the header), found 9"),
-    (["P0,kata,s0,1,0,0,0,0"], "P9,kata,s9,0,0,0,0,0", 1, "(is the header line missing?)"),
-])
+@pytest.mark.parametrize(
+    "rows, header, where, message",
+    [
+        (["P0,kata,s0,1,0,2,0,0"], None, "line 2, column 'kinematic_violation'", "expected 0 or 1, found '2'"),
+        (
+            ["P0,kata,s0,1,0,0,0"],
+            "participant,block,stimulus," + ",".join(CATS[:-1]),
+            "header",
+            "missing posture_error",
+        ),
+        (
+            ["P0,kata,s0,1,0,0,0,0,1"],
+            "participant,block,stimulus," + ",".join(CATS) + ",other",
+            "header",
+            "unknown other",
+        ),
+        (["P0,kata,s0,1,0,0,0,0", "P0,kata,s0,0,0,0,0,0"], None, "line 3", "found P0/kata/s0 again"),
+        ([",kata,s0,1,0,0,0,0"], None, "line 2, column 'participant'", "expected a non-empty value"),
+        (["P0,kata,s0,1,0,0,0,0,1"], None, 2, "expected 8 fields (as in the header), found 9"),
+        (["P0,kata,s0,1,0,0,0,0"], "P9,kata,s9,0,0,0,0,0", 1, "(is the header line missing?)"),
+    ],
+)
 def test_bad_manual_coding(spec, tmp_path, rows, header, where, message):
     path = _sheet(tmp_path, rows, **({"header": header} if header else {}))
     with pytest.raises(InputError) as err:
@@ -123,8 +152,10 @@ def test_semicolon_coding_sheet_is_read_like_a_comma_one(spec, tmp_path):
     rows = ["P0,kata,s0,1,0,0,0,0", "P1,kata,s1,0,1,0,0,1"]
     comma = fr.read_manual_coding(_sheet(tmp_path, rows), spec)
     path = tmp_path / "de.csv"
-    path.write_text("\ufeff" + "\n".join(r.replace(",", ";") for r in
-                                         ["participant,block,stimulus," + ",".join(CATS), *rows]), encoding="utf-8")
+    path.write_text(
+        "\ufeff" + "\n".join(r.replace(",", ";") for r in ["participant,block,stimulus," + ",".join(CATS), *rows]),
+        encoding="utf-8",
+    )
     pd.testing.assert_frame_equal(fr.read_manual_coding(path, spec), comma)
 
 

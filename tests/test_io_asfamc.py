@@ -1,18 +1,27 @@
 """ASF/AMC reader: CMU files against SOURCES.md and a per-frame matrix reference, BVH export, bad input."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from stimuli.io import find_asf, parse_amc, parse_asf, parse_bvh, format_bvh, read_amc, read_asf
-from stimuli.io.asf_amc import _fast_frames, _frames_line_by_line
-from stimuli.motion import MotionFormatError, forward_kinematics
+from morphlab.stimuli.core.motion import MotionFormatError, forward_kinematics
+from morphlab.stimuli.io import find_asf, format_bvh, parse_amc, parse_asf, parse_bvh, read_amc, read_asf
+from morphlab.stimuli.io.asf_amc import _fast_frames, _frames_line_by_line
 from tests.motion_errors import assert_reported, format_error
 
-AMC_FRAMES = {"135_04": 1316, "135_05": 2460, "135_06": 3261, "135_07": 1472, "135_08": 291, "135_09": 2150,
-              "135_10": 2001, "135_11": 2446}
-CMU_METRES = 0.0254 / 0.45          # :units length 0.45, inches
+AMC_FRAMES = {
+    "135_04": 1316,
+    "135_05": 2460,
+    "135_06": 3261,
+    "135_07": 1472,
+    "135_08": 291,
+    "135_09": 2150,
+    "135_10": 2001,
+    "135_11": 2446,
+}
+CMU_METRES = 0.0254 / 0.45  # :units length 0.45, inches
 
 
 @pytest.fixture(scope="module")
@@ -31,12 +40,16 @@ def reference_pose(asf, values: dict, to_rad=np.pi / 180):
     values: {bone: raw AMC values of one frame}. Translation dofs as documented in stimuli.io.asf_amc.
     Returns {bone: start} and {bone: end} in metres.
     """
+
     def dof_motion(dof, vals):
-        rot = [(d[1], v) for d, v in zip(dof, vals) if d[0] == "r"]
-        m = Rotation.from_euler("".join(a for a, _ in rot), [v * to_rad for _, v in rot]).as_matrix() if rot \
+        rot = [(d[1], v) for d, v in zip(dof, vals, strict=True) if d[0] == "r"]
+        m = (
+            Rotation.from_euler("".join(a for a, _ in rot), [v * to_rad for _, v in rot]).as_matrix()
+            if rot
             else np.eye(3)
-        t = np.array([dict(zip(dof, vals)).get(f"t{a}", 0.0) for a in "xyz"]) * asf.metres_per_unit
-        return m, t, dict(zip(dof, vals)).get("l", 0.0) * asf.metres_per_unit
+        )
+        t = np.array([dict(zip(dof, vals, strict=True)).get(f"t{a}", 0.0) for a in "xyz"]) * asf.metres_per_unit
+        return m, t, dict(zip(dof, vals, strict=True)).get("l", 0.0) * asf.metres_per_unit
 
     m, t, _ = dof_motion(asf.root_order, values["root"])
     c = Rotation.from_euler(asf.root_axis_order.lower(), asf.root_orientation, degrees=True).as_matrix()
@@ -64,6 +77,7 @@ def amc_frame(text: str, number: int) -> dict:
 
 # ---------------------------------------------------------------- ASF
 
+
 def test_asf_skeleton_units_dofs_and_limits(asf):
     assert asf.name == "VICON" and len(asf.bones) == 30 and asf.skeleton.n_joints == 31
     assert len(asf.root_order) + sum(len(b.dof) for b in asf.bones) == 62 and sum(bool(b.dof) for b in asf.bones) == 28
@@ -78,7 +92,7 @@ def test_asf_skeleton_units_dofs_and_limits(asf):
     sk = asf.skeleton
     np.testing.assert_allclose(sk.offsets[sk.index("ltibia")], femur.direction * femur.length)
     np.testing.assert_allclose(sk.offsets[sk.index("lhipjoint")], 0)
-    assert len(sk.end_parents) == 7        # toes x2, head, fingers x2, thumbs x2
+    assert len(sk.end_parents) == 7  # toes x2, head, fingers x2, thumbs x2
     assert any("length 0.45" in n for n in asf.notes) and "in -> m" in asf.notes[0]
 
 
@@ -89,7 +103,7 @@ def test_every_amc_loads_with_sources_md_frames_and_the_cmu_rate(mocap_dir, moti
         assert (m.n_frames, m.fps) == (frames, 120.0), name
         assert any("assumed 120 Hz" in n for n in m.notes)
     assert read_amc(mocap_dir / "cmu_asfamc/135_08.amc", mocap_dir / "cmu_asfamc/135.asf", fps=60).fps == 60
-    assert b"\r\n" in (mocap_dir / "cmu_asfamc/135_06.amc").read_bytes()[:200]      # CRLF files are read
+    assert b"\r\n" in (mocap_dir / "cmu_asfamc/135_06.amc").read_bytes()[:200]  # CRLF files are read
 
 
 def test_amc_motion_matches_the_per_frame_matrix_reference(mocap_dir, asf, motions):
@@ -100,8 +114,9 @@ def test_amc_motion_matches_the_per_frame_matrix_reference(mocap_dir, asf, motio
         for frame in (1, 77, 250):
             start, end = reference_pose(asf, amc_frame(text, frame))
             np.testing.assert_allclose(pose.positions[frame - 1], [start[n] for n in sk.names], atol=1e-9)
-            np.testing.assert_allclose(pose.end_positions[frame - 1], [end[sk.names[p]] for p in sk.end_parents],
-                                       atol=1e-9)
+            np.testing.assert_allclose(
+                pose.end_positions[frame - 1], [end[sk.names[p]] for p in sk.end_parents], atol=1e-9
+            )
 
 
 def test_bone_lengths_constant_and_equal_to_the_asf(asf, motions):
@@ -109,8 +124,9 @@ def test_bone_lengths_constant_and_equal_to_the_asf(asf, motions):
     for name, m in motions.items():
         pose = forward_kinematics(m)
         lengths = np.linalg.norm(pose.positions[:, 1:] - pose.positions[:, sk.parents[1:]], axis=-1)
-        np.testing.assert_allclose(lengths, np.broadcast_to(np.linalg.norm(sk.offsets[1:], axis=1), lengths.shape),
-                                   atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(
+            lengths, np.broadcast_to(np.linalg.norm(sk.offsets[1:], axis=1), lengths.shape), atol=1e-12, err_msg=name
+        )
 
 
 def test_figures_are_human_sized_and_on_the_floor(motions):
@@ -120,7 +136,7 @@ def test_figures_are_human_sized_and_on_the_floor(motions):
         y = np.concatenate([pose.positions, pose.end_positions], axis=1)[..., 1]
         tallest = max(tallest, (y.max(1) - y.min(1)).max())
         assert abs(np.median(y.min(1))) < 0.06, name
-    assert 1.5 < tallest < 2.1                     # 135_08 (motorcycle) stays crouched: 1.29 m
+    assert 1.5 < tallest < 2.1  # 135_08 (motorcycle) stays crouched: 1.29 m
 
 
 def test_amc_to_bvh_gives_the_same_joint_positions(motions):
@@ -219,11 +235,13 @@ a -0.5 0.2 -0.1 -0.2 -0.3
 
 def test_any_dof_order_translations_stretch_and_radians():
     asf = parse_asf(TOY_ASF, units="cm")
-    m = parse_amc(TOY_AMC.replace("\n", "\r\n"), asf)     # second frame lists the bones in another order
+    m = parse_amc(TOY_AMC.replace("\n", "\r\n"), asf)  # second frame lists the bones in another order
     assert asf.metres_per_unit == pytest.approx(0.005) and asf.angle_unit == "rad"
     np.testing.assert_allclose(asf.bone("a").axis, np.degrees([0.1, 0.2, 0.3]))
-    np.testing.assert_allclose(asf.bone("a").limits, [[np.degrees(-3), np.degrees(3)], [-np.inf, np.inf],
-                                                      [-0.005, 0.005], [-0.005, 0.005], [-0.005, 0.005]])
+    np.testing.assert_allclose(
+        asf.bone("a").limits,
+        [[np.degrees(-3), np.degrees(3)], [-np.inf, np.inf], [-0.005, 0.005], [-0.005, 0.005], [-0.005, 0.005]],
+    )
     np.testing.assert_allclose(asf.bone("b").limits[1], [0, 0.01])
     assert m.joint_translations is not None
     pose = forward_kinematics(m)
@@ -231,7 +249,7 @@ def test_any_dof_order_translations_stretch_and_radians():
         start, end = reference_pose(asf, amc_frame(TOY_AMC, frame), to_rad=1.0)
         np.testing.assert_allclose(pose.positions[frame - 1], [start[n] for n in asf.skeleton.names], atol=1e-12)
         np.testing.assert_allclose(pose.end_positions[frame - 1], [end["c"]], atol=1e-12)
-    back = parse_bvh(format_bvh(m), units="cm")      # a 9 cm toy: 'auto' would take its centimetres for metres
+    back = parse_bvh(format_bvh(m), units="cm")  # a 9 cm toy: 'auto' would take its centimetres for metres
     np.testing.assert_allclose(forward_kinematics(back).positions, pose.positions, atol=1e-9)
     degrees = TOY_AMC.replace(":RADIANS", ":DEGREES")
     assert not np.allclose(parse_amc(degrees, asf).rotations, m.rotations)

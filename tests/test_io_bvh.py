@@ -1,4 +1,5 @@
 """BVH reader and writer: real files against SOURCES.md and pybvh, round trips, channel layouts, bad input."""
+
 from __future__ import annotations
 
 import io
@@ -7,10 +8,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from stimuli.io import format_bvh, load_motion, parse_bvh, read_bvh, write_bvh
-from stimuli.quaternion import euler_to_quat, quat_conj, quat_mul
-from stimuli.io.units import figure_span
-from stimuli.motion import Motion, MotionFormatError, forward_kinematics
+from morphlab.stimuli.core.motion import Motion, MotionFormatError, forward_kinematics
+from morphlab.stimuli.core.quaternion import euler_to_quat, quat_conj, quat_mul
+from morphlab.stimuli.io import format_bvh, load_motion, parse_bvh, read_bvh, write_bvh
+from morphlab.stimuli.io.units import figure_span
 from tests.motion_errors import assert_reported
 from tests.synthetic import chain_skeleton, smooth_motion
 
@@ -48,6 +49,7 @@ def vertical_points(pose):
 
 # ---------------------------------------------------------------- real data
 
+
 def test_every_bvh_loads_with_the_frames_and_rates_of_sources_md(mocap_dir, motions):
     assert sorted(p.relative_to(mocap_dir).as_posix() for p in mocap_dir.rglob("*.bvh")) == sorted(BVH_FILES)
     for name, (frames, rate, joints) in BVH_FILES.items():
@@ -58,14 +60,14 @@ def test_every_bvh_loads_with_the_frames_and_rates_of_sources_md(mocap_dir, moti
 
 def test_hachaj_forward_kinematics_matches_pybvh(mocap_dir, motions):
     from pybvh import read_bvh_file
+
     for name in [n for n in BVH_FILES if n.startswith("hachaj")]:
         ref = read_bvh_file(mocap_dir / name, world_up="+y")
         nodes = [node.name for node in ref.nodes]
         m = motions[name]
         pose = forward_kinematics(m)
-        expected = ref.node_positions() * 0.01       # pybvh keeps the file's centimetres
-        np.testing.assert_allclose(pose.positions, expected[:, [nodes.index(j) for j in m.skeleton.names]],
-                                   atol=1e-9)
+        expected = ref.node_positions() * 0.01  # pybvh keeps the file's centimetres
+        np.testing.assert_allclose(pose.positions, expected[:, [nodes.index(j) for j in m.skeleton.names]], atol=1e-9)
         # Z-pointing rest offsets are kept as they are (not reoriented)
         assert np.abs(m.skeleton.offsets[1:, 2]).sum() > 10 * np.abs(m.skeleton.offsets[1:, 1]).sum()
 
@@ -110,7 +112,7 @@ def test_bandai_feet_return_to_one_floor_level(motions):
 
 
 def test_round_trip_of_every_bvh_file(motions, tmp_path):
-    for name, m in motions.items():
+    for m in motions.values():
         path = tmp_path / "out.bvh"
         write_bvh(m, path)
         back = read_bvh(path)
@@ -135,11 +137,11 @@ def test_written_channels_equal_the_source_channels(mocap_dir, motions):
         column = 0
         for chans in m.skeleton.channels:
             cols = column + np.arange(len(chans))
-            pos = [c for c, ch in zip(cols, chans) if ch.endswith("position")]
-            rot = [c for c, ch in zip(cols, chans) if ch.endswith("rotation")]
+            pos = [c for c, ch in zip(cols, chans, strict=True) if ch.endswith("position")]
+            rot = [c for c, ch in zip(cols, chans, strict=True) if ch.endswith("rotation")]
             np.testing.assert_allclose(written[:, pos], original[:, pos], atol=1e-9, err_msg=name)
             order = "".join(ch[0] for ch in chans if ch.endswith("rotation"))
-            if order:       # euler_to_quat equals scipy's from_euler (tested below) and is much faster
+            if order:  # euler_to_quat equals scipy's from_euler (tested below) and is much faster
                 a, b = (euler_to_quat(v[:, rot], order) for v in (written, original))
                 assert rotation_angle(a, b).max() < 1e-9, name
             column += len(chans)
@@ -190,11 +192,16 @@ Frame Time: 0.0416667
 
 def test_any_channel_order_position_channels_and_crlf():
     m = parse_bvh(ODD_BVH.replace("\n", "\r\n"), units="cm")
-    assert m.skeleton.channels == (("Yrotation", "Xposition", "Zrotation", "Zposition", "Xrotation", "Yposition"),
-                                   ("Xrotation", "Zrotation"), (), ("Yposition", "Yrotation", "Xrotation", "Zrotation"))
+    assert m.skeleton.channels == (
+        ("Yrotation", "Xposition", "Zrotation", "Zposition", "Xrotation", "Yposition"),
+        ("Xrotation", "Zrotation"),
+        (),
+        ("Yposition", "Yrotation", "Xrotation", "Zrotation"),
+    )
     np.testing.assert_allclose(m.root_positions, [[0.01, 0.03, 0.02], [0.04, 0.06, 0.05]])
-    raw = np.array([[10, 1, 20, 2, 30, 3, 40, 50, 15, 25, 35, -45],
-                    [-10, 4, -20, 5, -30, 6, -40, -50, -15, -25, -35, 45]], float)
+    raw = np.array(
+        [[10, 1, 20, 2, 30, 3, 40, 50, 15, 25, 35, -45], [-10, 4, -20, 5, -30, 6, -40, -50, -15, -25, -35, 45]], float
+    )
     expect = {0: ("YZX", [0, 2, 4]), 1: ("XZ", [6, 7]), 3: ("YXZ", [9, 10, 11])}
     for j, (order, cols) in expect.items():
         assert same_rotations(m.rotations[:, j], Rotation.from_euler(order, raw[:, cols], degrees=True).as_quat())
@@ -212,7 +219,7 @@ def test_euler_to_quat_equals_scipy_for_every_order():
     rng = np.random.default_rng(3)
     angles = rng.uniform(-400, 400, (200, 3))
     for order in ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX", "XYX", "ZXZ", "X", "Y", "ZX", "YZ"]:
-        a = angles[:, :len(order)]
+        a = angles[:, : len(order)]
         assert same_rotations(euler_to_quat(a, order), Rotation.from_euler(order, a, degrees=True).as_quat(), 1e-12)
 
 
@@ -221,7 +228,7 @@ def test_writer_extends_a_channel_layout_that_cannot_hold_the_motion():
     q = m.rotations.copy()
     q[:, 1] = Rotation.from_euler("XYZ", [[10, 20, 30], [-5, 40, 60]], degrees=True).as_quat()  # needs a Y angle
     jt = m.joint_translations.copy()
-    jt[:, 2] += [0.0, 0.0, 0.05]                                                     # Head moves: needs positions
+    jt[:, 2] += [0.0, 0.0, 0.05]  # Head moves: needs positions
     changed = Motion(m.skeleton, m.root_positions, q, m.fps, joint_translations=jt)
     back = parse_bvh(format_bvh(changed))
     assert back.skeleton.channels[1] == ("Zrotation", "Xrotation", "Yrotation")
@@ -231,12 +238,12 @@ def test_writer_extends_a_channel_layout_that_cannot_hold_the_motion():
 
 
 def test_procedural_motion_round_trips_through_bvh(tmp_path):
-    sk = chain_skeleton(7, seed=4)                   # random topological order, not depth-first
+    sk = chain_skeleton(7, seed=4)  # random topological order, not depth-first
     for animated in (False, True):
         m = smooth_motion(sk, frames=50, animated=animated)
         path = tmp_path / "synthetic.bvh"
         write_bvh(m, path, units="m")
-        back = read_bvh(path)                        # units='auto' recognises metres
+        back = read_bvh(path)  # units='auto' recognises metres
         assert "lengths: m -> m" in back.notes[0]
         order = [sk.index(n) for n in back.skeleton.names]
         a, b = forward_kinematics(m), forward_kinematics(back)
@@ -270,8 +277,11 @@ def test_load_motion_dispatches_on_suffix(mocap_dir, tmp_path):
     assert isinstance(m, Motion) and m.n_frames == 195
     assert load_motion(mocap_dir / "cmu_asfamc/135_08.amc").n_frames == 291
     assert load_motion(mocap_dir / "c3d_org_samples/gait-raw.c3d").positions.shape == (142, 27, 3)
-    for bad, message in [(tmp_path / "x.txt", "expected a motion file"), (mocap_dir / "cmu_asfamc/135.asf", "skeleton"),
-                         (tmp_path / "missing.bvh", "file not found")]:
+    for bad, message in [
+        (tmp_path / "x.txt", "expected a motion file"),
+        (mocap_dir / "cmu_asfamc/135.asf", "skeleton"),
+        (tmp_path / "missing.bvh", "file not found"),
+    ]:
         with pytest.raises(MotionFormatError, match=message):
             load_motion(bad)
     with pytest.raises(MotionFormatError, match="expected options among units, fps for a .bvh file, found colour"):
@@ -283,8 +293,8 @@ def test_load_motion_dispatches_on_suffix(mocap_dir, tmp_path):
 BAD_CASES = [
     # (description, edit of ODD_BVH, line in the message, words in the message)
     ("empty file", lambda t: "", 1, "expected a 'MOTION' line"),
-    ("truncated in a row", lambda t: t[:t.rindex("-35")], 34, "expected 12 values"),
-    ("truncated before the rows", lambda t: t[:t.index("10 1 20")], 33, "expected 2 frames"),
+    ("truncated in a row", lambda t: t[: t.rindex("-35")], 34, "expected 12 values"),
+    ("truncated before the rows", lambda t: t[: t.index("10 1 20")], 33, "expected 2 frames"),
     ("wrong channel count", lambda t: t.replace("40 50 15", "40 50"), 33, "expected 12 values"),
     ("too many rows", lambda t: t + "1 2 3 4 5 6 7 8 9 10 11 12\n", 35, "found more data rows"),
     ("non-numeric value", lambda t: t.replace("-20 5", "-20 five"), 34, "found 'five'"),

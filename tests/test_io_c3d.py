@@ -1,19 +1,21 @@
 """C3D marker reader: against ezc3d's raw values and SOURCES.md, and on files ezc3d writes here (units, axes, gaps)."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from stimuli.io import load_motion, read_c3d
-from stimuli.motion import MotionFormatError
+from morphlab.stimuli.core.motion import MotionFormatError
+from morphlab.stimuli.io import load_motion, read_c3d
 from tests.motion_errors import format_error
 
-C3D_FILES = {"gait-raw": (142, 50.0, 27), "gait-pig": (142, 50.0, 77)}    # SOURCES.md: frames, rate, points
+C3D_FILES = {"gait-raw": (142, 50.0, 27), "gait-pig": (142, 50.0, 77)}  # SOURCES.md: frames, rate, points
 
 
 @pytest.fixture(scope="module")
 def raw(mocap_dir):
     import ezc3d
+
     return {name: ezc3d.c3d(str(mocap_dir / f"c3d_org_samples/{name}.c3d")) for name in C3D_FILES}
 
 
@@ -29,7 +31,7 @@ def test_rate_frames_labels_as_in_sources_md(mocap_dir):
 def test_z_up_millimetres_become_y_up_metres_with_gaps_as_nan(mocap_dir, raw):
     for name in C3D_FILES:
         m = read_c3d(mocap_dir / f"c3d_org_samples/{name}.c3d")
-        xyz = raw[name]["data"]["points"][:3].transpose(2, 1, 0)             # (F, M, 3) mm, Z up
+        xyz = raw[name]["data"]["points"][:3].transpose(2, 1, 0)  # (F, M, 3) mm, Z up
         residual = raw[name]["data"]["meta_points"]["residuals"][0].T
         missing = (residual < 0) | (xyz == 0).all(-1)
         assert np.array_equal(np.isnan(m.positions).any(-1), missing)
@@ -53,7 +55,7 @@ def test_model_outputs_are_counted_and_units_can_be_overridden(mocap_dir):
     metres = read_c3d(mocap_dir / "c3d_org_samples/gait-raw.c3d", units="m", up="+Y")
     mm = read_c3d(mocap_dir / "c3d_org_samples/gait-raw.c3d")
     np.testing.assert_allclose(metres.positions[..., 0], mm.positions[..., 0] * 1000)
-    np.testing.assert_allclose(metres.positions[..., 1], -mm.positions[..., 2] * 1000)   # kept: y was y
+    np.testing.assert_allclose(metres.positions[..., 1], -mm.positions[..., 2] * 1000)  # kept: y was y
 
 
 def test_bad_c3d_input(tmp_path, mocap_dir):
@@ -70,14 +72,19 @@ def test_bad_c3d_input(tmp_path, mocap_dir):
 # ---------------------------------------------------------------- files written by ezc3d
 
 # two markers over three frames, as stored; marker B is unseen (residual -1) in frame 2
-STORED = np.array([[[100.0, 200.0, 300.0], [-50.0, 10.0, 1500.0]],
-                   [[110.0, 190.0, 310.0], [-45.0, 15.0, 1495.0]],
-                   [[120.0, 180.0, 320.0], [-40.0, 20.0, 1490.0]]])
+STORED = np.array(
+    [
+        [[100.0, 200.0, 300.0], [-50.0, 10.0, 1500.0]],
+        [[110.0, 190.0, 310.0], [-45.0, 15.0, 1495.0]],
+        [[120.0, 180.0, 320.0], [-40.0, 20.0, 1490.0]],
+    ]
+)
 
 
 def write_c3d(path, units: str | None = None, y_screen: str | None = None, gap: bool = True, points=STORED):
     """A C3D file of points (F, M, 3) at 200 Hz; the parameters left None are not written."""
     import ezc3d
+
     c3d = ezc3d.c3d()
     f, n = points.shape[:2]
     c3d["parameters"]["POINT"]["RATE"]["value"] = [200.0]
@@ -115,12 +122,15 @@ def test_millimetres_z_up_become_metres_y_up(tmp_path):
     assert not any(n.startswith("size:") for n in m.notes)
 
 
-@pytest.mark.parametrize("units, y_screen, scale, note", [
-    (None, None, 0.001, "lengths: mm (no POINT:UNITS; the C3D default) -> m"),
-    ("", "Z", 0.001, "lengths: mm (no POINT:UNITS; the C3D default) -> m"),
-    ("meters", "+Z", 1.0, "lengths: m (POINT:UNITS 'meters') -> m"),
-    ("CM", "+z", 0.01, "lengths: cm (POINT:UNITS 'CM') -> m"),
-])
+@pytest.mark.parametrize(
+    "units, y_screen, scale, note",
+    [
+        (None, None, 0.001, "lengths: mm (no POINT:UNITS; the C3D default) -> m"),
+        ("", "Z", 0.001, "lengths: mm (no POINT:UNITS; the C3D default) -> m"),
+        ("meters", "+Z", 1.0, "lengths: m (POINT:UNITS 'meters') -> m"),
+        ("CM", "+z", 0.01, "lengths: cm (POINT:UNITS 'CM') -> m"),
+    ],
+)
 def test_missing_blank_and_spelled_out_units_and_axes(units, y_screen, scale, note, tmp_path):
     m = read_c3d(write_c3d(tmp_path / "c.c3d", units=units, y_screen=y_screen, gap=False))
     assert m.notes[0] == note
@@ -132,8 +142,10 @@ def test_stored_points_read_with_overrides(tmp_path):
     m = read_c3d(path, units="mm", up="-Z")
     # -Z up: (x, y, z) -> (x, -z, y)
     np.testing.assert_allclose(m.positions[0, 0], [0.1, -0.3, 0.2], atol=1e-12)
-    assert m.notes[:2] == ("lengths: mm (given) -> m", "axes: up was -Z (given); rotated so that -Z -> +Y "
-                                                       "(right-handed)")
+    assert m.notes[:2] == (
+        "lengths: mm (given) -> m",
+        "axes: up was -Z (given); rotated so that -Z -> +Y (right-handed)",
+    )
 
 
 def test_c3d_without_points_or_with_unknown_units_and_axes(tmp_path):
@@ -149,8 +161,8 @@ def test_c3d_without_points_or_with_unknown_units_and_axes(tmp_path):
 
 
 def test_truncated_c3d_is_reported_not_read_as_a_shorter_take(tmp_path):
-    path = write_c3d(tmp_path / "long.c3d", points=np.tile(STORED, (40, 1, 1)), gap=False)    # 120 frames
+    path = write_c3d(tmp_path / "long.c3d", points=np.tile(STORED, (40, 1, 1)), gap=False)  # 120 frames
     assert read_c3d(path).n_frames == 120
-    path.write_bytes(path.read_bytes()[:-1024])              # ezc3d alone would read the frames left
+    path.write_bytes(path.read_bytes()[:-1024])  # ezc3d alone would read the frames left
     with format_error(path, "header", "expected 120 frames", "truncated file?"):
         read_c3d(path)

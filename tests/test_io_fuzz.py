@@ -1,5 +1,6 @@
 """Fuzzing the BVH and ASF/AMC readers: mutated files give a Motion or MotionFormatError, nothing else (not even a
 numpy RuntimeWarning)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -7,21 +8,61 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from stimuli.io import parse_amc, parse_asf, parse_bvh
-from stimuli.io.asf_amc import _fast_frames, _frames_line_by_line
-from stimuli.motion import Motion, MotionFormatError
+from morphlab.stimuli.core.motion import Motion, MotionFormatError
+from morphlab.stimuli.io import parse_amc, parse_asf, parse_bvh
+from morphlab.stimuli.io.asf_amc import _fast_frames, _frames_line_by_line
 from tests.test_io_asfamc import TOY_AMC, TOY_ASF
 from tests.test_io_bvh import ODD_BVH
 from tests.test_io_variants import figure_bvh
 
 # any channel order and position channels; a CRLF file with a byte-order mark, a root without positions,
 # a joint without channels and scientific notation
-BVH_BASES = [ODD_BVH, "\ufeff" + figure_bvh(root_position=False, still=("Spine",), number=lambda x: f"{x:.3e}")
-             .replace("\n", "\r\n")]
+BVH_BASES = [
+    ODD_BVH,
+    "\ufeff" + figure_bvh(root_position=False, still=("Spine",), number=lambda x: f"{x:.3e}").replace("\n", "\r\n"),
+]
 
-JUNK = ["{", "}", "JOINT", "End", "Site", "ROOT", "OFFSET", "CHANNELS", "MOTION", "Frames:", "Frame", "Time:", "6", "0",
-        "-1", "1e308", "5e-324", "1e-320", "nan", "inf", "-0", "999999999", "Xrotation", "Zposition", "x", "\n", "\r",
-        "\t", "", "é", "\x00", "root", "a", "b", "c", "1", "2", ":RADIANS", "#"]
+JUNK = [
+    "{",
+    "}",
+    "JOINT",
+    "End",
+    "Site",
+    "ROOT",
+    "OFFSET",
+    "CHANNELS",
+    "MOTION",
+    "Frames:",
+    "Frame",
+    "Time:",
+    "6",
+    "0",
+    "-1",
+    "1e308",
+    "5e-324",
+    "1e-320",
+    "nan",
+    "inf",
+    "-0",
+    "999999999",
+    "Xrotation",
+    "Zposition",
+    "x",
+    "\n",
+    "\r",
+    "\t",
+    "",
+    "é",
+    "\x00",
+    "root",
+    "a",
+    "b",
+    "c",
+    "1",
+    "2",
+    ":RADIANS",
+    "#",
+]
 
 
 def mutate(text: str, data) -> str:
@@ -75,8 +116,10 @@ def test_mutated_asf_and_amc_give_a_motion_or_a_motion_format_error(data):
         reads_or_reports(lambda: parse_amc(TOY_AMC, parse_asf(text, units="auto")))
 
 
-FIXED_ORDER_AMC = "\n".join(TOY_AMC.split("\n")[:8] + ["root -0.3 11 -0.2 21 -0.1 31", "a -0.5 0.2 -0.1 -0.2 -0.3",
-                                                         "b -0.4 0.5", "c -0.1 0.5 -0.3", ""])
+FIXED_ORDER_AMC = "\n".join(
+    TOY_AMC.split("\n")[:8]
+    + ["root -0.3 11 -0.2 21 -0.1 31", "a -0.5 0.2 -0.1 -0.2 -0.3", "b -0.4 0.5", "c -0.1 0.5 -0.3", ""]
+)
 
 
 @settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])

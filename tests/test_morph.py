@@ -6,15 +6,15 @@ import pytest
 from scipy.signal import find_peaks
 
 from morphlab.errors import InputError
-from stimuli.example import builtin_prototypes
-from stimuli.motion import forward_kinematics
-from stimuli.ops import resample_fps, trim
-from stimuli.morph import METHODS, build_model, combine, continuous_combination, morph, synthesize
-from stimuli.registration import apply_alignment, blend_skeleton, planar_alignment
-from stimuli.schedule import constant, per_primitive, piecewise, ramp
-from stimuli.segmentation import Segmentation, key_events, limb_signals
-from stimuli.segmentation_file import read_segmentation
-from stimuli.trajectory import from_trajectory, to_trajectory
+from morphlab.stimuli.core.motion import forward_kinematics
+from morphlab.stimuli.core.ops import resample_fps, trim
+from morphlab.stimuli.core.trajectory import from_trajectory, to_trajectory
+from morphlab.stimuli.example import builtin_prototypes
+from morphlab.stimuli.morph.methods import METHODS, build_model, combine, continuous_combination, morph, synthesize
+from morphlab.stimuli.morph.registration import apply_alignment, blend_skeleton, planar_alignment
+from morphlab.stimuli.morph.schedule import constant, per_primitive, piecewise, ramp
+from morphlab.stimuli.morph.segmentation import Segmentation, key_events, limb_signals
+from morphlab.stimuli.morph.segmentation_file import read_segmentation
 
 REPO = Path(__file__).resolve().parents[1]
 TEMPLATE = REPO / "protocols" / "segmentation" / "pinan_nidan_marcin.toml"
@@ -50,7 +50,8 @@ def walk_model(walks):
 
 @pytest.fixture(scope="module")
 def kata(mocap_dir):
-    from stimuli.io.load import load_motion
+    from morphlab.stimuli.io.load import load_motion
+
     folder = mocap_dir / "hachaj_kata_pairs"
     protos = [load_motion(folder / "pinian_nidan.bvh"), load_motion(folder / "2-pinian_nidan.bvh")]
     return protos, [read_segmentation(TEMPLATE).segmentation, read_segmentation(MANUAL).segmentation]
@@ -70,21 +71,21 @@ def original_span(proto, seg):
 def test_unit_weights_reproduce_each_walk_prototype(walks, walk_model, method, interpolation):
     protos, segs = walks
     model = walk_model if interpolation == "cubic" else build_model(*walks, steps=50, interpolation="linear")
-    for p, (proto, seg) in enumerate(zip(protos, segs)):
+    for p, (proto, seg) in enumerate(zip(protos, segs, strict=True)):
         out = synthesize(model, method, np.eye(2)[p], pca_components=len(model.posture_pca[1]))
         assert max_fk_error(out, original_span(proto, seg)) < 1e-6
         np.testing.assert_allclose(out.skeleton.offsets, proto.skeleton.offsets)
 
 
 def test_prototypes_at_different_frame_rates_morph_on_one_clock(walks):
-    (walk, limp), (seg_w, seg_l) = walks                     # both 120 Hz
+    (walk, limp), (seg_w, seg_l) = walks  # both 120 Hz
     slow = resample_fps(limp, 100.0)
     seg_s = Segmentation(np.minimum(np.rint(seg_l.boundaries / 1.2), slow.n_frames - 1).astype(int), ())
     for p, (proto, seg) in enumerate(((walk, seg_w), (slow, seg_s))):
         model = build_model([walk, slow], [seg_w, seg_s], fps=proto.fps)
         out = synthesize(model, "hstmm-continuous", np.eye(2)[p])
         assert out.fps == proto.fps and max_fk_error(out, original_span(proto, seg)) < 1e-6
-    half = synthesize(model, "hstmm-constant", [0.5, 0.5])            # durations in s, whatever the rates
+    half = synthesize(model, "hstmm-constant", [0.5, 0.5])  # durations in s, whatever the rates
     span = np.mean([(s.boundaries[-1] - s.boundaries[0]) / m.fps for s, m in ((seg_w, walk), (seg_s, slow))])
     assert abs((half.n_frames - 1) / half.fps - span) <= 1.0 / half.fps
 
@@ -94,10 +95,10 @@ def test_unit_weights_reproduce_the_kata_performers(kata, kata_model):
     # 0.29 rad jump of marcin's left forearm at frame 1167): the sample grid holds every prototype frame, so
     # the reproduction is exact to rounding, far inside the 1 mm the issue asks for
     for method in METHODS:
-        for p, (proto, seg) in enumerate(zip(*kata)):
+        for p, (proto, seg) in enumerate(zip(*kata, strict=True)):
             out = synthesize(kata_model, method, np.eye(2)[p], pca_components=len(kata_model.posture_pca[1]))
             assert max_fk_error(out, original_span(proto, seg)) < 1e-6, (method, p)
-            np.testing.assert_allclose(out.skeleton.offsets, proto.skeleton.offsets)   # its own bone lengths
+            np.testing.assert_allclose(out.skeleton.offsets, proto.skeleton.offsets)  # its own bone lengths
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -124,7 +125,7 @@ def boundary_kinematics(motion, frames):
     """Largest joint speed (m/s) and acceleration (m/s²) within 2 frames of the given frames."""
     pos = forward_kinematics(motion).positions
     v = np.linalg.norm(np.diff(pos, axis=0), axis=-1).max(1) * motion.fps
-    a = np.linalg.norm(np.diff(pos, 2, axis=0), axis=-1).max(1) * motion.fps ** 2
+    a = np.linalg.norm(np.diff(pos, 2, axis=0), axis=-1).max(1) * motion.fps**2
     near = np.concatenate([np.arange(f - 2, f + 2) for f in frames if 2 <= f < len(a) - 2])
     return v[near].max(), a[near].max()
 
@@ -132,9 +133,11 @@ def boundary_kinematics(motion, frames):
 @pytest.mark.parametrize("method", METHODS)
 def test_no_jumps_at_primitive_boundaries_of_the_kata_morph(kata, kata_model, method):
     protos, segs = kata
-    ref_v, ref_a = zip(*(boundary_kinematics(m, s.boundaries[1:-1]) for m, s in zip(protos, segs)))
+    ref_v, ref_a = zip(
+        *(boundary_kinematics(m, s.boundaries[1:-1]) for m, s in zip(protos, segs, strict=True)), strict=True
+    )
     schedules = [ramp([1, 0], [0, 1])]
-    if method.startswith("hstmm-constant"):   # weights that jump from primitive to primitive: what eq. 5 is for
+    if method.startswith("hstmm-constant"):  # weights that jump from primitive to primitive: what eq. 5 is for
         schedules.append(per_primitive(np.tile([[1.0, 0.0], [0.0, 1.0]], (11, 1))))
     for schedule in schedules:
         out = synthesize(kata_model, method, schedule)
@@ -149,11 +152,11 @@ def test_no_jumps_at_primitive_boundaries_of_the_kata_morph(kata, kata_model, me
 def test_continuous_weights_do_not_add_the_weight_derivative_velocity(walks):
     walk, seg = walks[0][0], walks[1][0]
     x, layout = to_trajectory(walk)
-    x[:, 1] += 0.2                                   # same walk, pelvis 20 cm higher
-    x[:, layout.joint(1)] += 0.3                     # and the spine bent by 0.3 rad
+    x[:, 1] += 0.2  # same walk, pelvis 20 cm higher
+    x[:, layout.joint(1)] += 0.3  # and the spine bent by 0.3 rad
     raised = from_trajectory(x, layout, walk.fps)
     model = build_model([walk, raised], [seg, seg], registration=False)
-    fast = piecewise([1.45, 1.55], [[1.0, 0.0], [0.0, 1.0]])   # the whole switch in 10 % of primitive 2
+    fast = piecewise([1.45, 1.55], [[1.0, 0.0], [0.0, 1.0]])  # the whole switch in 10 % of primitive 2
     for warping in (False, True):
         values, w_steps, dt = continuous_combination(model, fast, warping)
         naive, _, _ = continuous_combination(model, fast, warping, naive=True)
@@ -161,8 +164,8 @@ def test_continuous_weights_do_not_add_the_weight_derivative_velocity(walks):
         own = np.einsum("kp,pkd->kd", w_steps, np.diff(model.samples, axis=1)) / dt[:, None]
         added = np.abs(np.diff(values, axis=0) / dt[:, None] - own)[:, [1, 4 + 3]]
         added_naive = np.abs(np.diff(naive, axis=0) / dt[:, None] - own)[:, [1, 4 + 3]]
-        assert added.max() < 0.01, added.max()                  # continuous: no w'·X term
-        assert added_naive.max() > 0.5, added_naive.max()       # eq. 6: 0.2 m in ~0.1 s of switching
+        assert added.max() < 0.01, added.max()  # continuous: no w'·X term
+        assert added_naive.max() > 0.5, added_naive.max()  # eq. 6: 0.2 m in ~0.1 s of switching
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -171,7 +174,7 @@ def test_equal_weight_walk_morph_lies_between_the_walks(walks, walk_model, metho
     out = synthesize(walk_model, method, [0.5, 0.5])
     measures = [gait(m, "LeftFoot", "RightFoot", "Hips") for m in protos]
     length, cadence = gait(out, "LeftFoot", "RightFoot", "Hips")
-    lengths, cadences = zip(*measures)
+    lengths, cadences = zip(*measures, strict=True)
     assert min(lengths) < length < max(lengths)
     assert min(cadences) < cadence < max(cadences)
 
@@ -192,23 +195,26 @@ def gait(motion, left, right, pelvis):
 
 @pytest.mark.parametrize("method", METHODS)
 def test_all_methods_run_on_the_bandai_walk_styles(mocap_dir, method):
-    from stimuli.io.load import load_motion
+    from morphlab.stimuli.io.load import load_motion
+
     walks = [load_motion(mocap_dir / "bandai_namco" / f"dataset-1_walk_{s}_001.bvh") for s in ("normal", "old")]
     segs = [heel_strikes(m, "Foot_L", base="Hips") for m in walks]
     out = morph(method, walks, segs, [0.5, 0.5])
-    lengths, cadences = zip(*(gait(original_span(m, s), "Foot_L", "Foot_R", "Hips") for m, s in zip(walks, segs)))
+    lengths, cadences = zip(
+        *(gait(original_span(m, s), "Foot_L", "Foot_R", "Hips") for m, s in zip(walks, segs, strict=True)), strict=True
+    )
     length, cadence = gait(out, "Foot_L", "Foot_R", "Hips")
     assert min(lengths) < length < max(lengths) and min(cadences) < cadence < max(cadences)
 
 
 def test_kata_morph_blends_bone_lengths_into_one_valid_skeleton(kata, kata_model):
     out = synthesize(kata_model, "hstmm-continuous", [0.5, 0.5])
-    np.testing.assert_allclose(out.skeleton.offsets,
-                               0.5 * (kata[0][0].skeleton.offsets + kata[0][1].skeleton.offsets))
+    np.testing.assert_allclose(out.skeleton.offsets, 0.5 * (kata[0][0].skeleton.offsets + kata[0][1].skeleton.offsets))
     pos = forward_kinematics(out).positions
     bones = np.linalg.norm(pos[:, 1:] - pos[:, out.skeleton.parents[1:]], axis=-1)
-    np.testing.assert_allclose(bones, np.linalg.norm(out.skeleton.offsets[1:], axis=-1)[None].repeat(len(pos), 0),
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        bones, np.linalg.norm(out.skeleton.offsets[1:], axis=-1)[None].repeat(len(pos), 0), atol=1e-9
+    )
     assert blend_skeleton([kata[0][0].skeleton], [1.0]).offsets.shape == out.skeleton.offsets.shape
 
 
@@ -228,17 +234,17 @@ def test_pca_with_all_components_is_the_plain_combination_and_default_keeps_99_p
     full, _, _ = combine(kata_model, "pca", schedule, pca_components=len(kata_model.posture_pca[1]))
     naive, _, dt = continuous_combination(kata_model, schedule, warping=False, naive=True)
     times = np.concatenate([[0.0], np.cumsum(dt)])
-    from stimuli.morph import _interpolate
+    from morphlab.stimuli.morph.methods import _interpolate
+
     expected = _interpolate(times, naive, np.arange(len(full)) / kata_model.fps, "cubic")
     np.testing.assert_allclose(full, expected, atol=1e-9)
     _, s, _ = kata_model.posture_pca
-    share = np.cumsum(s ** 2) / np.sum(s ** 2)
+    share = np.cumsum(s**2) / np.sum(s**2)
     k = int(np.searchsorted(share, 0.99) + 1)
     assert k < len(s)
     reduced, _, _ = combine(kata_model, "pca", schedule)
     few, _, _ = combine(kata_model, "pca", schedule, pca_components=k - 1)
-    err = lambda y: np.sqrt(np.mean((y - full) ** 2))
-    assert err(reduced) < err(few)
+    assert np.sqrt(np.mean((reduced - full) ** 2)) < np.sqrt(np.mean((few - full) ** 2))
 
 
 def test_schedules_evaluate_as_documented():
@@ -259,15 +265,38 @@ def test_schedules_evaluate_as_documented():
 
 def test_morph_command_writes_bvh_from_a_protocol_and_from_arguments(tmp_path, mocap_dir, monkeypatch, capsys):
     from morphlab.cli import main
-    from stimuli.io.load import load_motion
+    from morphlab.stimuli.io.load import load_motion
+
     monkeypatch.setenv("MORPHLAB_MOCAP_DIR", str(mocap_dir))
     out = tmp_path / "kata.bvh"
-    assert main(["stimuli", "morph", str(REPO / "protocols" / "morph_kata.toml"), "--method", "hstmm-constant",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "stimuli",
+                "morph",
+                str(REPO / "protocols" / "morph_kata.toml"),
+                "--method",
+                "hstmm-constant",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     kata = load_motion(out)
     assert kata.skeleton.n_joints == 20 and 25.0 < kata.duration < 35.0
-    args = ["stimuli", "morph", "--prototype", "mocap:bandai_namco/dataset-1_walk_normal_001.bvh",
-            "--prototype", "mocap:bandai_namco/dataset-1_walk_old_001.bvh", "--method", "pca", "--weights", "0.5,0.5"]
+    args = [
+        "stimuli",
+        "morph",
+        "--prototype",
+        "mocap:bandai_namco/dataset-1_walk_normal_001.bvh",
+        "--prototype",
+        "mocap:bandai_namco/dataset-1_walk_old_001.bvh",
+        "--method",
+        "pca",
+        "--weights",
+        "0.5,0.5",
+    ]
     assert main(args + ["--out", str(tmp_path / "walk.bvh")]) == 0
     assert load_motion(tmp_path / "walk.bvh").n_frames > 0
     assert main(args[:-1] + ["0.5,0.6", "--out", str(tmp_path / "bad.bvh")]) == 2
@@ -278,18 +307,23 @@ def test_morph_command_writes_bvh_from_a_protocol_and_from_arguments(tmp_path, m
     assert not (tmp_path / "bad.bvh").exists()
 
 
-@pytest.mark.parametrize("lines, error", [
-    ('method = "blend"', "morph.method.*hstmm-constant"),
-    ("weights = [0.5, 0.5]\nramp = {start=[1,0], end=[0,1]}", "morph.ramp.*one weight schedule"),
-    ("ramp = {start=[1,0]}", "morph.ramp"),
-    ("weights = [0.5, 0.6]", "morph.weights.*sum to 1"),
-    ("steps = 2", "morph.steps.*integer >= 3"),
-    ("extrapolate = 'yes'", "morph.extrapolate"),
-    ("out = 3", "morph.out"),
-    ("reference = 2", "morph.reference.*0 .. 1"),
-    ("lambda = -1", "morph.lambda")])
+@pytest.mark.parametrize(
+    "lines, error",
+    [
+        ('method = "blend"', "morph.method.*hstmm-constant"),
+        ("weights = [0.5, 0.5]\nramp = {start=[1,0], end=[0,1]}", "morph.ramp.*one weight schedule"),
+        ("ramp = {start=[1,0]}", "morph.ramp"),
+        ("weights = [0.5, 0.6]", "morph.weights.*sum to 1"),
+        ("steps = 2", "morph.steps.*integer >= 3"),
+        ("extrapolate = 'yes'", "morph.extrapolate"),
+        ("out = 3", "morph.out"),
+        ("reference = 2", "morph.reference.*0 .. 1"),
+        ("lambda = -1", "morph.lambda"),
+    ],
+)
 def test_morph_protocol_errors_name_the_field(tmp_path, lines, error):
-    from stimuli.morph_protocol import read_morph_protocol
+    from morphlab.stimuli.morph.protocol import read_morph_protocol
+
     bad = tmp_path / "bad.toml"
     bad.write_text(f'[morph]\nprototypes = ["a.bvh", "b.bvh"]\n{lines}\n')
     with pytest.raises(InputError, match=error):
@@ -301,8 +335,11 @@ def test_bad_prototypes_segmentations_and_weights_are_named(walks, walk_model):
     names = list(walk.skeleton.names)
     names[3] = "Elbow"
     renamed = replace(limp, skeleton=replace(limp.skeleton, names=tuple(names)), name="renamed")
-    with pytest.raises(ValueError, match=f"joints only in prototype 0 \\(walk\\): {walk.skeleton.names[3]}; "
-                                         "only in prototype 1 \\(renamed\\): Elbow"):
+    with pytest.raises(
+        ValueError,
+        match=f"joints only in prototype 0 \\(walk\\): {walk.skeleton.names[3]}; "
+        "only in prototype 1 \\(renamed\\): Elbow",
+    ):
         build_model([walk, renamed], [seg_w, seg_l])
     parents = walk.skeleton.parents.copy()
     parents[-1] = 0

@@ -1,4 +1,5 @@
 """Analysis plans: the paper's plan as typed specs, field-level errors, and running a plan on tidy data."""
+
 from pathlib import Path
 
 import numpy as np
@@ -6,13 +7,14 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from analysis import responses as rsp
-from analysis.plan import cell_summary, read_plan, run_plan, select
-from analysis.posthoc import adjust_p
-from analysis.simulate import simulate_study
+from morphlab.analysis import responses as rsp
+from morphlab.analysis.plan import cell_summary, read_plan, run_plan, select
+from morphlab.analysis.posthoc import adjust_p
+from morphlab.analysis.simulate import simulate_study
 from morphlab.errors import InputError
+from morphlab.resources import protocol_file
 
-PAPER_PLAN = Path(__file__).resolve().parents[1] / "protocols" / "paper_analysis.toml"
+PAPER_PLAN = protocol_file("paper_analysis.toml")
 MINIMAL = """
 [plan]
 name = "t"
@@ -53,8 +55,12 @@ def test_paper_plan_has_the_papers_analyses(plan):
         "locomotion_walk_limp": ("locomotion", "walk_limp", ("stimulus",), ("group",)),
     }
     (post,) = plan.posthocs
-    assert (post.anova, post.factor, post.reference, post.padjust) == ("kata_naturalness", "method",
-                                                                       "hstmm-continuous", "holm")
+    assert (post.anova, post.factor, post.reference, post.padjust) == (
+        "kata_naturalness",
+        "method",
+        "hstmm-continuous",
+        "holm",
+    )
     cats = {c.id: c for c in plan.free_reports.categories}
     assert list(cats) == ["foot_sliding", "self_collision", "kinematic_violation", "jerky_slow", "posture_error"]
     assert all(c.words["en"] and c.words["de"] for c in cats.values())
@@ -67,27 +73,51 @@ def _plan_file(tmp_path, text: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize("old, new, where, message", [
-    ('within = ["method"]', 'within = "method"', "[[anova]] #1 (a).within", "expected list, found str 'method'"),
-    ('scale = "naturalness"\n', "", "[[anova]] #1 (a).scale", "missing required field (str)"),
-    ('block = "kata"', 'block = "kata"\nblok = 1', "[[anova]] #1.blok",
-     "unknown field (did you mean 'block'?); expected one of id, title"),
-    ('between = ["group"]', 'betwen = ["group"]', "[[anova]] #1.betwen", "unknown field (did you mean 'between'?)"),
-    ('name = "t"', 'name = "t"\nsubjetc = "participant"', "[plan].subjetc", "did you mean 'subject'?"),
-    ('name = "t"', 'name = "t"\nss_type = "3"', "[plan].ss_type", "expected int, found str '3'"),
-    ('id = "a"', 'id = 1', "[[anova]] #1.id", "expected str, found int 1"),
-    ('anova = "a"', 'anova = "b"', "[[posthoc]] #1 (p).anova", "expected the id of an [[anova]] (a), found 'b'"),
-    ('factor = "method"', 'factor = "group"', "[[posthoc]] #1 (p).factor",
-     "expected a within factor of a (method), found 'group'"),
-    ('reference = "pca"', 'reference = "pca"\npadjust = "fdr"', "[[posthoc]] #1 (p).padjust",
-     "expected one of holm, bonf, none, found 'fdr'"),
-    ('within = ["method"]', 'within = ["method", "part", "stimulus"]', "[[anova]] #1 (a)",
-     "at most two within and two between factors, found 3 and 1"),
-    ('between = ["group"]', 'between = ["method"]', "[[anova]] #1 (a).between", "'method' is also within-subject"),
-    ('name = "t"', 'name = "t"\nss_type = 4', "[plan].ss_type", "expected 2 or 3, found 4"),
-    ('within = ["method"]', 'within = ["method", "method"]', "[[anova]] #1 (a).within", "expected distinct entries"),
-    ("[[posthoc]]", "[posthoc]", "[posthoc]", "expected [[posthoc]] tables (double brackets, one per analysis)"),
-])
+@pytest.mark.parametrize(
+    "old, new, where, message",
+    [
+        ('within = ["method"]', 'within = "method"', "[[anova]] #1 (a).within", "expected list, found str 'method'"),
+        ('scale = "naturalness"\n', "", "[[anova]] #1 (a).scale", "missing required field (str)"),
+        (
+            'block = "kata"',
+            'block = "kata"\nblok = 1',
+            "[[anova]] #1.blok",
+            "unknown field (did you mean 'block'?); expected one of id, title",
+        ),
+        ('between = ["group"]', 'betwen = ["group"]', "[[anova]] #1.betwen", "unknown field (did you mean 'between'?)"),
+        ('name = "t"', 'name = "t"\nsubjetc = "participant"', "[plan].subjetc", "did you mean 'subject'?"),
+        ('name = "t"', 'name = "t"\nss_type = "3"', "[plan].ss_type", "expected int, found str '3'"),
+        ('id = "a"', "id = 1", "[[anova]] #1.id", "expected str, found int 1"),
+        ('anova = "a"', 'anova = "b"', "[[posthoc]] #1 (p).anova", "expected the id of an [[anova]] (a), found 'b'"),
+        (
+            'factor = "method"',
+            'factor = "group"',
+            "[[posthoc]] #1 (p).factor",
+            "expected a within factor of a (method), found 'group'",
+        ),
+        (
+            'reference = "pca"',
+            'reference = "pca"\npadjust = "fdr"',
+            "[[posthoc]] #1 (p).padjust",
+            "expected one of holm, bonf, none, found 'fdr'",
+        ),
+        (
+            'within = ["method"]',
+            'within = ["method", "part", "stimulus"]',
+            "[[anova]] #1 (a)",
+            "at most two within and two between factors, found 3 and 1",
+        ),
+        ('between = ["group"]', 'between = ["method"]', "[[anova]] #1 (a).between", "'method' is also within-subject"),
+        ('name = "t"', 'name = "t"\nss_type = 4', "[plan].ss_type", "expected 2 or 3, found 4"),
+        (
+            'within = ["method"]',
+            'within = ["method", "method"]',
+            "[[anova]] #1 (a).within",
+            "expected distinct entries",
+        ),
+        ("[[posthoc]]", "[posthoc]", "[posthoc]", "expected [[posthoc]] tables (double brackets, one per analysis)"),
+    ],
+)
 def test_bad_plan_field_is_named(tmp_path, old, new, where, message):
     assert old in MINIMAL
     with pytest.raises(InputError) as err:
@@ -114,8 +144,11 @@ def test_column_the_plan_names_but_the_data_lack(plan, data):
 
 def test_analysis_without_matching_rows_lists_what_the_data_have(plan, data):
     kata_only = data[data["block"] == "kata"]
-    with pytest.raises(InputError, match=r"analyses block 'locomotion', scale 'naturalness'; the data have no such "
-                                         r"ratings \(block/scale found: kata/naturalness, kata/quality"):
+    with pytest.raises(
+        InputError,
+        match=r"analyses block 'locomotion', scale 'naturalness'; the data have no such "
+        r"ratings \(block/scale found: kata/naturalness, kata/quality",
+    ):
         run_plan(plan, kata_only, "resp.csv")
 
 
@@ -135,7 +168,7 @@ def test_level_names_the_plan_does_not_know_are_noted(plan, data):
     res = run_plan(plan, renamed, "resp.csv")
     assert "kata_naturalness: the plan lists method level(s) pca that the data lack" in res.notes
     assert "kata_naturalness: the data have method level(s) eigen that the plan does not list" in res.notes
-    assert list(res.anovas[0].cells["method"].cat.categories)[-1] == "eigen"   # unknown levels go last
+    assert list(res.anovas[0].cells["method"].cat.categories)[-1] == "eigen"  # unknown levels go last
 
 
 def test_posthoc_is_reference_minus_each_other_level_with_holm(plan, data):
@@ -143,7 +176,8 @@ def test_posthoc_is_reference_minus_each_other_level_with_holm(plan, data):
     table = res.posthocs[0].table
     assert (table["A"] == "hstmm-continuous").all() and len(table) == 4
     means = data[(data["block"] == "kata") & (data["scale"] == "naturalness")].pivot(
-        index="participant", columns="method", values="value")
+        index="participant", columns="method", values="value"
+    )
     for r in table.itertuples():
         ref = stats.ttest_rel(means["hstmm-continuous"], means[r.B])
         assert r.T == pytest.approx(ref.statistic, rel=1e-10) and r.p_unc == pytest.approx(ref.pvalue, rel=1e-10)
@@ -187,8 +221,11 @@ def test_between_only_analysis_equals_the_mixed_designs_group_test(plan, data, t
 
 def test_empty_factor_cell_is_an_error_naming_the_participants(tmp_path, data):
     text = MINIMAL.split("[[posthoc]]")[0].replace('between = ["group"]', 'between = ["hand"]')
-    hand = data.assign(hand=np.where(data["participant"].isin(["SIM03", "SIM07"]), "",
-                                     np.where(data["participant"] < "SIM10", "left", "right")))
+    hand = data.assign(
+        hand=np.where(
+            data["participant"].isin(["SIM03", "SIM07"]), "", np.where(data["participant"] < "SIM10", "left", "right")
+        )
+    )
     with pytest.raises(InputError) as err:
         run_plan(read_plan(_plan_file(tmp_path, text)), hand, "resp.csv")
     assert err.value.where == "column 'hand'"
@@ -207,8 +244,18 @@ def test_metrics_scale_without_ratings_is_named(tmp_path, data):
 
 def test_numeric_level_names_display_in_numeric_order(tmp_path, data):
     text = MINIMAL.split("[[posthoc]]")[0]
-    numbered = data.replace({"method": {m: str(i) for m, i in zip(
-        ["hstmm-constant", "hstmm-constant-notw", "hstmm-continuous", "hstmm-continuous-notw", "pca"], [9, 10, 1, 2, 20])}})
+    numbered = data.replace(
+        {
+            "method": {
+                m: str(i)
+                for m, i in zip(
+                    ["hstmm-constant", "hstmm-constant-notw", "hstmm-continuous", "hstmm-continuous-notw", "pca"],
+                    [9, 10, 1, 2, 20],
+                    strict=True,
+                )
+            }
+        }
+    )
     res = run_plan(read_plan(_plan_file(tmp_path, text)), numbered, "resp.csv")
     assert list(res.anovas[0].cells["method"].cat.categories) == ["1", "2", "9", "10", "20"]
     base = run_plan(read_plan(_plan_file(tmp_path, text)), data, "resp.csv").anovas[0].result.table

@@ -1,4 +1,5 @@
 """Pairwise tests against pingouin 0.7 and statsmodels; simple effects against sub-ANOVAs."""
+
 from __future__ import annotations
 
 import warnings
@@ -9,8 +10,8 @@ import pingouin as pg
 import pytest
 from statsmodels.stats.multitest import multipletests
 
-from analysis.anova import anova
-from analysis.posthoc import adjust_p, pairwise_tests, simple_effects
+from morphlab.analysis.anova import anova
+from morphlab.analysis.posthoc import adjust_p, pairwise_tests, simple_effects
 from morphlab.errors import InputError
 from tests.stats_data import mixed_data
 
@@ -19,7 +20,7 @@ def compare(ours: pd.DataFrame, ref: pd.DataFrame):
     assert list(ours["A"]) == list(ref["A"]) and list(ours["B"]) == list(ref["B"])
     for col, rcol in [("T", "T"), ("dof", "dof"), ("p_unc", "p_unc"), ("cohen_d", "cohen")]:
         np.testing.assert_allclose(ours[col], ref[rcol], rtol=1e-9, err_msg=col)
-    corrected = ref["p_corr"].notna().to_numpy()   # pingouin leaves one-test families uncorrected
+    corrected = ref["p_corr"].notna().to_numpy()  # pingouin leaves one-test families uncorrected
     np.testing.assert_allclose(ours["p_corr"][corrected], ref["p_corr"][corrected], rtol=1e-9)
 
 
@@ -28,10 +29,20 @@ def compare(ours: pd.DataFrame, ref: pd.DataFrame):
 @pytest.mark.parametrize("within_first", [True, False])
 def test_mixed_pairwise_matches_pingouin(welch, padjust, within_first):
     data = mixed_data([8, 11], 4, seed=3)
-    ours = pairwise_tests(data, "y", "s", within="w", between="g", padjust=padjust, welch=welch,
-                          within_first=within_first)
-    ref = pg.pairwise_tests(data, dv="y", within="w", between="g", subject="s", padjust=padjust,
-                            effsize="cohen", correction=welch, within_first=within_first)
+    ours = pairwise_tests(
+        data, "y", "s", within="w", between="g", padjust=padjust, welch=welch, within_first=within_first
+    )
+    ref = pg.pairwise_tests(
+        data,
+        dv="y",
+        within="w",
+        between="g",
+        subject="s",
+        padjust=padjust,
+        effsize="cohen",
+        correction=welch,
+        within_first=within_first,
+    )
     assert list(ours["contrast"]) == list(ref["Contrast"])
     compare(ours, ref)
     assert set(ours["test"]) == {"paired", "welch" if welch else "pooled"}
@@ -39,11 +50,15 @@ def test_mixed_pairwise_matches_pingouin(welch, padjust, within_first):
 
 def test_single_factor_pairwise_matches_pingouin():
     data = mixed_data([5, 7, 6], 3, seed=9)
-    compare(pairwise_tests(data, "y", "s", within="w"),
-            pg.pairwise_tests(data, dv="y", within="w", subject="s", padjust="holm", effsize="cohen"))
+    compare(
+        pairwise_tests(data, "y", "s", within="w"),
+        pg.pairwise_tests(data, dv="y", within="w", subject="s", padjust="holm", effsize="cohen"),
+    )
     means = data.groupby(["s", "g"], as_index=False)["y"].mean()
-    compare(pairwise_tests(data, "y", "s", between="g", padjust="bonf"),
-            pg.pairwise_tests(means, dv="y", between="g", padjust="bonf", effsize="cohen", correction=True))
+    compare(
+        pairwise_tests(data, "y", "s", between="g", padjust="bonf"),
+        pg.pairwise_tests(means, dv="y", between="g", padjust="bonf", effsize="cohen", correction=True),
+    )
 
 
 def test_adjust_p_matches_statsmodels():
@@ -87,7 +102,7 @@ def test_bad_arguments():
 
 def test_no_variance_gives_nan_or_infinite_t_without_warnings():
     data = mixed_data([4, 4], 3, seed=2)
-    flat = data.assign(y=np.where(data["w"] == "w2", 5.0, 3.0))          # w2 always 2 above, no spread
+    flat = data.assign(y=np.where(data["w"] == "w2", 5.0, 3.0))  # w2 always 2 above, no spread
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         pairs = pairwise_tests(flat, "y", "s", within="w", between="g").set_index(["contrast", "A", "B"])

@@ -1,4 +1,5 @@
 """Tidy response format: CSV and SQLite round trips, and every bad cell named by line, column, expected, found."""
+
 import re
 import sqlite3
 from pathlib import Path
@@ -7,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import responses as rsp
-from analysis.simulate import simulate_study
+from morphlab.analysis import responses as rsp
+from morphlab.analysis.simulate import simulate_study
 from morphlab.errors import InputError
 
 README = Path(__file__).resolve().parents[1] / "analysis" / "README.md"
@@ -26,9 +27,11 @@ def _csv(tmp_path, text: str) -> Path:
 
 
 HEADER = "participant,group,block,trial,stimulus,method,part,scale,value,rt_s,text\n"
-GOOD = ("P1,naive,kata,1,kata_pca,pca,whole,naturalness,4,2.5,\n"
-        "P1,naive,kata,1,kata_pca,pca,whole,free_report,,12.0,\"feet slide,\nbadly\"\n"
-        "P1,naive,kata,1,kata_pca,pca,beginning,skill,2,1.5,\n")
+GOOD = (
+    "P1,naive,kata,1,kata_pca,pca,whole,naturalness,4,2.5,\n"
+    'P1,naive,kata,1,kata_pca,pca,whole,free_report,,12.0,"feet slide,\nbadly"\n'
+    "P1,naive,kata,1,kata_pca,pca,beginning,skill,2,1.5,\n"
+)
 
 
 def test_csv_and_sqlite_round_trip_give_the_same_typed_table(study, tmp_path):
@@ -41,7 +44,7 @@ def test_csv_and_sqlite_round_trip_give_the_same_typed_table(study, tmp_path):
     assert (a["text"] == study.responses["text"]).all()
     assert a["trial"].dtype == "Int64" and a["rt_s"].dtype == float
     assert rsp.is_simulated(a)
-    with sqlite3.connect(db_path) as con:   # the table a lab session writes: same columns
+    with sqlite3.connect(db_path) as con:  # the table a lab session writes: same columns
         cols = [r[1] for r in con.execute(f"PRAGMA table_info({rsp.TABLE})")]
     con.close()
     assert cols == list(study.responses.columns)
@@ -56,22 +59,25 @@ def test_quoted_newlines_do_not_shift_line_numbers(tmp_path):
     assert "expected an integer rating 1..5, found '4.5'" in str(err.value)
 
 
-@pytest.mark.parametrize("column, bad, expected", [
-    ("value", "7", "an integer rating 1..5, found '7'"),
-    ("value", "0", "an integer rating 1..5, found '0'"),
-    ("value", "6", "an integer rating 1..5, found '6'"),
-    ("value", "4,0", "an integer rating 1..5, found '4,0'"),          # decimal comma only in ';' files
-    ("value", "good", "an integer rating 1..5, found 'good'"),
-    ("value", "", "an integer rating 1..5, found ''"),
-    ("trial", "0", "a whole number >= 1, found '0'"),
-    ("rt_s", "-1", "a response time in seconds >= 0, or empty, found '-1'"),
-    ("rt_s", "fast", "found 'fast'"),
-    ("participant", "", "a non-empty value, found ''"),
-    ("text", "hello", "empty text on a rating row"),
-])
+@pytest.mark.parametrize(
+    "column, bad, expected",
+    [
+        ("value", "7", "an integer rating 1..5, found '7'"),
+        ("value", "0", "an integer rating 1..5, found '0'"),
+        ("value", "6", "an integer rating 1..5, found '6'"),
+        ("value", "4,0", "an integer rating 1..5, found '4,0'"),  # decimal comma only in ';' files
+        ("value", "good", "an integer rating 1..5, found 'good'"),
+        ("value", "", "an integer rating 1..5, found ''"),
+        ("trial", "0", "a whole number >= 1, found '0'"),
+        ("rt_s", "-1", "a response time in seconds >= 0, or empty, found '-1'"),
+        ("rt_s", "fast", "found 'fast'"),
+        ("participant", "", "a non-empty value, found ''"),
+        ("text", "hello", "empty text on a rating row"),
+    ],
+)
 def test_bad_cell_names_line_column_expected_and_found(tmp_path, column, bad, expected):
     rows = pd.read_csv(_csv(tmp_path, HEADER + GOOD), dtype=str, keep_default_na=False)
-    rows.loc[2, column] = bad                       # third data row: CSV line 5 (after a 2-line row)
+    rows.loc[2, column] = bad  # third data row: CSV line 5 (after a 2-line row)
     rows.to_csv(tmp_path / "bad.csv", index=False)
     with pytest.raises(InputError) as err:
         rsp.read_responses(tmp_path / "bad.csv")
@@ -107,8 +113,11 @@ def test_stimulus_with_two_methods(tmp_path):
 
 def test_duplicate_answer_names_both_lines(tmp_path):
     path = _csv(tmp_path, HEADER + GOOD + "P1,naive,kata,1,kata_pca,pca,whole,naturalness,2,1,\n")
-    with pytest.raises(InputError, match=r"line 6, columns participant.*P1/kata/kata_pca/whole/naturalness again "
-                                         r"\(first at line 2\)"):
+    with pytest.raises(
+        InputError,
+        match=r"line 6, columns participant.*P1/kata/kata_pca/whole/naturalness again "
+        r"\(first at line 2\)",
+    ):
         rsp.read_responses(path)
 
 
@@ -134,7 +143,7 @@ def test_sqlite_errors_name_the_rowid(study, tmp_path):
     db = rsp.write_responses(bad, tmp_path / "r.db")
     with pytest.raises(InputError) as err:
         rsp.read_responses(db)
-    assert err.value.where == "row 5, column 'value'"          # rowids count from 1
+    assert err.value.where == "row 5, column 'value'"  # rowids count from 1
     with sqlite3.connect(tmp_path / "other.db") as con:
         con.execute("CREATE TABLE answers (x)")
     con.close()
@@ -150,6 +159,7 @@ def test_readme_documents_every_column():
 
 # --- files as spreadsheets write them ------------------------------------------------------
 
+
 def _read_text(tmp_path, text: str, encoding: str = "utf-8", name: str = "r.csv") -> pd.DataFrame:
     path = tmp_path / name
     path.write_bytes(text.encode(encoding))
@@ -158,35 +168,56 @@ def _read_text(tmp_path, text: str, encoding: str = "utf-8", name: str = "r.csv"
 
 def test_german_excel_semicolon_file_with_bom_and_decimal_commas(tmp_path):
     plain = _read_text(tmp_path, HEADER + GOOD)
-    german = (HEADER.replace(",", ";") + "P1;naive;kata;1;kata_pca;pca;whole;naturalness;4;2,5;\n"
-              'P1;naive;kata;1;kata_pca;pca;whole;free_report;;12,0;"feet slide,\nbadly"\n'
-              "P1;naive;kata;1;kata_pca;pca;beginning;skill;2;1,5;\n")
+    german = (
+        HEADER.replace(",", ";") + "P1;naive;kata;1;kata_pca;pca;whole;naturalness;4;2,5;\n"
+        'P1;naive;kata;1;kata_pca;pca;whole;free_report;;12,0;"feet slide,\nbadly"\n'
+        "P1;naive;kata;1;kata_pca;pca;beginning;skill;2;1,5;\n"
+    )
     pd.testing.assert_frame_equal(_read_text(tmp_path, "\ufeff" + german, name="de.csv"), plain)
 
 
 def test_excel_trailing_empty_columns_blank_rows_and_padded_numbers_are_accepted(tmp_path):
     plain = _read_text(tmp_path, HEADER + GOOD)
-    excel = (HEADER.replace("\n", ",,\r\n")
-             + "P1,naive,kata,1,kata_pca,pca,whole,naturalness, 4.0 ,2.5,,,\r\n"
-             + ",,,,,,,,,,,,\r\n"
-             + 'P1,naive,kata,1,kata_pca,pca,whole,free_report,,12.0,"feet slide,\nbadly",,\r\n'
-             + "P1,naive,kata,1,kata_pca,pca,beginning,skill,2.0,1.5,,,\r\n,,,,,,,,,,,,\r\n")
+    excel = (
+        HEADER.replace("\n", ",,\r\n")
+        + "P1,naive,kata,1,kata_pca,pca,whole,naturalness, 4.0 ,2.5,,,\r\n"
+        + ",,,,,,,,,,,,\r\n"
+        + 'P1,naive,kata,1,kata_pca,pca,whole,free_report,,12.0,"feet slide,\nbadly",,\r\n'
+        + "P1,naive,kata,1,kata_pca,pca,beginning,skill,2.0,1.5,,,\r\n,,,,,,,,,,,,\r\n"
+    )
     pd.testing.assert_frame_equal(_read_text(tmp_path, excel, name="excel.csv"), plain)
-    with pytest.raises(InputError, match=r"line 3: expected 11 fields \(as in the header\), found 13: 'x' lies "
-                                         r"beyond the last named column"):
-        _read_text(tmp_path, HEADER.replace("\n", ",,\n") + "P1,naive,kata,1,s,m,whole,naturalness,3,1,,,\n"
-                   "P1,naive,kata,2,t,m,whole,naturalness,3,1,,,x\n", name="x.csv")
+    with pytest.raises(
+        InputError,
+        match=r"line 3: expected 11 fields \(as in the header\), found 13: 'x' lies "
+        r"beyond the last named column",
+    ):
+        _read_text(
+            tmp_path,
+            HEADER.replace("\n", ",,\n") + "P1,naive,kata,1,s,m,whole,naturalness,3,1,,,\n"
+            "P1,naive,kata,2,t,m,whole,naturalness,3,1,,,x\n",
+            name="x.csv",
+        )
 
 
-@pytest.mark.parametrize("text, where, message", [
-    (GOOD, 1, "expected a header line with the columns participant, group, block, trial, stimulus, method, part, "
-              "scale, value, rt_s, text; found 'P1', 'naive', 'kata', '1', 'kata_pca', 'pca', ... (is the header "
-              "line missing?)"),
-    (HEADER.replace("participant", "Participant") + GOOD, "header",
-     "column names are case-sensitive: found 'Participant' for 'participant'"),
-    (HEADER.replace("rt_s", "value") + GOOD, 1, "duplicate column names in the header: value"),
-    ("\n" + HEADER + GOOD, 1, "expected a header line naming the columns, found an empty line"),
-])
+@pytest.mark.parametrize(
+    "text, where, message",
+    [
+        (
+            GOOD,
+            1,
+            "expected a header line with the columns participant, group, block, trial, stimulus, method, part, "
+            "scale, value, rt_s, text; found 'P1', 'naive', 'kata', '1', 'kata_pca', 'pca', ... (is the header "
+            "line missing?)",
+        ),
+        (
+            HEADER.replace("participant", "Participant") + GOOD,
+            "header",
+            "column names are case-sensitive: found 'Participant' for 'participant'",
+        ),
+        (HEADER.replace("rt_s", "value") + GOOD, 1, "duplicate column names in the header: value"),
+        ("\n" + HEADER + GOOD, 1, "expected a header line naming the columns, found an empty line"),
+    ],
+)
 def test_bad_header(tmp_path, text, where, message):
     with pytest.raises(InputError) as err:
         _read_text(tmp_path, text)

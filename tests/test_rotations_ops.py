@@ -2,11 +2,18 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
-from stimuli.motion import forward_kinematics
-from stimuli.ops import resample_fps, resample_steps, trim
-from stimuli.quaternion import quat_mul, quat_rotate
-from stimuli.rotations import (continuous_sign, exp_map, log_map, rotvec_continuous, slerp_resample, split_heading,
-                               yaw_quat)
+from morphlab.stimuli.core.motion import forward_kinematics
+from morphlab.stimuli.core.ops import resample_fps, resample_steps, trim
+from morphlab.stimuli.core.quaternion import quat_mul, quat_rotate
+from morphlab.stimuli.core.rotations import (
+    continuous_sign,
+    exp_map,
+    log_map,
+    rotvec_continuous,
+    slerp_resample,
+    split_heading,
+    yaw_quat,
+)
 from tests.synthetic import chain_skeleton, smooth_motion
 
 rng = np.random.default_rng(1)
@@ -37,7 +44,7 @@ def test_log_map_matches_scipy_below_pi_and_inverts_exactly():
 
 
 def test_rotvec_is_continuous_through_angle_pi_with_random_signs():
-    angle = np.linspace(0, 1.9 * np.pi, 400)             # passes pi about a fixed axis
+    angle = np.linspace(0, 1.9 * np.pi, 400)  # passes pi about a fixed axis
     axis = np.array([0.6, 0.0, 0.8])
     q = Rotation.from_rotvec(angle[:, None] * axis).as_quat()
     q *= np.where(rng.random((400, 1)) < 0.5, -1.0, 1.0)
@@ -87,8 +94,9 @@ def test_resample_steps_keeps_span_and_endpoints():
     np.testing.assert_allclose(p[[0, -1]], q[[0, -1]], atol=1e-9)
     # linear root positions resample exactly
     lin = trim(m, 0, 2)
-    np.testing.assert_allclose(resample_steps(lin, 5).root_positions,
-                               np.linspace(lin.root_positions[0], lin.root_positions[1], 5), atol=1e-12)
+    np.testing.assert_allclose(
+        resample_steps(lin, 5).root_positions, np.linspace(lin.root_positions[0], lin.root_positions[1], 5), atol=1e-12
+    )
 
 
 def test_trim_and_errors():

@@ -1,10 +1,11 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
-from dataclasses import replace
 from scipy.spatial.transform import Rotation
 
-from stimuli.motion import forward_kinematics
-from stimuli.trajectory import from_trajectory, reference_rotations, to_trajectory
+from morphlab.stimuli.core.motion import forward_kinematics
+from morphlab.stimuli.core.trajectory import from_trajectory, reference_rotations, to_trajectory
 from tests.synthetic import chain_skeleton, smooth_motion
 
 
@@ -25,7 +26,7 @@ def test_registration_puts_first_frame_at_origin_facing_zero_and_is_invariant():
     x, layout = to_trajectory(m)
     np.testing.assert_allclose(x[0, [0, 2]], 0.0, atol=1e-12)
     assert x[0, 3] == pytest.approx(0.0, abs=1e-12)
-    assert x[0, 1] == pytest.approx(m.root_positions[0, 1])      # height stays absolute
+    assert x[0, 1] == pytest.approx(m.root_positions[0, 1])  # height stays absolute
     # the same motion turned about the up axis and moved elsewhere has the same trajectory
     turn = Rotation.from_euler("y", 2.2)
     rotations = m.rotations.copy()

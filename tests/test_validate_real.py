@@ -15,6 +15,7 @@ smaller on the Hachaj and Bandai data and alike on CMU):
   bounds hold there.
 - c3d.org gait markers: no mass model, so no ZMP; skin markers change their distances by up to ~9 %.
 """
+
 from __future__ import annotations
 
 import json
@@ -22,15 +23,15 @@ import json
 import numpy as np
 import pytest
 
-from analysis.metrics import read_metrics
+from morphlab.analysis.metrics import read_metrics
 from morphlab.cli import main
 from morphlab.errors import InputError
-from stimuli.derivatives import smooth_derivatives
-from stimuli.example import walk
-from stimuli.io.bvh import write_bvh
-from stimuli.io.load import load_motion
-from stimuli.motion import MarkerMotion, Motion, Skeleton
-from stimuli.validate import METRICS, validate
+from morphlab.stimuli.core.derivatives import smooth_derivatives
+from morphlab.stimuli.core.motion import MarkerMotion, Motion, Skeleton
+from morphlab.stimuli.example import walk
+from morphlab.stimuli.io.bvh import write_bvh
+from morphlab.stimuli.io.load import load_motion
+from morphlab.stimuli.physics.validate import METRICS, validate
 from tests.synthetic import chain_skeleton, smooth_motion
 
 CMU = ("135_04", "135_05", "135_06", "135_07", "135_09", "135_10", "135_11")
@@ -48,7 +49,8 @@ def results(mocap_dir):
 
 def _still_inside(motion, result) -> float:
     """Share of still frames (CoM slower than 0.05 m/s, horizontal acc < 0.3 m/s^2) with the ZMP within 2 cm."""
-    from stimuli.body_model import body_model, body_state
+    from morphlab.stimuli.physics.body_model import body_model, body_state
+
     model = body_model(motion.skeleton)
     state = body_state(model, motion)
     com = np.einsum("s,fsi->fi", model.masses, state.com) / model.mass
@@ -61,7 +63,7 @@ def _still_inside(motion, result) -> float:
 
 
 def test_every_motion_validates_with_float_metrics(results):
-    assert len(results) == 17          # 7 BVH, 8 AMC, 2 C3D
+    assert len(results) == 17  # 7 BVH, 8 AMC, 2 C3D
     for name, (motion, r) in results.items():
         assert list(r.metrics) == list(METRICS)
         assert all(isinstance(v, float) for v in r.metrics.values())
@@ -84,7 +86,7 @@ def test_cmu_optical_kata_is_physically_sensible(results):
         assert m["skating_ratio"] < 0.3 and m["sliding_speed_mean"] < 0.06, name
         assert m["bone_length_change_max"] < 1e-6, name
         assert m["ground_penetration_max"] < 0.03, name
-    still = results["135_08"][1].metrics               # the calibration pose: nothing moves
+    still = results["135_08"][1].metrics  # the calibration pose: nothing moves
     assert still["zmp_distance_mean"] == 0.0 and still["skating_ratio"] == 0.0
 
 
@@ -103,7 +105,7 @@ def test_hachaj_kata_pair_within_loose_bounds(results):
         m = results[name][1].metrics
         assert m["flight_share"] < 0.05, name
         assert 0.3 < m["double_support_share"] < 0.8, name
-        assert 0.15 < m["zmp_distance_mean"] < 0.45, name     # the inertial capture's root is noisy
+        assert 0.15 < m["zmp_distance_mean"] < 0.45, name  # the inertial capture's root is noisy
         assert m["skating_ratio"] < 0.35, name
     assert _still_inside(*results["2-pinian_nidan"]) >= 0.9
 
@@ -129,9 +131,9 @@ def test_posture_distance_is_zero_to_itself_and_positive_to_another_performer(re
 def test_morphs_of_the_kata_pair_validate_within_the_prototypes_magnitude(results):
     from pathlib import Path
 
-    from stimuli.morph import METHODS, build_model, synthesize
-    from stimuli.schedule import ramp
-    from stimuli.segmentation_file import read_segmentation
+    from morphlab.stimuli.morph.methods import METHODS, build_model, synthesize
+    from morphlab.stimuli.morph.schedule import ramp
+    from morphlab.stimuli.morph.segmentation_file import read_segmentation
 
     protos = [results["pinian_nidan"][0], results["2-pinian_nidan"][0]]
     seg = read_segmentation(Path(__file__).resolve().parents[1] / "protocols/segmentation/pinan_nidan_marcin.toml")
@@ -149,8 +151,13 @@ def _without_feet(m: Motion) -> Motion:
     sk = m.skeleton
     keep = [j for j, n in enumerate(sk.names) if "Foot" not in n and "Toe" not in n]
     ends = [e for e, p in enumerate(sk.end_parents) if p in keep]
-    cut = Skeleton(tuple(sk.names[j] for j in keep), [-1 if sk.parents[j] < 0 else keep.index(sk.parents[j]) for j in keep],
-                   sk.offsets[keep], [keep.index(sk.end_parents[e]) for e in ends], sk.end_offsets[ends])
+    cut = Skeleton(
+        tuple(sk.names[j] for j in keep),
+        [-1 if sk.parents[j] < 0 else keep.index(sk.parents[j]) for j in keep],
+        sk.offsets[keep],
+        [keep.index(sk.end_parents[e]) for e in ends],
+        sk.end_offsets[ends],
+    )
     return Motion(cut, m.root_positions, m.rotations[:, keep], m.fps, name="footless")
 
 
@@ -181,8 +188,9 @@ def test_bad_input_gets_clear_errors():
     # marker motions have no mass model: not as posture references; their own validation ignores prototypes
     with pytest.raises(InputError, match="m, prototypes: .*marker motions have no segment mass model"):
         validate(m, prototypes=[markers])
-    feet = MarkerMotion(np.random.default_rng(0).normal(size=(20, 4, 3)), ("LHEE", "LTOE", "RHEE", "RTOE"), 100.0,
-                        name="feet")
+    feet = MarkerMotion(
+        np.random.default_rng(0).normal(size=(20, 4, 3)), ("LHEE", "LTOE", "RHEE", "RTOE"), 100.0, name="feet"
+    )
     assert any("prototypes ignored" in n for n in validate(feet, prototypes=[m]).notes)
 
 
@@ -190,18 +198,28 @@ def test_cli_writes_table_json_and_figure(tmp_path, capsys):
     write_bvh(walk("normal", cycles=2), tmp_path / "walk.bvh")
     write_bvh(walk("limp", cycles=2), tmp_path / "limp.bvh")
     out = tmp_path / "checks"
-    rc = main(["stimuli", "validate", str(tmp_path / "walk.bvh"), str(tmp_path / "limp.bvh"),
-               "--prototype", str(tmp_path / "walk.bvh"), "--out", str(out)])
+    rc = main(
+        [
+            "stimuli",
+            "validate",
+            str(tmp_path / "walk.bvh"),
+            str(tmp_path / "limp.bvh"),
+            "--prototype",
+            str(tmp_path / "walk.bvh"),
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     printed = capsys.readouterr().out
     assert "== walk" in printed and "== limp" in printed and "skating_ratio" in printed
-    table = read_metrics(out / "validation.csv")             # what the analysis package reads
+    table = read_metrics(out / "validation.csv")  # what the analysis package reads
     assert list(table["stimulus"]) == ["walk", "limp"]
     assert table.loc[0, "posture_distance_mean"] < 1e-3 < table.loc[1, "posture_distance_mean"]
     doc = json.loads((out / "validation.json").read_text())
     assert doc["metrics"]["skating_ratio"]["unit"] == "share"
     assert doc["joint_limits"]["knee_flexion_l"]["high_deg"] == 160.0
-    assert "unit" in printed and "> 0.1 m/s" in printed         # units and thresholds are printed
+    assert "unit" in printed and "> 0.1 m/s" in printed  # units and thresholds are printed
     assert (out / "zmp_distance.png").stat().st_size > 10_000
     rc = main(["stimuli", "validate", str(tmp_path / "missing.bvh"), "--out", str(out)])
     assert rc == 2 and "missing.bvh" in capsys.readouterr().err

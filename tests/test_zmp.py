@@ -1,15 +1,16 @@
 """ZMP against closed-form references: static pose, cart-table, rigid rotation about the CoM, free fall."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from stimuli.body_model import body_model, body_state
-from stimuli.derivatives import savgol_window, smooth_derivatives
-from stimuli.example import example_skeleton
-from stimuli.motion import Motion
-from stimuli.zmp import GRAVITY, ML_AXIS, angular_momentum_rate, inertia_apply, zero_moment_point
+from morphlab.stimuli.core.derivatives import savgol_window, smooth_derivatives
+from morphlab.stimuli.core.motion import Motion
+from morphlab.stimuli.example import example_skeleton
+from morphlab.stimuli.physics.body_model import body_model, body_state
+from morphlab.stimuli.physics.zmp import GRAVITY, ML_AXIS, angular_momentum_rate, inertia_apply, zero_moment_point
 
 FPS = 120.0
 
@@ -44,9 +45,9 @@ def test_static_pose_zmp_is_the_com_ground_projection():
 def test_cart_table_zmp_lags_the_com_by_height_times_acceleration_over_g(axis):
     sk, root, q = posed(121)
     t = np.arange(121) / FPS - 0.5
-    a = 2.5                                   # m/s^2, constant horizontal acceleration
+    a = 2.5  # m/s^2, constant horizontal acceleration
     root = root.copy()
-    root[:, axis] += 0.4 * t + 0.5 * a * t ** 2
+    root[:, axis] += 0.4 * t + 0.5 * a * t**2
     m = Motion(sk, root, q, FPS)
     model = body_model(sk)
     state = body_state(model, m)
@@ -71,7 +72,7 @@ def test_rigid_rotation_about_the_com_shifts_the_zmp_by_total_inertia_times_alph
     n = 61
     t = (np.arange(n) - n // 2) / FPS
     alpha = 3.0
-    spin = Rotation.from_rotvec(np.outer(0.5 * alpha * t ** 2, np.eye(3)[axis]))
+    spin = Rotation.from_rotvec(np.outer(0.5 * alpha * t**2, np.eye(3)[axis]))
     # rotate the whole body rigidly about c: root orientation and root position
     root_q = (spin * Rotation.from_quat(np.repeat(q0[:, 0], n, axis=0))).as_quat()
     q = np.repeat(q0, n, axis=0)
@@ -93,8 +94,11 @@ def test_rigid_rotation_about_the_com_shifts_the_zmp_by_total_inertia_times_alph
             b -= (b @ u) * u
             b /= np.linalg.norm(b)
             a = np.cross(u, b)
-            tensor = (model.r_sag[k] ** 2 * np.outer(a, a) + model.r_trans[k] ** 2 * np.outer(b, b)
-                      + model.r_long[k] ** 2 * np.outer(u, u))
+            tensor = (
+                model.r_sag[k] ** 2 * np.outer(a, a)
+                + model.r_trans[k] ** 2 * np.outer(b, b)
+                + model.r_long[k] ** 2 * np.outer(u, u)
+            )
         else:
             rt2 = 0.5 * (model.r_sag[k] ** 2 + model.r_trans[k] ** 2)
             tensor = rt2 * (np.eye(3) - np.outer(u, u)) + model.r_long[k] ** 2 * np.outer(u, u)
@@ -106,15 +110,16 @@ def test_rigid_rotation_about_the_com_shifts_the_zmp_by_total_inertia_times_alph
     assert shift[target] == pytest.approx(sign * total * alpha / (model.mass * GRAVITY), rel=0.01)
     # without the segments' own angular momentum the shift is smaller by exactly their inertia
     flat = zero_moment_point(model, state, FPS, floor=0.0, rotation=False).zmp[n // 2] - c
-    assert flat[target] == pytest.approx(sign * (total - sum(e @ i @ e for i in own)) * alpha
-                                         / (model.mass * GRAVITY), rel=0.01)
+    assert flat[target] == pytest.approx(
+        sign * (total - sum(e @ i @ e for i in own)) * alpha / (model.mass * GRAVITY), rel=0.01
+    )
 
 
 def test_free_fall_has_no_zmp():
     sk, root, q = posed(60)
     t = np.arange(60) / FPS
     root = root.copy()
-    root[:, 1] -= 0.5 * GRAVITY * t ** 2
+    root[:, 1] -= 0.5 * GRAVITY * t**2
     model = body_model(sk)
     dyn = zero_moment_point(model, body_state(model, Motion(sk, root, q, FPS)), FPS)
     assert np.all(np.isnan(dyn.zmp[:, [0, 2]]))
@@ -123,10 +128,10 @@ def test_free_fall_has_no_zmp():
 
 def test_differentiator_is_exact_for_cubics_and_cuts_off_noise():
     t = np.arange(200) / FPS
-    x = 1 + 2 * t - 3 * t ** 2 + 0.5 * t ** 3
+    x = 1 + 2 * t - 3 * t**2 + 0.5 * t**3
     s, v, a = smooth_derivatives(x, FPS, 6.0)
     np.testing.assert_allclose(s, x, atol=1e-9)
-    np.testing.assert_allclose(v, 2 - 6 * t + 1.5 * t ** 2, atol=1e-8)
+    np.testing.assert_allclose(v, 2 - 6 * t + 1.5 * t**2, atol=1e-8)
     np.testing.assert_allclose(a, -6 + 3 * t, atol=1e-6)
     # a 30 Hz wiggle is removed far more than a 2 Hz movement is
     slow, fast = np.sin(2 * np.pi * 2 * t), np.sin(2 * np.pi * 30 * t)
@@ -143,16 +148,16 @@ def test_angular_momentum_rate_has_the_gyroscopic_term_of_a_spin_about_an_obliqu
     n = 241
     t = (np.arange(n) - n // 2) / FPS
     axis = np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8])
-    for rate, alpha in ((4.0, 0.0), (2.0, 6.0)):                 # rad/s, rad/s^2
-        spin = Rotation.from_rotvec(np.outer(rate * t + 0.5 * alpha * t ** 2, axis))
+    for rate, alpha in ((4.0, 0.0), (2.0, 6.0)):  # rad/s, rad/s^2
+        spin = Rotation.from_rotvec(np.outer(rate * t + 0.5 * alpha * t**2, axis))
         q = np.repeat(q0, n, axis=0)
         q[:, 0] = (spin * Rotation.from_quat(np.repeat(q0[:, 0], n, axis=0))).as_quat()
         state = body_state(model, Motion(sk, spin.apply(root[0]), q, FPS))
         w = np.repeat(np.outer(rate + alpha * t, axis)[:, None], len(model.segments), axis=1)
-        reference = np.gradient(inertia_apply(model, state, w), 1 / FPS, axis=0)   # d/dt (I w), exact w
+        reference = np.gradient(inertia_apply(model, state, w), 1 / FPS, axis=0)  # d/dt (I w), exact w
         got = angular_momentum_rate(model, state, FPS)
-        inner = slice(40, -40)                                     # away from the filter's edge fits
-        assert np.abs(reference[inner]).max() > 0.5                # N m: the term is not negligible
+        inner = slice(40, -40)  # away from the filter's edge fits
+        assert np.abs(reference[inner]).max() > 0.5  # N m: the term is not negligible
         np.testing.assert_allclose(got[inner], reference[inner], atol=0.02 * np.abs(reference[inner]).max())
 
 

@@ -19,6 +19,7 @@ ASF conventions followed (Acclaim spec 1.10 and VICON's notes on it):
   frames or listed bare, bones in any order within a frame. A bone with dofs missing from a frame,
   an unknown bone or a wrong value count raises MotionFormatError with the line.
 """
+
 from __future__ import annotations
 
 import re
@@ -29,16 +30,16 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stimuli.io.text import finite, normalise, read_text
-from stimuli.io.units import resolve_units
-from stimuli.motion import Motion, MotionFormatError, Skeleton
-from stimuli.quaternion import euler_to_quat, quat_conj, quat_mul
+from morphlab.stimuli.core.motion import Motion, MotionFormatError, Skeleton
+from morphlab.stimuli.core.quaternion import euler_to_quat, quat_conj, quat_mul
+from morphlab.stimuli.io.text import finite, normalise, read_text
+from morphlab.stimuli.io.units import resolve_units
 
-DEFAULT_FPS = 120.0     # CMU's capture rate; AMC files store none
+DEFAULT_FPS = 120.0  # CMU's capture rate; AMC files store none
 DOFS = ("rx", "ry", "rz", "tx", "ty", "tz", "l")
 _ROOT_DOFS = ("tx", "ty", "tz", "rx", "ry", "rz")
 _ANGLE_UNITS = {"deg": "deg", "degree": "deg", "degrees": "deg", "rad": "rad", "radian": "rad", "radians": "rad"}
-_INFINITE = {"inf": np.inf, "+inf": np.inf, "-inf": -np.inf}      # open joint limits
+_INFINITE = {"inf": np.inf, "+inf": np.inf, "-inf": -np.inf}  # open joint limits
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,13 +47,13 @@ class AsfBone:
     """One ASF bone. direction is a unit vector in the ASF's rest frame; lengths in metres, angles in degrees."""
 
     name: str
-    parent: str                    # 'root' for bones on the root
-    direction: np.ndarray          # (3,)
-    length: float                  # metres
-    axis: np.ndarray               # (3,) degrees, rotations about fixed axes in axis_order
-    axis_order: str                # e.g. 'XYZ'
-    dof: tuple[str, ...]           # AMC value order, e.g. ('rx', 'rz')
-    limits: np.ndarray             # (len(dof), 2) min, max: degrees for rx ry rz, metres for tx ty tz l; +-inf open
+    parent: str  # 'root' for bones on the root
+    direction: np.ndarray  # (3,)
+    length: float  # metres
+    axis: np.ndarray  # (3,) degrees, rotations about fixed axes in axis_order
+    axis_order: str  # e.g. 'XYZ'
+    dof: tuple[str, ...]  # AMC value order, e.g. ('rx', 'rz')
+    limits: np.ndarray  # (len(dof), 2) min, max: degrees for rx ry rz, metres for tx ty tz l; +-inf open
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,13 +64,13 @@ class AsfSkeleton:
     """
 
     name: str
-    bones: tuple[AsfBone, ...]     # depth-first, parents first
-    root_order: tuple[str, ...]    # AMC value order of the root, e.g. ('tx', 'ty', 'tz', 'rx', 'ry', 'rz')
+    bones: tuple[AsfBone, ...]  # depth-first, parents first
+    root_order: tuple[str, ...]  # AMC value order of the root, e.g. ('tx', 'ty', 'tz', 'rx', 'ry', 'rz')
     root_axis_order: str
-    root_position: np.ndarray      # (3,) metres
-    root_orientation: np.ndarray   # (3,) degrees
-    angle_unit: str                # 'deg' or 'rad', as the ASF states it
-    metres_per_unit: float         # metres per raw file length unit
+    root_position: np.ndarray  # (3,) metres
+    root_orientation: np.ndarray  # (3,) degrees
+    angle_unit: str  # 'deg' or 'rad', as the ASF states it
+    metres_per_unit: float  # metres per raw file length unit
     skeleton: Skeleton
     source: str = ""
     notes: tuple[str, ...] = ()
@@ -82,11 +83,15 @@ class AsfSkeleton:
 
     def joint_limits(self) -> dict[str, dict[str, tuple[float, float]]]:
         """{bone: {dof: (min, max)}} for bones with dofs (degrees / metres)."""
-        return {b.name: {d: (float(lo), float(hi)) for d, (lo, hi) in zip(b.dof, b.limits)}
-                for b in self.bones if b.dof}
+        return {
+            b.name: {d: (float(lo), float(hi)) for d, (lo, hi) in zip(b.dof, b.limits, strict=True)}
+            for b in self.bones
+            if b.dof
+        }
 
 
 # ---------------------------------------------------------------- ASF
+
 
 def read_asf(path: str | Path, units: str = "auto") -> AsfSkeleton:
     """Read an ASF skeleton (metres, degrees). units: the local unit behind `:units length` ('in' for CMU)."""
@@ -128,7 +133,7 @@ def _axis_order(tok: str, source, line: int) -> str:
 
 def parse_asf(text: str, source: str | Path = "<asf>", units: str = "auto") -> AsfSkeleton:
     """Parse ASF text (read_asf without the file)."""
-    with np.errstate(over="ignore", invalid="ignore"):     # overflow is caught as non-finite values below
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is caught as non-finite values below
         return _parse_asf(text, source, units)
 
 
@@ -149,8 +154,10 @@ def _parse_asf(text: str, source, units: str) -> AsfSkeleton:
             raise MotionFormatError(source, None, f"expected a {required} section, found none")
 
     length_factor, angle_unit = 1.0, "deg"
-    for line, toks in sections.get(":units", []):       # 'key value' pairs, one or several per line
-        for key, value in zip(toks[::2], toks[1::2]):
+    for line, toks in sections.get(":units", []):  # 'key value' pairs, one or several per line
+        if len(toks) % 2:
+            raise MotionFormatError(source, line, f"expected 'key value' pairs in :units, found {' '.join(toks)!r}")
+        for key, value in zip(toks[::2], toks[1::2], strict=True):
             if key.lower() == "length":
                 length_factor = _float(value, source, line, "the length multiplier")
                 if length_factor <= 0:
@@ -161,8 +168,12 @@ def _parse_asf(text: str, source, units: str) -> AsfSkeleton:
                     raise MotionFormatError(source, line, f"expected angle deg or rad, found {value!r}")
     to_deg = 1.0 if angle_unit == "deg" else 180.0 / np.pi
 
-    root = {"order": ["TX", "TY", "TZ", "RX", "RY", "RZ"], "axis": ["XYZ"], "position": ["0", "0", "0"],
-            "orientation": ["0", "0", "0"]}
+    root = {
+        "order": ["TX", "TY", "TZ", "RX", "RY", "RZ"],
+        "axis": ["XYZ"],
+        "position": ["0", "0", "0"],
+        "orientation": ["0", "0", "0"],
+    }
     root_lines = {}
     for line, toks in sections.get(":root", [])[1:]:
         root[toks[0].lower()] = toks[1:]
@@ -170,12 +181,15 @@ def _parse_asf(text: str, source, units: str) -> AsfSkeleton:
     root_line = root_lines.get("order", sections.get(":root", [(None,)])[0][0])
     root_order = tuple(t.lower() for t in root["order"])
     if any(d not in _ROOT_DOFS for d in root_order) or len(set(root_order)) != len(root_order):
-        raise MotionFormatError(source, root_line, f"expected root order tokens among TX TY TZ RX RY RZ, "
-                                                   f"found {' '.join(root['order'])!r}")
+        raise MotionFormatError(
+            source, root_line, f"expected root order tokens among TX TY TZ RX RY RZ, found {' '.join(root['order'])!r}"
+        )
     root_axis = _axis_order(root["axis"][0] if root["axis"] else "", source, root_lines.get("axis", root_line))
     raw_position = _floats(root["position"], 3, source, root_lines.get("position", root_line), "the root position")
-    orientation = _floats(root["orientation"], 3, source, root_lines.get("orientation", root_line),
-                          "the root orientation") * to_deg
+    orientation = (
+        _floats(root["orientation"], 3, source, root_lines.get("orientation", root_line), "the root orientation")
+        * to_deg
+    )
 
     raw_bones = _parse_bonedata(sections[":bonedata"], source, to_deg)
     parent_of = _parse_hierarchy(sections[":hierarchy"], raw_bones, source)
@@ -195,28 +209,55 @@ def _parse_asf(text: str, source, units: str) -> AsfSkeleton:
     end_parents = np.array([index[n] for n in leaves], dtype=int)
     parents = np.array([-1] + [index[parent_of[n]] for n in order])
     # joints with translation dofs (or a parent with 'l') get position channels
-    moving = {n for n in order if {"tx", "ty", "tz"} & set(by_name[n]["dof"])
-              or parent_of[n] != "root" and "l" in by_name[parent_of[n]]["dof"]}
+    moving = {
+        n
+        for n in order
+        if {"tx", "ty", "tz"} & set(by_name[n]["dof"]) or parent_of[n] != "root" and "l" in by_name[parent_of[n]]["dof"]
+    }
     channels = (("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation"),) + tuple(
         (("Xposition", "Yposition", "Zposition") if n in moving else ()) + ("Zrotation", "Yrotation", "Xrotation")
-        for n in order)
-    raw_skeleton = Skeleton(names, parents, raw_offsets / length_factor, end_parents, raw_end / length_factor,
-                            channels)
+        for n in order
+    )
+    raw_skeleton = Skeleton(names, parents, raw_offsets / length_factor, end_parents, raw_end / length_factor, channels)
     scale, unit_note = resolve_units(units, raw_skeleton, source)
     m_per_raw = scale / length_factor
     numbers = [raw_skeleton.offsets, raw_skeleton.end_offsets, orientation] + [b["axis"] for b in raw_bones]
     if not all(np.isfinite(v).all() for v in numbers):
-        raise MotionFormatError(source, None, "expected values that convert to finite angles and lengths, found "
-                                              "some too large (overflow)")
-    bones = tuple(AsfBone(n, parent_of[n], by_name[n]["direction"], by_name[n]["length"] * m_per_raw,
-                          by_name[n]["axis"], by_name[n]["axis_order"], by_name[n]["dof"],
-                          _scale_limits(by_name[n]["dof"], by_name[n]["limits"], m_per_raw))
-                  for n in order)
+        raise MotionFormatError(
+            source, None, "expected values that convert to finite angles and lengths, found some too large (overflow)"
+        )
+    bones = tuple(
+        AsfBone(
+            n,
+            parent_of[n],
+            by_name[n]["direction"],
+            by_name[n]["length"] * m_per_raw,
+            by_name[n]["axis"],
+            by_name[n]["axis_order"],
+            by_name[n]["dof"],
+            _scale_limits(by_name[n]["dof"], by_name[n]["limits"], m_per_raw),
+        )
+        for n in order
+    )
     name = (sections.get(":name", [(0, [])])[0][1] or [Path(str(source)).stem])[0]
-    notes = (f"{unit_note} (ASF :units length {length_factor:g}: raw / {length_factor:g} = local unit)",
-             f"angles: ASF in {angle_unit}", "axes: Y up as recorded, not reoriented")
-    return AsfSkeleton(name, bones, root_order, root_axis, raw_position * m_per_raw, orientation, angle_unit,
-                       m_per_raw, raw_skeleton.scaled(scale), str(source), notes)
+    notes = (
+        f"{unit_note} (ASF :units length {length_factor:g}: raw / {length_factor:g} = local unit)",
+        f"angles: ASF in {angle_unit}",
+        "axes: Y up as recorded, not reoriented",
+    )
+    return AsfSkeleton(
+        name,
+        bones,
+        root_order,
+        root_axis,
+        raw_position * m_per_raw,
+        orientation,
+        angle_unit,
+        m_per_raw,
+        raw_skeleton.scaled(scale),
+        str(source),
+        notes,
+    )
 
 
 def _scale_limits(dof: tuple[str, ...], limits: np.ndarray, m_per_raw: float) -> np.ndarray:
@@ -246,7 +287,7 @@ def _parse_bonedata(entries: list[tuple[int, list[str]]], source, to_deg: float)
             d = _floats(toks[1:], 3, source, line, "the direction")
             if not np.any(d):
                 raise MotionFormatError(source, line, "expected a non-zero direction, found 0 0 0")
-            d = d / np.abs(d).max()                 # scaled first: the norm of huge numbers overflows
+            d = d / np.abs(d).max()  # scaled first: the norm of huge numbers overflows
             bone["direction"] = d / np.linalg.norm(d)
         elif word == "length":
             bone["length"] = _floats(toks[1:], 1, source, line, "the length")[0]
@@ -258,8 +299,9 @@ def _parse_bonedata(entries: list[tuple[int, list[str]]], source, to_deg: float)
         elif word == "dof":
             dof = tuple(t.lower() for t in toks[1:])
             if any(d not in DOFS for d in dof) or len(set(dof)) != len(dof):
-                raise MotionFormatError(source, line, f"expected dof tokens among {' '.join(DOFS)}, "
-                                                      f"found {' '.join(toks[1:])!r}")
+                raise MotionFormatError(
+                    source, line, f"expected dof tokens among {' '.join(DOFS)}, found {' '.join(toks[1:])!r}"
+                )
             bone["dof"] = dof
         elif word == "limits":
             key = "limits"
@@ -267,16 +309,16 @@ def _parse_bonedata(entries: list[tuple[int, list[str]]], source, to_deg: float)
         elif key == "limits" and (finite(toks[0]) is not None or toks[0].lower() in _INFINITE):
             bone["limits"].append((line, toks))
         else:
-            key = None                  # id, bodymass, cofmass and other keys carry nothing we use
+            key = None  # id, bodymass, cofmass and other keys carry nothing we use
     if bone is not None:
-        raise MotionFormatError(source, entries[-1][0], "expected 'end' of the last bone, found the end of "
-                                                        ":bonedata")
+        raise MotionFormatError(source, entries[-1][0], "expected 'end' of the last bone, found the end of :bonedata")
     seen = set()
     for b in bones:
         if b["name"] in seen or b["name"] == "root":
             why = "is the root's name" if b["name"] == "root" else "is used by an earlier bone"
-            raise MotionFormatError(source, b["line"], f"expected a bone name of its own, found {b['name']!r}, "
-                                                       f"which {why}")
+            raise MotionFormatError(
+                source, b["line"], f"expected a bone name of its own, found {b['name']!r}, which {why}"
+            )
         seen.add(b["name"])
     return bones
 
@@ -285,11 +327,12 @@ def _finish_bone(bone: dict, source, line: int, to_deg: float) -> dict:
     for key in ("name", "direction", "length"):
         if key not in bone:
             raise MotionFormatError(source, bone["line"], f"expected a '{key}' in the bone starting here, found none")
-    pairs = [(ln, toks[k:k + 2]) for ln, toks in bone["limits"] for k in range(0, len(toks), 2)]
+    pairs = [(ln, toks[k : k + 2]) for ln, toks in bone["limits"] for k in range(0, len(toks), 2)]
     dof = bone["dof"]
     if pairs and len(pairs) != len(dof):
-        raise MotionFormatError(source, bone["limits"][0][0], f"expected {len(dof)} limit pairs for dof "
-                                                              f"{' '.join(dof)}, found {len(pairs)}")
+        raise MotionFormatError(
+            source, bone["limits"][0][0], f"expected {len(dof)} limit pairs for dof {' '.join(dof)}, found {len(pairs)}"
+        )
     limits = np.array([[-np.inf, np.inf]] * len(dof))
     for k, (ln, pair) in enumerate(pairs):
         if len(pair) != 2:
@@ -317,8 +360,9 @@ def _parse_hierarchy(entries: list[tuple[int, list[str]]], bones: list[dict], so
             parent_of[child] = parent
     missing = sorted(known - set(parent_of))
     if missing:
-        raise MotionFormatError(source, entries[0][0], f"expected every bone in :hierarchy, missing: "
-                                                       f"{', '.join(missing)}")
+        raise MotionFormatError(
+            source, entries[0][0], f"expected every bone in :hierarchy, missing: {', '.join(missing)}"
+        )
     return parent_of
 
 
@@ -340,8 +384,8 @@ def _depth_first(parent_of: dict[str, str], file_order: list[str], source) -> li
 
 # ---------------------------------------------------------------- AMC
 
-def read_amc(path: str | Path, asf: AsfSkeleton | str | Path, fps: float | None = None,
-             units: str = "auto") -> Motion:
+
+def read_amc(path: str | Path, asf: AsfSkeleton | str | Path, fps: float | None = None, units: str = "auto") -> Motion:
     """Read an AMC motion for its ASF skeleton (an AsfSkeleton, or the ASF's path read with units=).
 
     fps: the capture rate in Hz (AMC stores none; default 120, CMU's rate).
@@ -352,8 +396,9 @@ def read_amc(path: str | Path, asf: AsfSkeleton | str | Path, fps: float | None 
     return parse_amc(read_text(path), asf, source=path, fps=fps, name=path.stem)
 
 
-def parse_amc(text: str, asf: AsfSkeleton, source: str | Path = "<amc>", fps: float | None = None,
-              name: str = "") -> Motion:
+def parse_amc(
+    text: str, asf: AsfSkeleton, source: str | Path = "<amc>", fps: float | None = None, name: str = ""
+) -> Motion:
     """Parse AMC text for asf (read_amc without the file)."""
     text = normalise(text)
     if fps is not None and not (np.isfinite(fps) and fps > 0):
@@ -373,20 +418,34 @@ def parse_amc(text: str, asf: AsfSkeleton, source: str | Path = "<amc>", fps: fl
     to_deg = 1.0 if angle_unit == "deg" else 180.0 / np.pi
     with np.errstate(over="ignore", invalid="ignore"):
         root, rotations, translations = _amc_to_motion(asf, values, to_deg)
-    if not (np.isfinite(rotations).all() and np.isfinite(root).all()
-            and (translations is None or np.isfinite(translations).all())):
-        raise MotionFormatError(source, None, "expected values that convert to finite angles and metres, "
-                                              "found some too large (overflow)")
-    rate_note = (f"rate: {fps:g} Hz (given)" if fps is not None
-                 else f"rate: AMC stores none; assumed {DEFAULT_FPS:g} Hz (CMU's rate; pass fps=)")
+    if not (
+        np.isfinite(rotations).all()
+        and np.isfinite(root).all()
+        and (translations is None or np.isfinite(translations).all())
+    ):
+        raise MotionFormatError(
+            source, None, "expected values that convert to finite angles and metres, found some too large (overflow)"
+        )
+    rate_note = (
+        f"rate: {fps:g} Hz (given)"
+        if fps is not None
+        else f"rate: AMC stores none; assumed {DEFAULT_FPS:g} Hz (CMU's rate; pass fps=)"
+    )
     notes = asf.notes + (f"AMC angles in {angle_unit}", rate_note)
-    return Motion(asf.skeleton, root, rotations, float(fps or DEFAULT_FPS), joint_translations=translations,
-                  name=name, notes=notes)
+    return Motion(
+        asf.skeleton,
+        root,
+        rotations,
+        float(fps or DEFAULT_FPS),
+        joint_translations=translations,
+        name=name,
+        notes=notes,
+    )
 
 
 def _first_frame_layout(lines: list[str], start: int) -> list[str]:
     names = []
-    for line in lines[start + 1:]:
+    for line in lines[start + 1 :]:
         toks = line.split()
         if len(toks) == 1 and toks[0].isdecimal():
             break
@@ -407,17 +466,20 @@ def _fast_frames(text: str, lines: list[str], start: int, dof_count: dict[str, i
     if not lines[start].strip().isdecimal():
         return None
     layout = _first_frame_layout(lines, start)
-    if any(n not in dof_count for n in layout) or len(set(layout)) != len(layout) or set(layout) != {
-            n for n, k in dof_count.items() if k}:
+    if (
+        any(n not in dof_count for n in layout)
+        or len(set(layout)) != len(layout)
+        or set(layout) != {n for n, k in dof_count.items() if k}
+    ):
         return None
     raw = np.frombuffer(text.split("\n", start)[-1].encode("utf-8"), np.uint8).copy()
     blank = raw <= 32
     if not len(raw) or raw.max() > 126 or np.any(blank & (raw != 32) & (raw != 9) & (raw != 10)):
-        return None                         # leave non-ASCII and odd control characters to the slow reader
+        return None  # leave non-ASCII and odd control characters to the slow reader
     starts = np.flatnonzero(~blank & np.r_[True, blank[:-1]])
     ends = np.flatnonzero(~blank & np.r_[blank[1:], True]) + 1
     line_of = np.searchsorted(np.flatnonzero(raw == 10), starts)
-    firsts = np.flatnonzero(np.r_[True, line_of[1:] != line_of[:-1]])      # first token of each line
+    firsts = np.flatnonzero(np.r_[True, line_of[1:] != line_of[:-1]])  # first token of each line
     per_line = np.array([1] + [1 + dof_count[n] for n in layout])
     n_frames, rem = divmod(len(firsts), len(per_line))
     if rem or not np.array_equal(np.diff(np.r_[firsts, len(starts)]), np.tile(per_line, n_frames)):
@@ -428,7 +490,7 @@ def _fast_frames(text: str, lines: list[str], start: int, dof_count: dict[str, i
         span = s[:, None] + np.arange(len(name))
         if np.any(e - s != len(name)) or np.any(raw[span] != np.frombuffer(name.encode(), np.uint8)):
             return None
-        raw[span] = 32                      # blank the names: what is left is numbers only
+        raw[span] = 32  # blank the names: what is left is numbers only
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
@@ -440,9 +502,13 @@ def _fast_frames(text: str, lines: list[str], start: int, dof_count: dict[str, i
     numbers = numbers.reshape(n_frames, -1)
     if not np.array_equal(numbers[:, 0], numbers[0, 0] + np.arange(n_frames)):
         return None
-    columns = dict(zip(layout, np.cumsum(np.r_[1, per_line[1:-1] - 1])))   # each bone's first value in a row
-    return {n: numbers[:, columns[n]:columns[n] + k] if n in columns else np.zeros((n_frames, 0))
-            for n, k in dof_count.items()}
+    columns = dict(
+        zip(layout, np.cumsum(np.r_[1, per_line[1:-1] - 1]), strict=True)
+    )  # each bone's first value in a row
+    return {
+        n: numbers[:, columns[n] : columns[n] + k] if n in columns else np.zeros((n_frames, 0))
+        for n, k in dof_count.items()
+    }
 
 
 def _frames_line_by_line(lines: list[str], start: int, dof_count: dict[str, int], source) -> dict:
@@ -455,8 +521,12 @@ def _frames_line_by_line(lines: list[str], start: int, dof_count: dict[str, int]
     def close_frame():
         missing = required - set(frames[-1])
         if missing:
-            raise MotionFormatError(source, frame_line, f"frame {number} lacks bones: {', '.join(sorted(missing))} "
-                                                        "(every bone with dofs must appear in every frame)")
+            raise MotionFormatError(
+                source,
+                frame_line,
+                f"frame {number} lacks bones: {', '.join(sorted(missing))} "
+                "(every bone with dofs must appear in every frame)",
+            )
 
     for i in range(start, len(lines)):
         toks = lines[i].split()
@@ -478,8 +548,9 @@ def _frames_line_by_line(lines: list[str], start: int, dof_count: dict[str, int]
         if bone in frames[-1]:
             raise MotionFormatError(source, i + 1, f"bone {bone!r} appears twice in frame {number}")
         if len(toks) - 1 != dof_count[bone]:
-            raise MotionFormatError(source, i + 1, f"expected {dof_count[bone]} values for {bone!r} (its dof), "
-                                                   f"found {len(toks) - 1}")
+            raise MotionFormatError(
+                source, i + 1, f"expected {dof_count[bone]} values for {bone!r} (its dof), found {len(toks) - 1}"
+            )
         vals = [finite(tok) for tok in toks[1:]]
         if None in vals:
             bad = toks[1 + vals.index(None)]
@@ -488,8 +559,9 @@ def _frames_line_by_line(lines: list[str], start: int, dof_count: dict[str, int]
     if not frames:
         raise MotionFormatError(source, len(lines), "expected frames (a frame number line), found none")
     close_frame()
-    return {n: np.array([f.get(n, []) for f in frames], dtype=float).reshape(len(frames), k)
-            for n, k in dof_count.items()}
+    return {
+        n: np.array([f.get(n, []) for f in frames], dtype=float).reshape(len(frames), k) for n, k in dof_count.items()
+    }
 
 
 def _amc_to_motion(asf: AsfSkeleton, values: dict, to_deg: float):
@@ -499,7 +571,8 @@ def _amc_to_motion(asf: AsfSkeleton, values: dict, to_deg: float):
     rotations = np.zeros((f, sk.n_joints, 4))
     translations = np.broadcast_to(sk.offsets, (f, sk.n_joints, 3)).copy()
     entries = [("root", asf.root_order, asf.root_axis_order, asf.root_orientation)] + [
-        (b.name, b.dof, b.axis_order, b.axis) for b in asf.bones]
+        (b.name, b.dof, b.axis_order, b.axis) for b in asf.bones
+    ]
     animated = False
     for j, (name, dof, axis_order, axis) in enumerate(entries):
         v = values[name]
@@ -522,8 +595,9 @@ def _amc_to_motion(asf: AsfSkeleton, values: dict, to_deg: float):
             bone = asf.bones[j - 1]
             children = sk.children(j)
             if not len(children):
-                raise MotionFormatError(asf.source, f"bone {name}", "an 'l' dof on a leaf bone (its end site would "
-                                                                    "move) is not supported")
+                raise MotionFormatError(
+                    asf.source, f"bone {name}", "an 'l' dof on a leaf bone (its end site would move) is not supported"
+                )
             stretch = v[:, dof.index("l")] * asf.metres_per_unit
             translations[:, children] += (stretch[:, None] * bone.direction[None])[:, None]
             animated = True

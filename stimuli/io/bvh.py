@@ -19,6 +19,7 @@ the rate exactly. Joints go depth-first, each with its skeleton channel layout w
 hold the motion, otherwise with full XYZ position / ZXY rotation channels. Numbers are written with
 repr(), the shortest text that reads back as the same float.
 """
+
 from __future__ import annotations
 
 import io
@@ -30,10 +31,10 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stimuli.io.text import finite, normalise, read_text
-from stimuli.io.units import METRES_PER_UNIT, resolve_units
-from stimuli.motion import Motion, MotionFormatError, Skeleton
-from stimuli.quaternion import AXES, euler_to_quat
+from morphlab.stimuli.core.motion import Motion, MotionFormatError, Skeleton
+from morphlab.stimuli.core.quaternion import AXES, euler_to_quat
+from morphlab.stimuli.io.text import finite, normalise, read_text
+from morphlab.stimuli.io.units import METRES_PER_UNIT, resolve_units
 
 _CHANNEL_NAMES = {f"{a}{kind}".lower(): f"{a}{kind}" for kind in ("position", "rotation") for a in AXES}
 _FULL_POSITION = ("Xposition", "Yposition", "Zposition")
@@ -41,6 +42,7 @@ _FULL_ROTATION = ("Zrotation", "Xrotation", "Yrotation")
 
 
 # ---------------------------------------------------------------- reading
+
 
 def read_bvh(path: str | Path, units: str = "auto", fps: float | None = None) -> Motion:
     """Read a BVH file into a Motion (metres, Y up); see the module docstring for the conventions.
@@ -53,8 +55,9 @@ def read_bvh(path: str | Path, units: str = "auto", fps: float | None = None) ->
     return parse_bvh(text, source=path, units=units, fps=fps, name=path.stem)
 
 
-def parse_bvh(text: str, source: str | Path = "<bvh>", units: str = "auto", fps: float | None = None,
-              name: str = "") -> Motion:
+def parse_bvh(
+    text: str, source: str | Path = "<bvh>", units: str = "auto", fps: float | None = None, name: str = ""
+) -> Motion:
     """Parse BVH text (read_bvh without the file); errors name source and line."""
     if fps is not None and not (np.isfinite(fps) and fps > 0):
         raise MotionFormatError(source, "fps", f"expected a positive rate in Hz, found {fps!r}")
@@ -67,8 +70,9 @@ def parse_bvh(text: str, source: str | Path = "<bvh>", units: str = "auto", fps:
     if end_of_hierarchy is not None:
         tok, line = end_of_hierarchy
         second_root = " (a second skeleton: one per file is supported)" if tok.upper() == "ROOT" else ""
-        raise MotionFormatError(source, line, f"expected 'MOTION' after the root's closing '}}', found "
-                                              f"{tok!r}{second_root}")
+        raise MotionFormatError(
+            source, line, f"expected 'MOTION' after the root's closing '}}', found {tok!r}{second_root}"
+        )
     n_frames, frame_time, data_start = _parse_motion_header(lines, motion_line, source, need_time=fps is None)
     n_channels = sum(len(c) for c in skeleton.channels)
     if n_channels == 0:
@@ -82,8 +86,9 @@ def parse_bvh(text: str, source: str | Path = "<bvh>", units: str = "auto", fps:
         rate_note = f"rate: {fps:g} Hz (given; the file's Frame Time: {frame_time})"
     root, rotations, translations = _channels_to_motion(data, skeleton, scale)
     notes = (unit_note, "axes: Y up as stored (BVH convention), not reoriented", rate_note)
-    return Motion(skeleton.scaled(scale), root, rotations, float(fps), joint_translations=translations,
-                  name=name, notes=notes)
+    return Motion(
+        skeleton.scaled(scale), root, rotations, float(fps), joint_translations=translations, name=name, notes=notes
+    )
 
 
 def _rate_from_frame_time(token: str) -> tuple[float, str]:
@@ -106,8 +111,9 @@ class _Tokens:
     """Whitespace tokens of the hierarchy with their line numbers; braces are tokens of their own."""
 
     def __init__(self, lines: list[str], source):
-        self.items = [(tok, i) for i, line in enumerate(lines, 1)
-                      for tok in line.replace("{", " { ").replace("}", " } ").split()]
+        self.items = [
+            (tok, i) for i, line in enumerate(lines, 1) for tok in line.replace("{", " { ").replace("}", " } ").split()
+        ]
         self.pos, self.source = 0, source
         self.last_line = max(len(lines), 1)
 
@@ -116,8 +122,11 @@ class _Tokens:
 
     def next(self, expected: str) -> tuple[str, int]:
         if self.pos >= len(self.items):
-            raise MotionFormatError(self.source, self.last_line + 1,
-                                    f"expected {expected}, found the end of the hierarchy (truncated file?)")
+            raise MotionFormatError(
+                self.source,
+                self.last_line + 1,
+                f"expected {expected}, found the end of the hierarchy (truncated file?)",
+            )
         self.pos += 1
         return self.items[self.pos - 1]
 
@@ -159,8 +168,9 @@ class _Tokens:
             tok, line = self.next("a channel name")
             canonical = _CHANNEL_NAMES.get(tok.lower())
             if canonical is None:
-                raise MotionFormatError(self.source, line, f"expected a channel name (Xposition ... Zrotation), "
-                                                           f"found {tok!r}")
+                raise MotionFormatError(
+                    self.source, line, f"expected a channel name (Xposition ... Zrotation), found {tok!r}"
+                )
             if canonical in names:
                 raise MotionFormatError(self.source, line, f"channel {canonical} appears twice in one joint")
             names.append(canonical)
@@ -196,7 +206,7 @@ def _parse_hierarchy(lines: list[str], source) -> tuple[Skeleton, tuple[str, int
         elif word == "END":
             toks.keyword("Site")
             if toks.peek() not in ("{", None):
-                toks.name("'{'")            # some exporters name their end sites; the name is not kept
+                toks.name("'{'")  # some exporters name their end sites; the name is not kept
             toks.keyword("{")
             end_offsets.append(toks.offset())
             end_parents.append(stack[-1])
@@ -206,8 +216,14 @@ def _parse_hierarchy(lines: list[str], source) -> tuple[Skeleton, tuple[str, int
         else:
             raise MotionFormatError(source, line, f"expected 'JOINT', 'End Site' or '}}', found {tok!r}")
     rest = toks.items[toks.pos] if toks.pos < len(toks.items) else None
-    skeleton = Skeleton(tuple(names), np.array(parents), np.array(offsets), np.array(end_parents, dtype=int),
-                        np.array(end_offsets).reshape(-1, 3), tuple(channels))
+    skeleton = Skeleton(
+        tuple(names),
+        np.array(parents),
+        np.array(offsets),
+        np.array(end_parents, dtype=int),
+        np.array(end_offsets).reshape(-1, 3),
+        tuple(channels),
+    )
     return skeleton, rest
 
 
@@ -239,13 +255,17 @@ def _parse_motion_header(lines: list[str], motion_line: int, source, need_time: 
     if not count.isdecimal() or not count.isascii():
         raise MotionFormatError(source, line, f"expected 'Frames: <count>' (a whole number), found {count!r}")
     if int(count) < 1:
-        raise MotionFormatError(source, line, f"expected at least one frame, found 'Frames: {count}' (a skeleton "
-                                              "without motion)")
+        raise MotionFormatError(
+            source, line, f"expected at least one frame, found 'Frames: {count}' (a skeleton without motion)"
+        )
     frame_time, line = next_header(_FRAME_TIME, "'Frame Time: <seconds>'")
     seconds = finite(frame_time)
-    if need_time and not (seconds is not None and seconds > 1e-12):   # a rate above 1 THz is no rate
-        raise MotionFormatError(source, line, f"expected a positive Frame Time in seconds, found {frame_time!r} "
-                                              "(pass fps= if the file has none)")
+    if need_time and not (seconds is not None and seconds > 1e-12):  # a rate above 1 THz is no rate
+        raise MotionFormatError(
+            source,
+            line,
+            f"expected a positive Frame Time in seconds, found {frame_time!r} (pass fps= if the file has none)",
+        )
     return int(count), frame_time, i
 
 
@@ -263,8 +283,9 @@ def _parse_frames(text: str, lines: list[str], start: int, n_frames: int, n_chan
     if data is not None and data.shape == (n_frames, n_channels) and np.isfinite(data).all():
         return data
     _explain_frames(lines, start, n_frames, n_channels, source)
-    raise MotionFormatError(source, start + 1, f"expected {n_frames} rows of {n_channels} numbers, "
-                                               "found rows numpy cannot read")
+    raise MotionFormatError(
+        source, start + 1, f"expected {n_frames} rows of {n_channels} numbers, found rows numpy cannot read"
+    )
 
 
 def _explain_frames(lines: list[str], start: int, n_frames: int, n_channels: int, source) -> None:
@@ -278,21 +299,25 @@ def _explain_frames(lines: list[str], start: int, n_frames: int, n_channels: int
         if rows > n_frames:
             raise MotionFormatError(source, i + 1, f"expected {n_frames} frames (Frames:), found more data rows")
         if len(toks) != n_channels:
-            raise MotionFormatError(source, i + 1, f"expected {n_channels} values (the sum of CHANNELS; one frame "
-                                                   f"per line), found {len(toks)}")
+            raise MotionFormatError(
+                source,
+                i + 1,
+                f"expected {n_channels} values (the sum of CHANNELS; one frame per line), found {len(toks)}",
+            )
         bad = next((tok for tok in toks if finite(tok) is None), None)
         if bad is not None:
             raise MotionFormatError(source, i + 1, f"expected a finite number, found {bad!r}")
     if rows < n_frames:
-        raise MotionFormatError(source, len(lines), f"expected {n_frames} frames (Frames:), found {rows} "
-                                                    "(truncated file?)")
+        raise MotionFormatError(
+            source, len(lines), f"expected {n_frames} frames (Frames:), found {rows} (truncated file?)"
+        )
 
 
 def _channels_to_motion(data: np.ndarray, skeleton: Skeleton, scale: float):
     """Root positions, local rotations and (if any non-root joint has position channels) joint translations."""
     f, n = len(data), skeleton.n_joints
     animated = any(name.endswith("position") for chans in skeleton.channels[1:] for name in chans)
-    kept = n if animated else 1             # without position channels below the root only its row is needed
+    kept = n if animated else 1  # without position channels below the root only its row is needed
     translations = np.broadcast_to(skeleton.offsets[:kept] * scale, (f, kept, 3)).copy()
     rotations = np.zeros((f, n, 4))
     rotations[..., 3] = 1.0
@@ -318,6 +343,7 @@ def _channels_to_motion(data: np.ndarray, skeleton: Skeleton, scale: float):
 
 # ---------------------------------------------------------------- writing
 
+
 def write_bvh(motion: Motion, path: str | Path, units: str = "cm") -> None:
     """Write motion as BVH with lengths in units ('cm' default, or 'm', 'mm', 'in'); read back with the same units."""
     Path(path).write_text(format_bvh(motion, units), encoding="utf-8")
@@ -337,8 +363,9 @@ def format_bvh(motion: Motion, units: str = "cm") -> str:
     translations = motion.local_translations()
     columns, layouts = [], {}
     for j in order:
-        layout, values = _joint_channels(sk.channels[j], translations[:, j] / per_unit, sk.offsets[j] / per_unit,
-                                         motion.rotations[:, j])
+        layout, values = _joint_channels(
+            sk.channels[j], translations[:, j] / per_unit, sk.offsets[j] / per_unit, motion.rotations[:, j]
+        )
         layouts[j] = layout
         columns.append(values)
     out = ["HIERARCHY"]
@@ -360,14 +387,21 @@ def _depth_first(sk: Skeleton) -> list[int]:
 
 def _write_joint(sk: Skeleton, j: int, depth: int, layouts: dict, per_unit: float, out: list[str]) -> None:
     pad = "\t" * depth
-    out += [f"{pad}{'ROOT' if j == 0 else 'JOINT'} {sk.names[j]}", f"{pad}{{",
-            f"{pad}\tOFFSET {_numbers(sk.offsets[j] / per_unit)}",
-            f"{pad}\tCHANNELS {len(layouts[j])}{''.join(' ' + c for c in layouts[j])}"]
+    out += [
+        f"{pad}{'ROOT' if j == 0 else 'JOINT'} {sk.names[j]}",
+        f"{pad}{{",
+        f"{pad}\tOFFSET {_numbers(sk.offsets[j] / per_unit)}",
+        f"{pad}\tCHANNELS {len(layouts[j])}{''.join(' ' + c for c in layouts[j])}",
+    ]
     for c in sk.children(j):
         _write_joint(sk, c, depth + 1, layouts, per_unit, out)
     for e in np.flatnonzero(sk.end_parents == j):
-        out += [f"{pad}\tEnd Site", f"{pad}\t{{", f"{pad}\t\tOFFSET {_numbers(sk.end_offsets[e] / per_unit)}",
-                f"{pad}\t}}"]
+        out += [
+            f"{pad}\tEnd Site",
+            f"{pad}\t{{",
+            f"{pad}\t\tOFFSET {_numbers(sk.end_offsets[e] / per_unit)}",
+            f"{pad}\t}}",
+        ]
     out.append(f"{pad}}}")
 
 
@@ -375,21 +409,23 @@ def _numbers(v: np.ndarray) -> str:
     return " ".join(map(repr, v.tolist()))
 
 
-def _joint_channels(layout: tuple[str, ...], translation: np.ndarray, offset: np.ndarray,
-                    quats: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
+def _joint_channels(
+    layout: tuple[str, ...], translation: np.ndarray, offset: np.ndarray, quats: np.ndarray
+) -> tuple[tuple[str, ...], np.ndarray]:
     """The joint's channel layout (the given one if it can hold the motion) and its (F, channels) values."""
     positions = tuple(c for c in layout if c.endswith("position"))
     rotations = tuple(c for c in layout if c.endswith("rotation"))
     fixed = [a for a in range(3) if AXES[a] + "position" not in positions]
     if fixed and not np.allclose(translation[:, fixed], offset[fixed], rtol=0, atol=1e-9 * (1 + np.abs(offset).max())):
-        positions = layout = _FULL_POSITION + rotations     # positions first, as BVH files have them
+        positions = layout = _FULL_POSITION + rotations  # positions first, as BVH files have them
     angles = _euler_angles(quats, "".join(c[0] for c in rotations))
     if angles is None:
         rotations = _FULL_ROTATION
         layout = positions + rotations
         angles = _euler_angles(quats, "".join(c[0] for c in rotations))
-    values = [translation[:, AXES.index(c[0])] if c.endswith("position") else angles[:, rotations.index(c)]
-              for c in layout]
+    values = [
+        translation[:, AXES.index(c[0])] if c.endswith("position") else angles[:, rotations.index(c)] for c in layout
+    ]
     return layout, np.stack(values, axis=1) if values else np.zeros((len(quats), 0))
 
 
@@ -397,8 +433,8 @@ def _euler_angles(quats: np.ndarray, order: str) -> np.ndarray | None:
     """Intrinsic Euler angles (F, len(order)) in degrees, or None if rotations need axes outside order."""
     full = order + "".join(a for a in "ZXY" if a not in order)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")     # gimbal lock: scipy still returns angles that give the rotation
+        warnings.simplefilter("ignore")  # gimbal lock: scipy still returns angles that give the rotation
         angles = Rotation.from_quat(quats).as_euler(full, degrees=True)
-    if len(order) < 3 and not np.allclose(angles[:, len(order):], 0.0, atol=1e-9):
+    if len(order) < 3 and not np.allclose(angles[:, len(order) :], 0.0, atol=1e-9):
         return None
-    return angles[:, :len(order)]
+    return angles[:, : len(order)]

@@ -15,6 +15,7 @@
 - Every POINT entry is kept, including model outputs some files store as points (angles, forces:
   POINT:ANGLES, POINT:FORCES ... list them); notes count them, since they are not positions.
 """
+
 from __future__ import annotations
 
 import struct
@@ -22,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from stimuli.io.units import HUMAN_SPAN_M, METRES_PER_UNIT, UNIT_CHOICES, unit_named
-from stimuli.motion import MarkerMotion, MotionFormatError
+from morphlab.stimuli.core.motion import MarkerMotion, MotionFormatError
+from morphlab.stimuli.io.units import HUMAN_SPAN_M, METRES_PER_UNIT, UNIT_CHOICES, unit_named
 
 # rotations taking each up axis to +Y (right-handed, as (x, y, z) -> matrix @ (x, y, z))
 _TO_Y_UP = {
@@ -43,7 +44,7 @@ def read_c3d(path: str | Path, units: str = "auto", up: str = "auto") -> MarkerM
     units: the points' length unit ('auto' = POINT:UNITS, else 'm', 'cm', 'mm', 'in').
     up: the recorded up axis ('auto' = from POINT:Y_SCREEN, default '+Z'; or one of +X -X +Y -Y +Z -Z).
     """
-    import ezc3d     # imported here: only C3D users need the compiled library
+    import ezc3d  # imported here: only C3D users need the compiled library
 
     path = Path(path)
     if not path.is_file():
@@ -52,17 +53,20 @@ def read_c3d(path: str | Path, units: str = "auto", up: str = "auto") -> MarkerM
         raise MotionFormatError(path, "units", f"expected one of {', '.join(UNIT_CHOICES)}, found {units!r}")
     try:
         c3d = ezc3d.c3d(str(path))
-    except Exception as exc:    # ezc3d raises bare RuntimeError/IOError types for any bad file
+    except Exception as exc:  # ezc3d raises bare RuntimeError/IOError types for any bad file
         raise MotionFormatError(path, None, f"not a readable C3D file ({exc})") from None
     point = c3d["parameters"].get("POINT", {})
-    points = np.asarray(c3d["data"]["points"], dtype=float)[:3]          # (3, M, F)
+    points = np.asarray(c3d["data"]["points"], dtype=float)[:3]  # (3, M, F)
     n_points = points.shape[1]
     if n_points == 0:
         raise MotionFormatError(path, "POINT:USED", "expected 3-D points, found none (an analog-only file?)")
     declared = _header_frames(path)
     if declared is not None and points.shape[2] < declared:
-        raise MotionFormatError(path, "header", f"expected {declared} frames (the header's first to last frame), "
-                                                f"found {points.shape[2]} (truncated file?)")
+        raise MotionFormatError(
+            path,
+            "header",
+            f"expected {declared} frames (the header's first to last frame), found {points.shape[2]} (truncated file?)",
+        )
 
     rate, rate_source = _first(point, "RATE", None), "POINT:RATE"
     if not rate:
@@ -79,8 +83,9 @@ def read_c3d(path: str | Path, units: str = "auto", up: str = "auto") -> MarkerM
     else:
         unit = unit_named(written)
         if unit is None:
-            raise MotionFormatError(path, "POINT:UNITS", f"expected one of {', '.join(METRES_PER_UNIT)}, "
-                                                         f"found {written!r} (pass units=)")
+            raise MotionFormatError(
+                path, "POINT:UNITS", f"expected one of {', '.join(METRES_PER_UNIT)}, found {written!r} (pass units=)"
+            )
         unit_note = f"lengths: {unit} (POINT:UNITS {written!r}) -> m"
     if up == "auto":
         up = str(_first(point, "Y_SCREEN", "")).strip()
@@ -93,25 +98,30 @@ def read_c3d(path: str | Path, units: str = "auto", up: str = "auto") -> MarkerM
         where, hint = ("up", "") if up_source == "given" else ("POINT:Y_SCREEN", " (pass up=)")
         raise MotionFormatError(path, where, f"expected one of {', '.join(_TO_Y_UP)}, found {up!r}{hint}")
 
-    xyz = np.moveaxis(points, 0, -1).transpose(1, 0, 2)                 # (F, M, 3)
+    xyz = np.moveaxis(points, 0, -1).transpose(1, 0, 2)  # (F, M, 3)
     missing = ~np.isfinite(xyz).all(-1) | (xyz == 0).all(-1)
     xyz = xyz @ _TO_Y_UP[up].T * METRES_PER_UNIT[unit]
     xyz[missing] = np.nan
-    notes = [unit_note,
-             f"axes: up was {up} ({up_source}); " + ("kept" if up == "+Y" else f"rotated so that {up} -> +Y "
-                                                     "(right-handed)"),
-             f"rate: {rate:g} Hz ({rate_source})",
-             f"missing: {int(missing.sum())} of {missing.size} point samples (residual < 0 or at 0,0,0) set to "
-             f"NaN; {int(missing.all(0).sum())} points never seen"]
+    notes = [
+        unit_note,
+        f"axes: up was {up} ({up_source}); " + ("kept" if up == "+Y" else f"rotated so that {up} -> +Y (right-handed)"),
+        f"rate: {rate:g} Hz ({rate_source})",
+        f"missing: {int(missing.sum())} of {missing.size} point samples (residual < 0 or at 0,0,0) set to "
+        f"NaN; {int(missing.all(0).sum())} points never seen",
+    ]
     model = sorted({lab for g in _MODEL_OUTPUT_GROUPS for lab in _strings(point, g)} & set(labels))
     if model:
-        notes.append(f"{len(model)} points are model outputs listed in POINT:{'/'.join(_MODEL_OUTPUT_GROUPS)} "
-                     "(not positions), scaled and rotated like markers")
+        notes.append(
+            f"{len(model)} points are model outputs listed in POINT:{'/'.join(_MODEL_OUTPUT_GROUPS)} "
+            "(not positions), scaled and rotated like markers"
+        )
     extent = _marker_extent(xyz[:, [i for i, lab in enumerate(labels) if lab not in model]])
     lo, hi = HUMAN_SPAN_M
-    if np.isfinite(extent) and not lo / 2 <= extent <= hi:        # a wrong POINT:UNITS would go unnoticed
-        notes.append(f"size: the markers span {extent:.3g} m per frame (median), not a human's {lo / 2:g}-{hi:g} m: "
-                     "check POINT:UNITS or pass units=")
+    if np.isfinite(extent) and not lo / 2 <= extent <= hi:  # a wrong POINT:UNITS would go unnoticed
+        notes.append(
+            f"size: the markers span {extent:.3g} m per frame (median), not a human's {lo / 2:g}-{hi:g} m: "
+            "check POINT:UNITS or pass units="
+        )
     return MarkerMotion(xyz, labels, float(rate), name=path.stem, notes=tuple(notes))
 
 
@@ -154,7 +164,7 @@ def _labels(point: dict, n: int) -> tuple[str, ...]:
         k += 1
     labels = labels[:n] + [f"point{i + 1}" for i in range(len(labels), n)]
     seen: dict[str, int] = {}
-    for i, lab in enumerate(labels):       # labels must be unique to be looked up: number repeats
+    for i, lab in enumerate(labels):  # labels must be unique to be looked up: number repeats
         lab = lab or f"point{i + 1}"
         seen[lab] = seen.get(lab, 0) + 1
         labels[i] = lab if seen[lab] == 1 else f"{lab}#{seen[lab]}"

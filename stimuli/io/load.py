@@ -1,13 +1,14 @@
 """load_motion: one entry point that picks the reader by file suffix."""
+
 from __future__ import annotations
 
 import inspect
 from pathlib import Path
 
-from stimuli.io.asf_amc import read_amc
-from stimuli.io.bvh import read_bvh
-from stimuli.io.c3d import read_c3d
-from stimuli.motion import MarkerMotion, Motion, MotionFormatError
+from morphlab.stimuli.core.motion import MarkerMotion, Motion, MotionFormatError
+from morphlab.stimuli.io.asf_amc import read_amc
+from morphlab.stimuli.io.bvh import read_bvh
+from morphlab.stimuli.io.c3d import read_c3d
 
 READERS = {".bvh": read_bvh, ".amc": read_amc, ".c3d": read_c3d}
 
@@ -23,16 +24,18 @@ def load_motion(path: str | Path, **opts) -> Motion | MarkerMotion:
     suffix = path.suffix.lower()
     if suffix not in READERS:
         hint = " (an ASF holds only a skeleton: load an .amc with it)" if suffix == ".asf" else ""
-        raise MotionFormatError(path, None, f"expected a motion file ({', '.join(READERS)}), found suffix "
-                                            f"{path.suffix or '(none)'!r}{hint}")
+        raise MotionFormatError(
+            path, None, f"expected a motion file ({', '.join(READERS)}), found suffix {path.suffix or '(none)'!r}{hint}"
+        )
     if not path.is_file():
         raise MotionFormatError(path, None, "expected a file, found a folder" if path.is_dir() else "file not found")
     reader = READERS[suffix]
     allowed = [p for p in inspect.signature(reader).parameters if p != "path"]
     unknown = sorted(set(opts) - set(allowed))
     if unknown:
-        raise MotionFormatError(path, None, f"expected options among {', '.join(allowed)} for a {suffix} file, "
-                                            f"found {', '.join(unknown)}")
+        raise MotionFormatError(
+            path, None, f"expected options among {', '.join(allowed)} for a {suffix} file, found {', '.join(unknown)}"
+        )
     if suffix == ".amc" and opts.get("asf") is None:
         opts["asf"] = find_asf(path)
     return reader(path, **opts)
@@ -48,5 +51,9 @@ def find_asf(amc: Path) -> Path:
     found = sorted(folder.glob("*.asf")) + sorted(folder.glob("*.ASF"))
     if len(set(found)) == 1:
         return found[0]
-    raise MotionFormatError(amc, None, f"expected its skeleton as {candidates[0].name}, {candidates[1].name} or the "
-                                       f"folder's only .asf, found {len(set(found))} .asf files (pass asf=)")
+    raise MotionFormatError(
+        amc,
+        None,
+        f"expected its skeleton as {candidates[0].name}, {candidates[1].name} or the "
+        f"folder's only .asf, found {len(set(found))} .asf files (pass asf=)",
+    )

@@ -1,11 +1,12 @@
 """Shared text handling of the motion readers: file bytes to lines, and one finite-number test."""
+
 from __future__ import annotations
 
 import math
 import re
 from pathlib import Path
 
-from stimuli.motion import MotionFormatError
+from morphlab.stimuli.core.motion import MotionFormatError
 
 
 def read_text(path: Path) -> str:

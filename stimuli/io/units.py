@@ -10,16 +10,25 @@ any human; centimetres and inches (a factor of 2.54) overlap for spans of 80-118
 in cm and a tall adult in inches look alike: 'auto' takes the adult, and the note says so. The note always
 states the span and the unit assumed; pass units= for children, animals or partial skeletons.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from stimuli.motion import MotionFormatError, Skeleton
+from morphlab.stimuli.core.motion import MotionFormatError, Skeleton
 
 METRES_PER_UNIT = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 UNIT_CHOICES = tuple(METRES_PER_UNIT) + ("auto",)
-_SPELLINGS = {"meter": "m", "metre": "m", "centimeter": "cm", "centimetre": "cm", "millimeter": "mm",
-              "millimetre": "mm", "inch": "in", "inches": "in"}
+_SPELLINGS = {
+    "meter": "m",
+    "metre": "m",
+    "centimeter": "cm",
+    "centimetre": "cm",
+    "millimeter": "mm",
+    "millimetre": "mm",
+    "inch": "in",
+    "inches": "in",
+}
 HUMAN_SPAN_M = (0.8, 3.0)
 _TYPICAL_SPAN_M = 2.0
 
@@ -41,7 +50,7 @@ def figure_span(skeleton: Skeleton) -> float:
     for e, p in enumerate(skeleton.end_parents):
         branches[p].append(end_lengths[e])
     longest = 0.0
-    for j in range(n - 1, -1, -1):          # children come after their parents
+    for j in range(n - 1, -1, -1):  # children come after their parents
         top = sorted(branches[j], reverse=True)
         if len(top) >= 2:
             longest = max(longest, top[0] + top[1])
@@ -64,8 +73,9 @@ def resolve_units(units: str, skeleton: Skeleton, source) -> tuple[float, str]:
         return METRES_PER_UNIT[units], f"lengths: {units} (given) -> m"
     span = figure_span(skeleton)
     if not np.isfinite(span):
-        raise MotionFormatError(source, "units", "expected the bone lengths of a figure, found lengths too large "
-                                                 "to add up (overflow)")
+        raise MotionFormatError(
+            source, "units", "expected the bone lengths of a figure, found lengths too large to add up (overflow)"
+        )
     if span == 0:
         return 1.0, "lengths: figure has no extent to judge the unit by; assumed m (pass units=)"
     unit, others = _guess_unit(span)

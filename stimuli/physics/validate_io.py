@@ -1,7 +1,8 @@
 """Files and printout of validation results: the per-motion table, CSV and JSON, and the paper's Fig. 5.
 
-The numeric checks are in stimuli.validate; this module only formats and writes them.
+The numeric checks are in morphlab.stimuli.physics.validate; this module only formats and writes them.
 """
+
 from __future__ import annotations
 
 import json
@@ -10,14 +11,16 @@ from pathlib import Path
 
 import pandas as pd
 
-from stimuli.artifacts import JOINT_LIMITS
-from stimuli.validate import METRICS, MOVING_AVERAGE_S, Validation, table_rows
+from morphlab.stimuli.physics.artifacts import JOINT_LIMITS
+from morphlab.stimuli.physics.validate import METRICS, MOVING_AVERAGE_S, Validation, table_rows
 
 
 def format_table(result: Validation) -> str:
     """The metrics of one motion with unit, threshold and meaning, then the worst offenders and the notes."""
-    lines = [f"== {result.name} ({int(result.metrics['frames'])} frames, {result.fps:g} Hz) ==",
-             f"{'metric':26s} {'value':>10s}  {'unit':13s} {'threshold':20s} meaning"]
+    lines = [
+        f"== {result.name} ({int(result.metrics['frames'])} frames, {result.fps:g} Hz) ==",
+        f"{'metric':26s} {'value':>10s}  {'unit':13s} {'threshold':20s} meaning",
+    ]
     for key, value in result.metrics.items():
         unit, threshold, meaning = METRICS[key]
         lines.append(f"{key:26s} {value:10.4g}  {unit:13s} {threshold:20s} {meaning}")
@@ -46,10 +49,13 @@ def write_results(results: list[Validation], out: str | Path) -> list[Path]:
     paths = [out / "validation.csv", out / "validation.json", out / "zmp_distance.png"]
     pd.DataFrame(table_rows(results)).to_csv(paths[0], index=False)
     units = {k: {"unit": u, "threshold": t, "meaning": m} for k, (u, t, m) in METRICS.items()}
-    limits = {lim.name: {"low_deg": lim.low, "high_deg": lim.high, "definition": lim.definition}
-              for lim in JOINT_LIMITS}
-    motions = [{"stimulus": r.name, "fps": r.fps, "metrics": r.metrics, "details": r.details, "notes": list(r.notes)}
-               for r in results]
+    limits = {
+        lim.name: {"low_deg": lim.low, "high_deg": lim.high, "definition": lim.definition} for lim in JOINT_LIMITS
+    }
+    motions = [
+        {"stimulus": r.name, "fps": r.fps, "metrics": r.metrics, "details": r.details, "notes": list(r.notes)}
+        for r in results
+    ]
     doc = {"metrics": units, "joint_limits": limits, "motions": motions}
     paths[1].write_text(json.dumps(_plain(doc), indent=1))
     zmp_figure({"motions": results}).savefig(paths[2], dpi=120)
@@ -60,11 +66,12 @@ def zmp_figure(groups: dict[str, list[Validation]], title: str = ""):
     """Fig. 5 of the paper: ZMP distance from the support polygon (moving average) over time, one panel per
     group (e.g. {"(a) prototypes": [...], "(b) morphs": [...]}), one line per motion. Returns the Figure."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(len(groups), 1, figsize=(8, 2.8 * len(groups)), squeeze=False, sharex=True)
-    for ax, (label, results) in zip(axes[:, 0], groups.items()):
+    for ax, (label, results) in zip(axes[:, 0], groups.items(), strict=True):
         for r in results:
             ax.plot(r.series["time"], r.series["zmp_distance_ma"], lw=1.2, label=r.name)
         ax.set_ylabel("ZMP distance (m)")
@@ -72,7 +79,6 @@ def zmp_figure(groups: dict[str, list[Validation]], title: str = ""):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel("time (s)")
-    fig.suptitle(title or f"Distance of ZMP from support polygon ({MOVING_AVERAGE_S:g} s moving averages)",
-                 fontsize=11)
+    fig.suptitle(title or f"Distance of ZMP from support polygon ({MOVING_AVERAGE_S:g} s moving averages)", fontsize=11)
     fig.tight_layout()
     return fig

@@ -1,10 +1,10 @@
 """The five morphing methods of the study, on the flat trajectory view (paper sections 2, 3 and 5).
 
 build_model() prepares what the methods share: flat trajectories with shared reference rotations
-(stimuli.trajectory), registered ground-plane frames (stimuli.registration), primitive boundaries
-(stimuli.segmentation) and, on first use, the space-time correspondence (eq. 1-2, stimuli.correspondence)
+(core.trajectory), registered ground-plane frames (morph.registration), primitive boundaries
+(morph.segmentation) and, on first use, the space-time correspondence (eq. 1-2, morph.correspondence)
 of every normalised primitive (eq. 5) to its reference. synthesize() combines them by one of METHODS with a
-weight schedule (stimuli.schedule) and maps the result back to a Motion whose bone lengths and world frame
+weight schedule (morph.schedule) and maps the result back to a Motion whose bone lengths and world frame
 are blended with the time-averaged weights.
 
 Grids over the primitive clock s (s = i + tau in primitive i, tau in [0, 1]): the correspondence runs on
@@ -26,35 +26,36 @@ resampled to 200 steps and back, the kata's primitives of up to 255 frames lose 
   combine with w(s), the root path linearly. With all components this is eq. 6 without warping; the
   default keeps 99 % of the variance.
 """
+
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Callable, Sequence
 
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from stimuli.correspondence import DEFAULT_LAMBDA, average_reference, correspond, sample
-from stimuli.motion import Motion
-from stimuli.registration import blend_layout, blend_skeleton, check_topology, register
-from stimuli.schedule import Schedule, constant
-from stimuli.segmentation import Segmentation, segment_like
-from stimuli.trajectory import TrajectoryLayout, from_trajectory, reference_rotations, to_trajectory
+from morphlab.stimuli.core.motion import Motion
+from morphlab.stimuli.core.trajectory import TrajectoryLayout, from_trajectory, reference_rotations, to_trajectory
+from morphlab.stimuli.morph.correspondence import DEFAULT_LAMBDA, average_reference, correspond, sample
+from morphlab.stimuli.morph.registration import blend_layout, blend_skeleton, check_topology, register
+from morphlab.stimuli.morph.schedule import Schedule, constant
+from morphlab.stimuli.morph.segmentation import Segmentation, segment_like
 
 DEFAULT_STEPS = 200
 PCA_VARIANCE = 0.99
 INTERPOLATIONS = ("cubic", "linear")
-MERGE = 1e-9          # sample-grid positions closer than this (in primitives) are one sample
+MERGE = 1e-9  # sample-grid positions closer than this (in primitives) are one sample
 
 
 @dataclass(frozen=True, eq=False)
 class Correspondences:
     """Correspondence of every prototype's normalised primitives to their references (eq. 1)."""
 
-    references: np.ndarray    # (n, N, d) normalised reference of each primitive, on the steps grid
-    warps: np.ndarray         # (P, n, N) reference sample position t + T_p(t) on the steps grid
-    positions: np.ndarray     # (P, M) the same on the sample grid, as i * N + t + T_p(t) (see reference_at)
+    references: np.ndarray  # (n, N, d) normalised reference of each primitive, on the steps grid
+    warps: np.ndarray  # (P, n, N) reference sample position t + T_p(t) on the steps grid
+    positions: np.ndarray  # (P, M) the same on the sample grid, as i * N + t + T_p(t) (see reference_at)
 
     def reference_at(self, positions: np.ndarray) -> np.ndarray:
         """x_r at positions (M,) of the form i * N + warp: reference i at sample `warp` of its steps grid."""
@@ -67,15 +68,15 @@ class MorphModel:
 
     prototypes: tuple[Motion, ...]
     segmentations: tuple[Segmentation, ...]
-    layouts: tuple[TrajectoryLayout, ...]     # registered: from_trajectory inverts the registered trajectory
-    clock: np.ndarray                         # (M,) sample grid, increasing in [0, n], every integer included
-    samples: np.ndarray                       # (P, M, d) prototypes on the sample grid, not normalised
-    uniform: np.ndarray                       # (P, n, N, d) prototypes on the steps grid, not normalised
-    durations: np.ndarray                     # (P, n) primitive durations, s
-    fps: float                                # output frame rate
+    layouts: tuple[TrajectoryLayout, ...]  # registered: from_trajectory inverts the registered trajectory
+    clock: np.ndarray  # (M,) sample grid, increasing in [0, n], every integer included
+    samples: np.ndarray  # (P, M, d) prototypes on the sample grid, not normalised
+    uniform: np.ndarray  # (P, n, N, d) prototypes on the steps grid, not normalised
+    durations: np.ndarray  # (P, n) primitive durations, s
+    fps: float  # output frame rate
     interpolation: str = "cubic"
     lam: float = DEFAULT_LAMBDA
-    dim_weights: np.ndarray | None = None     # (d,) weights of the correspondence cost
+    dim_weights: np.ndarray | None = None  # (d,) weights of the correspondence cost
     reference: str | int = "average"
     options: dict = field(default_factory=dict)  # further correspond() options
 
@@ -112,7 +113,7 @@ class MorphModel:
         n, steps = self.n_primitives, self.steps
         primitive = np.repeat(np.arange(n), steps)
         line = _lerp_knots(self.samples[:, self.knots], primitive + np.tile(np.linspace(0.0, 1.0, steps), n), primitive)
-        normalised = self.uniform - line.reshape(self.uniform.shape)          # eq. 5 on the steps grid
+        normalised = self.uniform - line.reshape(self.uniform.shape)  # eq. 5 on the steps grid
         refs, warps = [], []
         for i in range(self.n_primitives):
             if self.reference == "average":
@@ -122,7 +123,7 @@ class MorphModel:
                 corrs = [correspond(s, ref, **opts) for s in normalised[:, i]]
             refs.append(ref)
             warps.append([c.warp for c in corrs])
-        warps = np.stack(warps, axis=1)                                   # (P, n, N)
+        warps = np.stack(warps, axis=1)  # (P, n, N)
         flat = (warps + steps * np.arange(n)[:, None]).reshape(len(warps), -1)
         at = self.primitive * steps + (self.clock - self.primitive) * (steps - 1)
         positions = np.stack([np.interp(at, np.arange(n * steps), f) for f in flat])
@@ -155,19 +156,29 @@ class MorphModel:
         return slice(self.layouts[0].rotations.start, self.samples.shape[-1])
 
 
-def build_model(prototypes: Sequence[Motion], segmentations: Sequence[Segmentation] | Segmentation | None = None,
-                *, steps: int = DEFAULT_STEPS, fps: float | None = None, lam: float = DEFAULT_LAMBDA,
-                dim_weights: np.ndarray | None = None, reference: str | int = "average", registration: bool = True,
-                interpolation: str = "cubic", **correspondence_options) -> MorphModel:
+def build_model(
+    prototypes: Sequence[Motion],
+    segmentations: Sequence[Segmentation] | Segmentation | None = None,
+    *,
+    steps: int = DEFAULT_STEPS,
+    fps: float | None = None,
+    lam: float = DEFAULT_LAMBDA,
+    dim_weights: np.ndarray | None = None,
+    reference: str | int = "average",
+    registration: bool = True,
+    interpolation: str = "cubic",
+    **correspondence_options,
+) -> MorphModel:
     """Prepare prototypes (Motions of one skeleton topology, any frame rates) for morphing.
 
     segmentations: one Segmentation (or boundary frame array) per prototype; a single Segmentation is the
     template for prototype 0 and the others are segmented like it (segment_like with its default joints; call
-    it yourself for others); None takes every motion whole as one primitive. steps: samples per primitive of the correspondence (module
+    it yourself for others); None takes every motion whole as one primitive.
+    steps: samples per primitive of the correspondence (module
     docstring); fps: output rate in Hz (default: prototype 0's); lam, dim_weights and correspondence_options
-    go to the correspondence (stimuli.correspondence; lam in [x]² per primitive duration²); reference:
+    go to the correspondence (morphlab.stimuli.morph.correspondence; lam in [x]² per primitive duration²); reference:
     "average" (the iterated space-time average) or a prototype index; registration: align the prototypes'
-    ground-plane frames (stimuli.registration); interpolation: "cubic" or "linear" resampling.
+    ground-plane frames (morphlab.stimuli.morph.registration); interpolation: "cubic" or "linear" resampling.
     """
     protos = tuple(prototypes)
     if not protos:
@@ -176,8 +187,9 @@ def build_model(prototypes: Sequence[Motion], segmentations: Sequence[Segmentati
     check_topology([m.skeleton for m in protos], labels)
     if interpolation not in INTERPOLATIONS:
         raise ValueError(f"interpolation must be one of {INTERPOLATIONS}, got {interpolation!r}")
-    if reference != "average" and not (isinstance(reference, int) and not isinstance(reference, bool)
-                                       and 0 <= reference < len(protos)):
+    if reference != "average" and not (
+        isinstance(reference, int) and not isinstance(reference, bool) and 0 <= reference < len(protos)
+    ):
         raise ValueError(f"reference must be 'average' or a prototype index 0 .. {len(protos) - 1}, got {reference!r}")
     if not isinstance(steps, (int, np.integer)) or steps < 3:
         raise ValueError(f"steps per primitive must be an integer >= 3, got {steps!r}")
@@ -187,10 +199,11 @@ def build_model(prototypes: Sequence[Motion], segmentations: Sequence[Segmentati
     refs = reference_rotations(protos)
     flat = [to_trajectory(m, refs) for m in protos]
     xs, layouts = [x for x, _ in flat], [lay for _, lay in flat]
-    animated = [lab for lab, lay in zip(labels, layouts) if lay.animated_translations]
+    animated = [lab for lab, lay in zip(labels, layouts, strict=True) if lay.animated_translations]
     if animated and len(animated) < len(protos):
-        raise ValueError(f"only some prototypes animate joint translations ({', '.join(animated)}); morphing needs "
-                         "all or none to")
+        raise ValueError(
+            f"only some prototypes animate joint translations ({', '.join(animated)}); morphing needs all or none to"
+        )
     if registration and len(protos) > 1:
         xs, layouts = register(xs, layouts, [s.boundaries for s in segs])
     n = segs[0].n_primitives
@@ -200,16 +213,27 @@ def build_model(prototypes: Sequence[Motion], segmentations: Sequence[Segmentati
     clock = np.sort(np.concatenate([uniform] + own))
     clock = clock[np.concatenate([[True], np.diff(clock) > MERGE])]
     samples, on_steps = [], []
-    for x, s in zip(xs, segs):
-        pos = np.interp(np.concatenate([clock, uniform]), knots, s.boundaries)    # fractional frames
+    for x, s in zip(xs, segs, strict=True):
+        pos = np.interp(np.concatenate([clock, uniform]), knots, s.boundaries)  # fractional frames
         y = _interpolate(np.arange(len(x), dtype=float), x, pos, interpolation)
-        samples.append(y[:len(clock)])
-        on_steps.append(y[len(clock):].reshape(n, steps, -1))
-    durations = np.stack([np.diff(s.boundaries) / m.fps for s, m in zip(segs, protos)])
-    return MorphModel(protos, tuple(segs), tuple(layouts), clock, np.stack(samples), np.stack(on_steps), durations,
-                      float(protos[0].fps if fps is None else fps), interpolation, float(lam),
-                      None if dim_weights is None else np.asarray(dim_weights, float), reference,
-                      dict(correspondence_options))
+        samples.append(y[: len(clock)])
+        on_steps.append(y[len(clock) :].reshape(n, steps, -1))
+    durations = np.stack([np.diff(s.boundaries) / m.fps for s, m in zip(segs, protos, strict=True)])
+    return MorphModel(
+        protos,
+        tuple(segs),
+        tuple(layouts),
+        clock,
+        np.stack(samples),
+        np.stack(on_steps),
+        durations,
+        float(protos[0].fps if fps is None else fps),
+        interpolation,
+        float(lam),
+        None if dim_weights is None else np.asarray(dim_weights, float),
+        reference,
+        dict(correspondence_options),
+    )
 
 
 def _label(motion: Motion, k: int) -> str:
@@ -217,30 +241,36 @@ def _label(motion: Motion, k: int) -> str:
 
 
 def _segmentations(protos, segmentations, labels) -> list[Segmentation]:
-    for m, lab in zip(protos, labels):
+    for m, lab in zip(protos, labels, strict=True):
         if m.n_frames < 2:
             raise ValueError(f"{lab} has {m.n_frames} frame(s); morphing needs at least 2")
     if segmentations is None:
         return [Segmentation.whole(m.n_frames) for m in protos]
     template = isinstance(segmentations, Segmentation)
-    segs = [segmentations] if template else [s if isinstance(s, Segmentation) else Segmentation(np.asarray(s), ())
-                                             for s in segmentations]
+    segs = (
+        [segmentations]
+        if template
+        else [s if isinstance(s, Segmentation) else Segmentation(np.asarray(s), ()) for s in segmentations]
+    )
     if not template and len(segs) != len(protos):
         raise ValueError(f"{len(segs)} segmentations for {len(protos)} prototypes")
-    for k, (s, m) in enumerate(zip(segs, protos)):
+    for k, (s, m) in enumerate(zip(segs, protos, strict=not template)):  # a template segments prototype 0
         if s.boundaries[-1] >= m.n_frames:
-            raise ValueError(f"segmentation {k} ends at frame {s.boundaries[-1]}, but {labels[k]} has {m.n_frames} "
-                             f"frames (0 .. {m.n_frames - 1})")
+            raise ValueError(
+                f"segmentation {k} ends at frame {s.boundaries[-1]}, but {labels[k]} has {m.n_frames} "
+                f"frames (0 .. {m.n_frames - 1})"
+            )
         if s.n_primitives != segs[0].n_primitives:
-            raise ValueError(f"segmentation {k} has {s.n_primitives} primitives, segmentation 0 has "
-                             f"{segs[0].n_primitives}")
+            raise ValueError(
+                f"segmentation {k} has {s.n_primitives} primitives, segmentation 0 has {segs[0].n_primitives}"
+            )
     return segs + [segment_like(protos[0], segs[0], m) for m in protos[1:]] if template else segs
 
 
 def _interpolate(t: np.ndarray, y: np.ndarray, t_new: np.ndarray, kind: str) -> np.ndarray:
     """Rows of y (M, d) sampled at increasing times t (M,), evaluated at t_new (clamped to the range)."""
     t_new = np.clip(t_new, t[0], t[-1])
-    if kind == "cubic" and len(t) >= 4:     # the natural cubic spline (scipy's CubicSpline is 2x slower)
+    if kind == "cubic" and len(t) >= 4:  # the natural cubic spline (scipy's CubicSpline is 2x slower)
         return make_interp_spline(t, y, k=3, bc_type="natural", axis=0)(t_new)
     return sample(y, np.interp(t_new, t, np.arange(len(t), dtype=float)))
 
@@ -254,6 +284,7 @@ def _lerp_knots(values: np.ndarray, clock: np.ndarray, primitive: np.ndarray) ->
 # --- the methods: each returns (values (M, d) on the sample grid, weights (M-1, P) of the steps between
 # samples, durations (M-1,) of those steps in s) ------------------------------------------------------------
 
+
 def _sample_weights(model: MorphModel, schedule: Schedule) -> tuple[np.ndarray, np.ndarray]:
     """Weights at the samples (M, P) and at the middle of the steps between them (M-1, P)."""
     n = model.n_primitives
@@ -261,7 +292,7 @@ def _sample_weights(model: MorphModel, schedule: Schedule) -> tuple[np.ndarray, 
 
 
 def _step_durations(model: MorphModel, w_steps: np.ndarray) -> np.ndarray:
-    d = model.durations[:, model.primitive[:-1]]                       # (P, M-1)
+    d = model.durations[:, model.primitive[:-1]]  # (P, M-1)
     return np.diff(model.clock) * np.einsum("kp,pk->k", w_steps, d)
 
 
@@ -278,17 +309,19 @@ def _warped_reference(model: MorphModel, w: np.ndarray) -> np.ndarray:
     if len(back):
         i = model.primitive[back[0]]
         spread = np.ptp(c.warps[:, i], axis=0).max() / (model.steps - 1)
-        raise ValueError(f"the combined time warp runs backwards in primitive {i + 1}: the weights change too fast "
-                         f"(or extrapolate too far) for the prototypes' timing there, which differs by up to "
-                         f"{spread:.0%} of the primitive; change them more slowly, or use a method that does not "
-                         "blend time warps within a primitive (hstmm-constant, or one without warping)")
+        raise ValueError(
+            f"the combined time warp runs backwards in primitive {i + 1}: the weights change too fast "
+            f"(or extrapolate too far) for the prototypes' timing there, which differs by up to "
+            f"{spread:.0%} of the primitive; change them more slowly, or use a method that does not "
+            "blend time warps within a primitive (hstmm-constant, or one without warping)"
+        )
     return c.reference_at(pos)
 
 
 def _hstmm_constant(model: MorphModel, schedule: Schedule, warping: bool):
     n = model.n_primitives
-    wp = schedule.per_primitive_weights(n)                             # (n, P)
-    w = wp[model.primitive]                                            # (M, P)
+    wp = schedule.per_primitive_weights(n)  # (n, P)
+    w = wp[model.primitive]  # (M, P)
     if warping:
         shape = _warped_reference(model, w) + np.einsum("mp,pmd->md", w, model.displacements)
     else:
@@ -317,15 +350,15 @@ def continuous_combination(model: MorphModel, schedule: Schedule, warping: bool,
     w, w_steps = _sample_weights(model, schedule)
     if warping:
         ref = _warped_reference(model, w)
-        disp = model.samples - model.warped_references               # X_p of the un-normalised primitive
+        disp = model.samples - model.warped_references  # X_p of the un-normalised primitive
     else:
-        ref = np.zeros(model.samples.shape[1:])                        # any reference cancels when sum w = 1
+        ref = np.zeros(model.samples.shape[1:])  # any reference cancels when sum w = 1
         disp = model.samples
     dt = _step_durations(model, w_steps)
     if naive:
         return ref + np.einsum("mp,pmd->md", w, disp), w_steps, dt
     inc = np.diff(ref, axis=0) + np.einsum("kp,pkd->kd", w_steps, np.diff(disp, axis=1))
-    start = w[0] @ model.samples[:, 0]                                 # eq. 9
+    start = w[0] @ model.samples[:, 0]  # eq. 9
     return np.concatenate([start[None], start + np.cumsum(inc, axis=0)]), w_steps, dt
 
 
@@ -333,13 +366,13 @@ def _pca(model: MorphModel, schedule: Schedule, components: int | None = None):
     w, w_steps = _sample_weights(model, schedule)
     mean, s, vt = model.posture_pca
     if components is None:
-        share = np.cumsum(s ** 2) / max(np.sum(s ** 2), 1e-300)
+        share = np.cumsum(s**2) / max(np.sum(s**2), 1e-300)
         components = int(np.searchsorted(share, PCA_VARIANCE - 1e-12) + 1)
     if not 1 <= components <= len(s):
         raise ValueError(f"PCA components must be 1 .. {len(s)}, got {components}")
-    basis = vt[:components]                                            # (k, dp) eigen-postures
+    basis = vt[:components]  # (k, dp) eigen-postures
     post = model.posture
-    coef = (model.samples[..., post] - mean) @ basis.T                 # (P, M, k)
+    coef = (model.samples[..., post] - mean) @ basis.T  # (P, M, k)
     values = np.einsum("mp,pmd->md", w, model.samples)
     values[:, post] = mean + np.einsum("mp,pmq->mq", w, coef) @ basis
     return values, w_steps, _step_durations(model, w_steps)
@@ -357,13 +390,15 @@ METHODS: dict[str, Callable] = {
 def _as_schedule(schedule, n_prototypes: int) -> Schedule:
     sched = schedule if isinstance(schedule, Schedule) else constant(schedule)
     if sched.n_prototypes != n_prototypes:
-        raise ValueError(f"the weight schedule has {sched.n_prototypes} weights per vector for {n_prototypes} "
-                         "prototypes")
+        raise ValueError(
+            f"the weight schedule has {sched.n_prototypes} weights per vector for {n_prototypes} prototypes"
+        )
     return sched
 
 
-def combine(model: MorphModel, method: str, schedule: Schedule | Sequence[float], **options
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def combine(
+    model: MorphModel, method: str, schedule: Schedule | Sequence[float], **options
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A method's morph as a flat trajectory: (x (F, d) at the output rate, time-averaged weights (P,),
     times of the sample grid (M,) in s). options: pca_components for "pca"."""
     if method not in METHODS:
@@ -380,8 +415,9 @@ def combine(model: MorphModel, method: str, schedule: Schedule | Sequence[float]
     return x, mean_w, times
 
 
-def synthesize(model: MorphModel, method: str, schedule: Schedule | Sequence[float], name: str = "",
-               **options) -> Motion:
+def synthesize(
+    model: MorphModel, method: str, schedule: Schedule | Sequence[float], name: str = "", **options
+) -> Motion:
     """The morph of a prepared model by one method and weight schedule, as a Motion (see combine)."""
     x, mean_w, _ = combine(model, method, schedule, **options)
     skeleton = blend_skeleton([m.skeleton for m in model.prototypes], mean_w)
@@ -390,8 +426,13 @@ def synthesize(model: MorphModel, method: str, schedule: Schedule | Sequence[flo
     return from_trajectory(x, layout, model.fps, skeleton, name=label)
 
 
-def morph(method: str, prototypes: Sequence[Motion], segmentation: Sequence[Segmentation] | Segmentation | None,
-          schedule: Schedule | Sequence[float], **options) -> Motion:
+def morph(
+    method: str,
+    prototypes: Sequence[Motion],
+    segmentation: Sequence[Segmentation] | Segmentation | None,
+    schedule: Schedule | Sequence[float],
+    **options,
+) -> Motion:
     """One-call morph: build_model(prototypes, segmentation, **options) then synthesize(method, schedule).
 
     options may mix build_model's keywords and pca_components.

@@ -10,6 +10,7 @@ smoothing (k = 0) has its -3 dB point at 6 Hz (23 frames at 120 Hz) passes only 
 and has its acceleration cut-off at 3.6 Hz; per order, position, velocity and acceleration share one
 bandwidth (at 120 Hz and 6 Hz: 23, 27 and 15 frames), as after a low-pass filter and exact differentiation.
 """
+
 from __future__ import annotations
 
 from functools import lru_cache
@@ -30,8 +31,8 @@ def savgol_window(fps: float, cutoff_hz: float, deriv: int = 0, polyorder: int =
     half = polyorder // 2 + 1
     while True:
         w, h = freqz(savgol_coeffs(2 * half + 1, polyorder, deriv=deriv, use="conv"), worN=2048)
-        ratio = np.abs(h)[1:] / w[1:] ** deriv          # against |(j w)^k|, per sample^k
-        low = np.flatnonzero(ratio < 2 ** -0.5)
+        ratio = np.abs(h)[1:] / w[1:] ** deriv  # against |(j w)^k|, per sample^k
+        low = np.flatnonzero(ratio < 2**-0.5)
         f3db = w[1 + low[0]] / np.pi if len(low) else 1.0
         if f3db <= target or half > 10 * fps:
             return 2 * half + 1
@@ -54,7 +55,7 @@ def smooth_derivatives(x: np.ndarray, fps: float, cutoff_hz: float = 6.0, orders
     for k in orders:
         window = min(savgol_window(float(fps), float(cutoff_hz), k), n if n % 2 else n - 1)
         poly = min(POLYORDER, window - 1)
-        if window < 1 or k > poly:         # too short for this order (a single frame: no motion)
+        if window < 1 or k > poly:  # too short for this order (a single frame: no motion)
             out.append(x.copy() if k == 0 else np.zeros_like(x))
             continue
         out.append(savgol_filter(x, window, poly, deriv=k, delta=1.0 / fps, axis=0, mode="interp"))
@@ -68,7 +69,7 @@ def _bridge(x: np.ndarray, missing: np.ndarray) -> np.ndarray:
     """x with NaN runs linearly interpolated along axis 0 (held at the ends; all-NaN columns become 0)."""
     flat, gaps = x.reshape(len(x), -1).copy(), missing.reshape(len(x), -1)
     t = np.arange(len(x))
-    for c in np.flatnonzero(gaps.any(axis=0)):     # columns (marker coordinates), not frames
+    for c in np.flatnonzero(gaps.any(axis=0)):  # columns (marker coordinates), not frames
         ok = ~gaps[:, c]
         flat[:, c] = np.interp(t, t[ok], flat[ok, c]) if ok.any() else 0.0
     return flat.reshape(x.shape)

@@ -2,13 +2,14 @@
 
 Quaternions are scalar-last (x, y, z, w) arrays of any batch shape (..., 4); time is axis 0.
 """
+
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stimuli.motion import UP_AXIS
-from stimuli.quaternion import quat_conj, quat_mul
+from morphlab.stimuli.core.motion import UP_AXIS
+from morphlab.stimuli.core.quaternion import quat_conj, quat_mul
 
 
 def continuous_sign(q: np.ndarray) -> np.ndarray:

@@ -20,49 +20,55 @@
 Joint angles are geometric (from the body model's segment endpoints), not the skeleton's local rotations,
 so one table serves every skeleton family whatever its rest pose.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from stimuli.body_model import SEGMENTS, BodyModel, BodyState
-from stimuli.contacts import Contacts
-from stimuli.derivatives import smooth_derivatives
-from stimuli.motion import UP_AXIS
+from morphlab.stimuli.core.derivatives import smooth_derivatives
+from morphlab.stimuli.core.motion import UP_AXIS
+from morphlab.stimuli.physics.body_model import SEGMENTS, BodyModel, BodyState
+from morphlab.stimuli.physics.contacts import Contacts
 
-SLIDE_SPEED = 0.10          # m/s
-SLIDE_VERTICAL = 0.10       # m/s: a contact point moving up or down faster is lifting or landing, not sliding
-COLLISION_DEPTH = 0.02      # m
-CAPSULE_SCALE = 0.8         # capsule radius / equal-volume radius: capsules inside the outline, so touching is
-                            # not penetrating (an equal-volume trunk cylinder is deeper than the real trunk)
-BONE_CHANGE = 5.0           # % of the median bone length
-PENETRATION_DEPTH = 0.02    # m below the floor
-JERK_CUTOFF_HZ = 10.0       # Hz: jerk needs a cut-off above the movement's content but below the noise
-EFFECTORS = ("hand_l", "hand_r", "foot_l", "foot_r", "head")   # segment CoMs used for jerk and speed
+SLIDE_SPEED = 0.10  # m/s
+SLIDE_VERTICAL = 0.10  # m/s: a contact point moving up or down faster is lifting or landing, not sliding
+COLLISION_DEPTH = 0.02  # m
+CAPSULE_SCALE = 0.8  # capsule radius / equal-volume radius: capsules inside the outline, so touching is
+# not penetrating (an equal-volume trunk cylinder is deeper than the real trunk)
+BONE_CHANGE = 5.0  # % of the median bone length
+PENETRATION_DEPTH = 0.02  # m below the floor
+JERK_CUTOFF_HZ = 10.0  # Hz: jerk needs a cut-off above the movement's content but below the noise
+EFFECTORS = ("hand_l", "hand_r", "foot_l", "foot_r", "head")  # segment CoMs used for jerk and speed
 
 
 # ---------------------------------------------------------------- foot sliding
 
+
 @dataclass(frozen=True, eq=False)
 class FootSliding:
-    speed: np.ndarray       # (F, 2) horizontal speed of each planted foot (m/s), NaN where not planted
-    mean_speed: float       # m/s over planted foot-frames
-    distance: float         # m slid by both feet while planted
-    skating_ratio: float    # share of frames with a planted foot sliding faster than SLIDE_SPEED
+    speed: np.ndarray  # (F, 2) horizontal speed of each planted foot (m/s), NaN where not planted
+    mean_speed: float  # m/s over planted foot-frames
+    distance: float  # m slid by both feet while planted
+    skating_ratio: float  # share of frames with a planted foot sliding faster than SLIDE_SPEED
 
 
 def foot_sliding(contacts: Contacts, fps: float) -> FootSliding:
     """Sliding of planted feet: a foot is planted where at least two of its points touch the floor without
     moving vertically (< SLIDE_VERTICAL; excludes the roll of heel strike and toe-off); its speed is that of
     its slowest such point."""
-    vertical = np.sqrt(np.maximum(contacts.speed ** 2 - contacts.horizontal_speed ** 2, 0.0))
+    vertical = np.sqrt(np.maximum(contacts.speed**2 - contacts.horizontal_speed**2, 0.0))
     resting = contacts.in_contact & (vertical < SLIDE_VERTICAL)
     speed = np.where(resting, contacts.horizontal_speed, np.inf).min(axis=2)
     speed = np.where(resting.sum(axis=2) >= 2, speed, np.nan)
     sliding = np.nan_to_num(speed, nan=0.0) > SLIDE_SPEED
-    return FootSliding(speed=speed, mean_speed=float(np.nanmean(speed)) if np.isfinite(speed).any() else np.nan,
-                       distance=float(np.nansum(speed) / fps), skating_ratio=float(sliding.any(axis=1).mean()))
+    return FootSliding(
+        speed=speed,
+        mean_speed=float(np.nanmean(speed)) if np.isfinite(speed).any() else np.nan,
+        distance=float(np.nansum(speed) / fps),
+        skating_ratio=float(sliding.any(axis=1).mean()),
+    )
 
 
 # ---------------------------------------------------------------- self-collision
@@ -71,15 +77,28 @@ def foot_sliding(contacts: Contacts, fps: float) -> FootSliding:
 # upper arms and thighs with any trunk part (they attach to the trunk's sides), and the two thighs (their
 # capsules meet between the hip joints). Forearms, hands, shanks and feet are checked against everything.
 _TRUNK = ("upper_trunk", "middle_trunk", "lower_trunk")
-_JOINED = [("head", "upper_trunk"), ("upper_trunk", "middle_trunk"), ("middle_trunk", "lower_trunk"),
-           ("upper_trunk", "lower_trunk"), ("thigh_l", "thigh_r")]
+_JOINED = [
+    ("head", "upper_trunk"),
+    ("upper_trunk", "middle_trunk"),
+    ("middle_trunk", "lower_trunk"),
+    ("upper_trunk", "lower_trunk"),
+    ("thigh_l", "thigh_r"),
+]
 for _s in ("l", "r"):
     _JOINED += [(t, f"{limb}_{_s}") for t in _TRUNK for limb in ("upper_arm", "thigh")]
-    _JOINED += [(f"upper_arm_{_s}", f"forearm_{_s}"), (f"forearm_{_s}", f"hand_{_s}"),
-                (f"thigh_{_s}", f"shank_{_s}"), (f"shank_{_s}", f"foot_{_s}")]
+    _JOINED += [
+        (f"upper_arm_{_s}", f"forearm_{_s}"),
+        (f"forearm_{_s}", f"hand_{_s}"),
+        (f"thigh_{_s}", f"shank_{_s}"),
+        (f"shank_{_s}", f"foot_{_s}"),
+    ]
 NON_COLLIDING = frozenset(frozenset(p) for p in _JOINED)
-COLLISION_PAIRS = tuple((i, j) for i in range(len(SEGMENTS)) for j in range(i + 1, len(SEGMENTS))
-                        if frozenset((SEGMENTS[i], SEGMENTS[j])) not in NON_COLLIDING)
+COLLISION_PAIRS = tuple(
+    (i, j)
+    for i in range(len(SEGMENTS))
+    for j in range(i + 1, len(SEGMENTS))
+    if frozenset((SEGMENTS[i], SEGMENTS[j])) not in NON_COLLIDING
+)
 
 
 def segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
@@ -94,7 +113,9 @@ def segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndar
     pa, pe = a > eps, e > eps
     sa, se = np.where(pa, a, 1.0), np.where(pe, e, 1.0)
     denom = a * e - b * b
-    s = np.where(denom > 1e-12 * np.maximum(a * e, eps), np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0, 1), 0.0)
+    s = np.where(
+        denom > 1e-12 * np.maximum(a * e, eps), np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0, 1), 0.0
+    )
     t = (b * s + f) / se
     # t beyond an end of q: clamp it and take the s closest to that end; q a point: t = 0
     t_c = np.where(pe, np.clip(t, 0.0, 1.0), 0.0)
@@ -113,50 +134,77 @@ def capsule_penetration(p0, p1, rp, q0, q1, rq) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class SelfCollision:
-    depth: np.ndarray       # (F,) deepest penetration over the checked pairs, m
-    pair: np.ndarray        # (F,) index into COLLISION_PAIRS of the deepest pair
-    share: float            # share of frames with depth > COLLISION_DEPTH
-    max_depth: float        # m
-    worst_pair: str         # "segment-segment" of the deepest penetration ("" if none)
+    depth: np.ndarray  # (F,) deepest penetration over the checked pairs, m
+    pair: np.ndarray  # (F,) index into COLLISION_PAIRS of the deepest pair
+    share: float  # share of frames with depth > COLLISION_DEPTH
+    max_depth: float  # m
+    worst_pair: str  # "segment-segment" of the deepest penetration ("" if none)
 
 
 def self_collision(model: BodyModel, state: BodyState) -> SelfCollision:
     i, j = np.array(COLLISION_PAIRS).T
     radii = CAPSULE_SCALE * model.radii
-    depth = capsule_penetration(state.origin[:, i], state.other[:, i], radii[i],
-                                state.origin[:, j], state.other[:, j], radii[j])   # (F, pairs)
+    depth = capsule_penetration(
+        state.origin[:, i], state.other[:, i], radii[i], state.origin[:, j], state.other[:, j], radii[j]
+    )  # (F, pairs)
     pair = depth.argmax(axis=1)
     worst = depth.max(axis=1)
     k = int(np.argmax(worst)) if len(worst) else 0
     name = f"{SEGMENTS[i[pair[k]]]}-{SEGMENTS[j[pair[k]]]}" if len(worst) and worst[k] > 0 else ""
-    return SelfCollision(depth=worst, pair=pair, share=float(np.mean(worst > COLLISION_DEPTH)),
-                         max_depth=float(worst.max()) if len(worst) else 0.0, worst_pair=name)
+    return SelfCollision(
+        depth=worst,
+        pair=pair,
+        share=float(np.mean(worst > COLLISION_DEPTH)),
+        max_depth=float(worst.max()) if len(worst) else 0.0,
+        worst_pair=name,
+    )
 
 
 # ---------------------------------------------------------------- joint limits
 
+
 @dataclass(frozen=True)
 class JointLimit:
     name: str
-    low: float      # degrees
+    low: float  # degrees
     high: float
     definition: str
 
 
 # Normal adult ranges of motion (AAOS; Norkin & White, Measurement of Joint Motion) widened by 10-30 degrees
 # for trained martial artists (high kicks, deep stances); a value outside is anatomically implausible.
-JOINT_LIMITS = tuple(JointLimit(f"{n}_{s}", lo, hi, d) for s in ("l", "r") for n, lo, hi, d in (
-    ("knee_flexion", 0.0, 160.0, "angle between thigh and shank (hyperextension is not measurable from joint "
-                                  "positions: the knee's sagittal plane is not known for every skeleton)"),
-    ("elbow_flexion", 0.0, 160.0, "angle between upper arm and forearm (hyperextension is not measurable "
-                                   "from joint positions)"),
-    ("hip_flexion", -45.0, 150.0, "thigh angle forward of straight down in the pelvis' sagittal plane "
-                                   "(not judged while the thigh is abducted beyond 60 degrees)"),
-    ("hip_abduction", -45.0, 90.0, "thigh angle out of the pelvis' sagittal plane, positive outward"),
-    ("ankle_dorsiflexion", -60.0, 45.0, "90 degrees minus the angle between shank (up) and foot (heel to toe)"),
-    ("wrist_flexion", 0.0, 90.0, "angle between forearm and hand"))) + (
+JOINT_LIMITS = tuple(
+    JointLimit(f"{n}_{s}", lo, hi, d)
+    for s in ("l", "r")
+    for n, lo, hi, d in (
+        (
+            "knee_flexion",
+            0.0,
+            160.0,
+            "angle between thigh and shank (hyperextension is not measurable from joint "
+            "positions: the knee's sagittal plane is not known for every skeleton)",
+        ),
+        (
+            "elbow_flexion",
+            0.0,
+            160.0,
+            "angle between upper arm and forearm (hyperextension is not measurable from joint positions)",
+        ),
+        (
+            "hip_flexion",
+            -45.0,
+            150.0,
+            "thigh angle forward of straight down in the pelvis' sagittal plane "
+            "(not judged while the thigh is abducted beyond 60 degrees)",
+        ),
+        ("hip_abduction", -45.0, 90.0, "thigh angle out of the pelvis' sagittal plane, positive outward"),
+        ("ankle_dorsiflexion", -60.0, 45.0, "90 degrees minus the angle between shank (up) and foot (heel to toe)"),
+        ("wrist_flexion", 0.0, 90.0, "angle between forearm and hand"),
+    )
+) + (
     JointLimit("neck_flexion", 0.0, 80.0, "angle between the upper trunk's axis and the head's axis"),
-    JointLimit("trunk_flexion", 0.0, 90.0, "angle between the lower and the upper trunk's axes"))
+    JointLimit("trunk_flexion", 0.0, 90.0, "angle between the lower and the upper trunk's axes"),
+)
 
 
 def _unit(v):
@@ -175,10 +223,10 @@ def joint_angles(state: BodyState) -> dict[str, np.ndarray]:
     seg = {s: k for k, s in enumerate(SEGMENTS)}
     o, e, feet = state.origin, state.other, state.feet
 
-    def axis(name):   # origin -> other, de Leva's direction
+    def axis(name):  # origin -> other, de Leva's direction
         return e[:, seg[name]] - o[:, seg[name]]
 
-    lower = o[:, seg["lower_trunk"]] - e[:, seg["lower_trunk"]]           # mid-hip -> navel (up)
+    lower = o[:, seg["lower_trunk"]] - e[:, seg["lower_trunk"]]  # mid-hip -> navel (up)
     right = o[:, seg["thigh_r"]] - o[:, seg["thigh_l"]]
     right = _unit(right - np.sum(right * _unit(lower), -1, keepdims=True) * _unit(lower))
     up = _unit(lower)
@@ -203,24 +251,29 @@ def joint_angles(state: BodyState) -> dict[str, np.ndarray]:
 
 @dataclass(frozen=True, eq=False)
 class JointLimitViolations:
-    excess: dict[str, np.ndarray]   # per joint (F,) degrees outside the range (0 inside)
-    share: float                    # share of frames with any joint outside its range
-    max_excess: float               # degrees
-    worst_joint: str                # "" if none
+    excess: dict[str, np.ndarray]  # per joint (F,) degrees outside the range (0 inside)
+    share: float  # share of frames with any joint outside its range
+    max_excess: float  # degrees
+    worst_joint: str  # "" if none
 
 
 def joint_limit_violations(angles: dict[str, np.ndarray]) -> JointLimitViolations:
-    excess = {lim.name: np.nan_to_num(np.maximum(0.0, np.maximum(lim.low - angles[lim.name],
-                                                                  angles[lim.name] - lim.high)))
-              for lim in JOINT_LIMITS}
+    excess = {
+        lim.name: np.nan_to_num(np.maximum(0.0, np.maximum(lim.low - angles[lim.name], angles[lim.name] - lim.high)))
+        for lim in JOINT_LIMITS
+    }
     stack = np.stack(list(excess.values()), axis=1)
     worst = stack.max(axis=0)
-    return JointLimitViolations(excess=excess, share=float(np.mean(stack.max(axis=1) > 0)),
-                                max_excess=float(worst.max()),
-                                worst_joint=list(excess)[int(worst.argmax())] if worst.max() > 0 else "")
+    return JointLimitViolations(
+        excess=excess,
+        share=float(np.mean(stack.max(axis=1) > 0)),
+        max_excess=float(worst.max()),
+        worst_joint=list(excess)[int(worst.argmax())] if worst.max() > 0 else "",
+    )
 
 
 # ---------------------------------------------------------------- bone lengths, ground penetration
+
 
 def bone_length_change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(B,) largest deviation (% of the median length) of each bone between point tracks a and b (F, B, 3).
@@ -243,6 +296,7 @@ def ground_penetration(points: np.ndarray, floor: float) -> np.ndarray:
 
 # ---------------------------------------------------------------- jerk and speed
 
+
 def log_dimensionless_jerk(track: np.ndarray, fps: float, cutoff_hz: float = JERK_CUTOFF_HZ) -> float:
     """LDLJ of a point track (F, 3): -ln(T^3 / v_peak^2 * integral |jerk|^2 dt); NaN for a still track."""
     cutoff = min(cutoff_hz, 0.45 * fps)
@@ -251,11 +305,12 @@ def log_dimensionless_jerk(track: np.ndarray, fps: float, cutoff_hz: float = JER
     if not peak > 1e-9:
         return np.nan
     duration = (len(track) - 1) / fps
-    cost = duration ** 3 / peak ** 2 * np.nansum(np.sum(jerk ** 2, axis=-1)) / fps
+    cost = duration**3 / peak**2 * np.nansum(np.sum(jerk**2, axis=-1)) / fps
     return float(-np.log(cost)) if cost > 0 else np.nan
 
 
 # ---------------------------------------------------------------- posture
+
 
 def posture(state: BodyState) -> np.ndarray:
     """(F, 2S, 3) segment endpoints relative to the mid-hip point, turned about Y so that the pelvis faces +Z."""
@@ -263,7 +318,7 @@ def posture(state: BodyState) -> np.ndarray:
     hips_l, hips_r = state.origin[:, seg["thigh_l"]], state.origin[:, seg["thigh_r"]]
     centre = 0.5 * (hips_l + hips_r)
     right = hips_r - hips_l
-    heading = np.arctan2(-right[:, 2], -right[:, 0])   # angle turning the subject's right onto -X
+    heading = np.arctan2(-right[:, 2], -right[:, 0])  # angle turning the subject's right onto -X
     c, s = np.cos(heading), np.sin(heading)
     pts = np.concatenate([state.origin, state.other], axis=1) - centre[:, None]
     x, z = pts[..., 0], pts[..., 2]
@@ -279,9 +334,8 @@ def posture_distance(postures: np.ndarray, references: np.ndarray, chunk: int = 
     b = references.reshape(len(references), -1)
     bb = np.sum(b * b, axis=1)
     out = np.empty(len(a))
-    for start in range(0, len(a), chunk):     # chunks of frames bound the (chunk x N) distance matrix
-        blk = a[start:start + chunk]
+    for start in range(0, len(a), chunk):  # chunks of frames bound the (chunk x N) distance matrix
+        blk = a[start : start + chunk]
         d2 = np.sum(blk * blk, axis=1)[:, None] + bb[None] - 2.0 * blk @ b.T
-        out[start:start + chunk] = np.sqrt(np.maximum(d2.min(axis=1), 0.0) / postures.shape[1])
+        out[start : start + chunk] = np.sqrt(np.maximum(d2.min(axis=1), 0.0) / postures.shape[1])
     return out
-

@@ -13,32 +13,33 @@ pairs define a monotone time map (piecewise linear through the pairs); each temp
 through it and then moved to the nearby frame where the chosen signals are slowest jointly (the minimum of
 their summed squared velocity), since a boundary between primitives is where the movement stops.
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numba
 import numpy as np
 from scipy.signal import find_peaks
 from scipy.spatial.transform import Rotation
 
-from stimuli.derivatives import smooth_derivatives
-from stimuli.motion import Motion, forward_kinematics
-from stimuli.rotations import continuous_sign, split_heading, yaw_quat
+from morphlab.stimuli.core.derivatives import smooth_derivatives
+from morphlab.stimuli.core.motion import Motion, forward_kinematics
+from morphlab.stimuli.core.rotations import continuous_sign, split_heading, yaw_quat
 
 KATA_JOINTS = ("LeftHand", "RightHand", "LeftFoot", "RightFoot")
-DEFAULT_CUTOFF_HZ = 3.0       # smoothing of the signals before looking for velocity zeros
-DEFAULT_PROMINENCE = 0.2      # fraction of a signal's spread an extremum must stand out by
-DEFAULT_REFINE_S = 0.3        # how far a transferred boundary may move to the nearest stop
+DEFAULT_CUTOFF_HZ = 3.0  # smoothing of the signals before looking for velocity zeros
+DEFAULT_PROMINENCE = 0.2  # fraction of a signal's spread an extremum must stand out by
+DEFAULT_REFINE_S = 0.3  # how far a transferred boundary may move to the nearest stop
 
 
 @dataclass(frozen=True, eq=False)
 class Segmentation:
     """Primitive boundaries of one motion: primitive i spans frames boundaries[i] .. boundaries[i+1]."""
 
-    boundaries: np.ndarray        # (n+1,) increasing frame indices
-    names: tuple[str, ...]        # (n,) primitive names
+    boundaries: np.ndarray  # (n+1,) increasing frame indices
+    names: tuple[str, ...]  # (n,) primitive names
 
     def __post_init__(self):
         b = np.asarray(self.boundaries)
@@ -55,7 +56,7 @@ class Segmentation:
         return len(self.boundaries) - 1
 
     @classmethod
-    def whole(cls, n_frames: int, name: str = "whole motion") -> "Segmentation":
+    def whole(cls, n_frames: int, name: str = "whole motion") -> Segmentation:
         """One primitive spanning all frames."""
         return cls(np.array([0, n_frames - 1]), (name,))
 
@@ -64,10 +65,10 @@ class Segmentation:
 class KeyEvents:
     """Velocity zeros of chosen signals, in time order, with the smoothed signals they were found in."""
 
-    frames: np.ndarray            # (E,) int
-    signals: np.ndarray           # (E,) int: which signal
-    kinds: np.ndarray             # (E,) +1 maximum, -1 minimum
-    trace: np.ndarray             # (F, k) the smoothed signals, standardised (centred on the median, / spread)
+    frames: np.ndarray  # (E,) int
+    signals: np.ndarray  # (E,) int: which signal
+    kinds: np.ndarray  # (E,) +1 maximum, -1 minimum
+    trace: np.ndarray  # (F, k) the smoothed signals, standardised (centred on the median, / spread)
     fps: float
 
     def __post_init__(self):
@@ -105,9 +106,11 @@ def limb_signals(motion: Motion, joints: Sequence[str] = KATA_JOINTS, base: str 
     names = motion.skeleton.names
     missing = [j for j in (*joints, *([base] if base else [])) if j not in names]
     if missing:
-        raise ValueError(f"key-event joints {', '.join(missing)} are not in the skeleton of "
-                         f"{motion.name or 'the motion'} (joints: {', '.join(names)}); choose others (joints=..., "
-                         "or the `joints` field of the segmentation file)")
+        raise ValueError(
+            f"key-event joints {', '.join(missing)} are not in the skeleton of "
+            f"{motion.name or 'the motion'} (joints: {', '.join(names)}); choose others (joints=..., "
+            "or the `joints` field of the segmentation file)"
+        )
     pose = forward_kinematics(motion)
     b = 0 if base is None else motion.skeleton.index(base)
     heading, _ = split_heading(continuous_sign(pose.orientations[:, b]))
@@ -116,11 +119,12 @@ def limb_signals(motion: Motion, joints: Sequence[str] = KATA_JOINTS, base: str 
     return np.concatenate(rel + [heading[:, None] - heading[0]], axis=1)
 
 
-def key_events(signals: np.ndarray, fps: float, cutoff_hz: float = DEFAULT_CUTOFF_HZ,
-               min_prominence: float = DEFAULT_PROMINENCE) -> KeyEvents:
+def key_events(
+    signals: np.ndarray, fps: float, cutoff_hz: float = DEFAULT_CUTOFF_HZ, min_prominence: float = DEFAULT_PROMINENCE
+) -> KeyEvents:
     """Velocity zeros (local extrema) of each column of signals (F, k) after smoothing.
 
-    cutoff_hz: Savitzky-Golay smoothing cut-off (stimuli.derivatives); min_prominence: an extremum is kept when
+    cutoff_hz: Savitzky-Golay smoothing cut-off (core.derivatives); min_prominence: an extremum is kept when
     its prominence is at least this fraction of the signal's spread (its 5-95 % percentile range), which
     drops noise wiggles and small corrections.
     """
@@ -141,8 +145,9 @@ def key_events(signals: np.ndarray, fps: float, cutoff_hz: float = DEFAULT_CUTOF
     return KeyEvents(np.concatenate(frames), np.concatenate(sig), np.concatenate(kinds), trace, float(fps))
 
 
-def match_events(template: KeyEvents, target: KeyEvents, gap: float = 1.0, time_scale: float = 0.05,
-                 feature_weight: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def match_events(
+    template: KeyEvents, target: KeyEvents, gap: float = 1.0, time_scale: float = 0.05, feature_weight: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Align two event sequences; returns the indices (template, target) of the matched pairs, increasing.
 
     A pair may match only if signal and kind agree; it costs feature_weight * the summed squared difference of
@@ -153,9 +158,20 @@ def match_events(template: KeyEvents, target: KeyEvents, gap: float = 1.0, time_
     ta = template.frames / max(template.n_frames - 1, 1)
     tb = target.frames / max(target.n_frames - 1, 1)
     if template.features.shape[1] != target.features.shape[1]:
-        raise ValueError(f"template events have {template.features.shape[1]} signals, target {target.features.shape[1]}")
-    ia, ib = _align(ta, template.labels(), template.features, tb, target.labels(), target.features,
-                    float(gap), float(time_scale), float(feature_weight))
+        raise ValueError(
+            f"template events have {template.features.shape[1]} signals, target {target.features.shape[1]}"
+        )
+    ia, ib = _align(
+        ta,
+        template.labels(),
+        template.features,
+        tb,
+        target.labels(),
+        target.features,
+        float(gap),
+        float(time_scale),
+        float(feature_weight),
+    )
     return ia, ib
 
 
@@ -164,7 +180,7 @@ def _align(ta, la, fa, tb, lb, fb, gap, time_scale, feature_weight):
     """Edit-distance DP over two labelled event sequences (see match_events)."""
     n, m, k = len(ta), len(tb), fa.shape[1]
     acc = np.empty((n + 1, m + 1))
-    move = np.zeros((n + 1, m + 1), np.int8)     # 0 match, 1 skip template event, 2 skip target event
+    move = np.zeros((n + 1, m + 1), np.int8)  # 0 match, 1 skip template event, 2 skip target event
     for i in range(n + 1):
         acc[i, 0] = i * gap
         move[i, 0] = 1
@@ -210,8 +226,9 @@ def _align(ta, la, fa, tb, lb, fb, gap, time_scale, feature_weight):
     return ia[:count][::-1].copy(), ib[:count][::-1].copy()
 
 
-def transfer_boundaries(template: KeyEvents, boundaries: np.ndarray, target: KeyEvents,
-                        refine_s: float = DEFAULT_REFINE_S, **match_options) -> np.ndarray:
+def transfer_boundaries(
+    template: KeyEvents, boundaries: np.ndarray, target: KeyEvents, refine_s: float = DEFAULT_REFINE_S, **match_options
+) -> np.ndarray:
     """Carry template boundaries (frames) to the target through the matched key events.
 
     The time map runs through the matched pairs and the two motions' first and last frames. Each mapped inner
@@ -230,25 +247,35 @@ def transfer_boundaries(template: KeyEvents, boundaries: np.ndarray, target: Key
         speed = target.speed()
         for i in range(1, len(b) - 1):
             lo, hi = max(out[i] - r, 1), min(out[i] + r, target.n_frames - 2)
-            out[i] = lo + int(np.argmin(speed[lo:hi + 1]))
+            out[i] = lo + int(np.argmin(speed[lo : hi + 1]))
     if b[0] == 0:
         out[0] = 0
     if b[-1] == template.n_frames - 1:
         out[-1] = target.n_frames - 1
     if np.any(np.diff(out) <= 0):
-        raise ValueError(f"transferred boundaries are not increasing: {out.tolist()} (the target's key events do "
-                         "not match the template's; check the chosen signals)")
+        raise ValueError(
+            f"transferred boundaries are not increasing: {out.tolist()} (the target's key events do "
+            "not match the template's; check the chosen signals)"
+        )
     return out
 
 
-def segment_like(template: Motion, segmentation: Segmentation, target: Motion,
-                 joints: Sequence[str] = KATA_JOINTS, base: str | None = None, cutoff_hz: float = DEFAULT_CUTOFF_HZ,
-                 min_prominence: float = DEFAULT_PROMINENCE, refine_s: float = DEFAULT_REFINE_S,
-                 **match_options) -> Segmentation:
+def segment_like(
+    template: Motion,
+    segmentation: Segmentation,
+    target: Motion,
+    joints: Sequence[str] = KATA_JOINTS,
+    base: str | None = None,
+    cutoff_hz: float = DEFAULT_CUTOFF_HZ,
+    min_prominence: float = DEFAULT_PROMINENCE,
+    refine_s: float = DEFAULT_REFINE_S,
+    **match_options,
+) -> Segmentation:
     """Segment target like the hand-segmented template (Motions of one skeleton topology; limb_signals)."""
     if segmentation.boundaries[-1] >= template.n_frames:
-        raise ValueError(f"segmentation ends at frame {segmentation.boundaries[-1]}, but the template has "
-                         f"{template.n_frames} frames")
+        raise ValueError(
+            f"segmentation ends at frame {segmentation.boundaries[-1]}, but the template has {template.n_frames} frames"
+        )
     events = [key_events(limb_signals(m, joints, base), m.fps, cutoff_hz, min_prominence) for m in (template, target)]
     frames = transfer_boundaries(events[0], segmentation.boundaries, events[1], refine_s, **match_options)
     return Segmentation(frames, segmentation.names)

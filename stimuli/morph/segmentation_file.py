@@ -11,10 +11,11 @@ Format (all fields in one [segmentation] table):
     names = ["...", ...]         # n primitive names
     notes = ["...", ...]         # optional: n+1 notes, how each boundary was found
     joints = ["LeftHand", ...]   # optional: joints whose key events carry the boundaries to other performances
-                                 # (stimuli.segmentation.segment_like; default its KATA_JOINTS)
+                                 # (morphlab.stimuli.morph.segmentation.segment_like; default its KATA_JOINTS)
 
 Only frame numbers and names live in these files, never motion data.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -23,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from morphlab.errors import InputError, load_toml
-from stimuli.motion import Motion
-from stimuli.segmentation import Segmentation
+from morphlab.stimuli.core.motion import Motion
+from morphlab.stimuli.morph.segmentation import Segmentation
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,16 +38,20 @@ class SegmentationFile:
     frames: int
     method: str = ""
     notes: tuple[str, ...] = ()
-    joints: tuple[str, ...] = ()       # key-event joints for segment_like; () = its default
+    joints: tuple[str, ...] = ()  # key-event joints for segment_like; () = its default
     source: str = ""
 
     def check_motion(self, motion: Motion) -> None:
         """Raise InputError when motion is not the one the frames refer to (frame count and rate)."""
         for key, mine, theirs in (("frames", self.frames, motion.n_frames), ("fps", self.fps, motion.fps)):
             if abs(mine - theirs) > 1e-6 * mine:
-                raise InputError(self.source, f"segmentation.{key}", f"the boundaries refer to {self.motion}, "
-                                 f"{self.frames} frames at {self.fps:g} Hz; found a motion of {motion.n_frames} "
-                                 f"frames at {motion.fps:g} Hz")
+                raise InputError(
+                    self.source,
+                    f"segmentation.{key}",
+                    f"the boundaries refer to {self.motion}, "
+                    f"{self.frames} frames at {self.fps:g} Hz; found a motion of {motion.n_frames} "
+                    f"frames at {motion.fps:g} Hz",
+                )
 
 
 def read_segmentation(path: str | Path) -> SegmentationFile:
@@ -78,23 +83,44 @@ def read_segmentation(path: str | Path) -> SegmentationFile:
         raise InputError(path, "segmentation.frames", f"expected at least 2 frames, found {frames}")
     bounds = field("boundaries", list, "a list of frame indices")
     if len(bounds) < 2 or not all(isinstance(b, int) and not isinstance(b, bool) for b in bounds):
-        raise InputError(path, "segmentation.boundaries", f"expected at least 2 integer frame indices, found {bounds!r}")
+        raise InputError(
+            path, "segmentation.boundaries", f"expected at least 2 integer frame indices, found {bounds!r}"
+        )
     for k in range(len(bounds)):
         if not 0 <= bounds[k] < frames or (k and bounds[k] <= bounds[k - 1]):
-            raise InputError(path, f"segmentation.boundaries[{k}]", f"expected increasing frames in 0 .. {frames - 1}, "
-                                                                   f"found {bounds[k]} after {bounds[k - 1] if k else '-'}")
+            raise InputError(
+                path,
+                f"segmentation.boundaries[{k}]",
+                f"expected increasing frames in 0 .. {frames - 1}, "
+                f"found {bounds[k]} after {bounds[k - 1] if k else '-'}",
+            )
     names = field("names", list, f"a list of {len(bounds) - 1} primitive names")
     if len(names) != len(bounds) - 1 or not all(isinstance(n, str) for n in names):
-        raise InputError(path, "segmentation.names", f"expected {len(bounds) - 1} names (one per primitive), "
-                                                     f"found {len(names)}")
+        raise InputError(
+            path, "segmentation.names", f"expected {len(bounds) - 1} names (one per primitive), found {len(names)}"
+        )
     notes = table.get("notes", [])
-    if not isinstance(notes, list) or (notes and len(notes) != len(bounds)) or not all(isinstance(n, str) for n in notes):
-        raise InputError(path, "segmentation.notes", f"expected {len(bounds)} notes (one per boundary), found {notes!r}")
+    if (
+        not isinstance(notes, list)
+        or (notes and len(notes) != len(bounds))
+        or not all(isinstance(n, str) for n in notes)
+    ):
+        raise InputError(
+            path, "segmentation.notes", f"expected {len(bounds)} notes (one per boundary), found {notes!r}"
+        )
     method = table.get("method", "")
     if not isinstance(method, str):
         raise InputError(path, "segmentation.method", f"expected text, found {method!r}")
     joints = table.get("joints", [])
     if not isinstance(joints, list) or not all(isinstance(j, str) for j in joints):
         raise InputError(path, "segmentation.joints", f"expected a list of joint names, found {joints!r}")
-    return SegmentationFile(Segmentation(np.array(bounds), tuple(names)), motion, fps, frames, method, tuple(notes),
-                            tuple(joints), str(path))
+    return SegmentationFile(
+        Segmentation(np.array(bounds), tuple(names)),
+        motion,
+        fps,
+        frames,
+        method,
+        tuple(notes),
+        tuple(joints),
+        str(path),
+    )

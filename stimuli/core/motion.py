@@ -7,6 +7,7 @@ Conventions (fixed at load time by the readers, assumed everywhere else):
 - a joint's world orientation is parent_world * local, its world position is
   parent_world_position + parent_world_orientation.apply(local offset).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
@@ -15,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from morphlab.errors import InputError
-from stimuli.quaternion import quat_mul
+from morphlab.stimuli.core.quaternion import quat_mul
 
 UP_AXIS = 1  # index of the vertical axis (Y)
 
@@ -33,8 +34,8 @@ class Skeleton:
     """
 
     names: tuple[str, ...]
-    parents: np.ndarray            # (J,) int, -1 for the root
-    offsets: np.ndarray            # (J, 3) rest offset from the parent joint
+    parents: np.ndarray  # (J,) int, -1 for the root
+    offsets: np.ndarray  # (J, 3) rest offset from the parent joint
     end_parents: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # (E,) joint index
     end_offsets: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (E, 3)
     channels: tuple[tuple[str, ...], ...] = ()
@@ -69,7 +70,7 @@ class Skeleton:
     def children(self, j: int) -> np.ndarray:
         return np.flatnonzero(self.parents == j)
 
-    def scaled(self, factor: float) -> "Skeleton":
+    def scaled(self, factor: float) -> Skeleton:
         return replace(self, offsets=self.offsets * factor, end_offsets=self.end_offsets * factor)
 
 
@@ -84,8 +85,8 @@ class Motion:
     """
 
     skeleton: Skeleton
-    root_positions: np.ndarray     # (F, 3) metres
-    rotations: np.ndarray          # (F, J, 4) local quaternions, scalar-last
+    root_positions: np.ndarray  # (F, 3) metres
+    rotations: np.ndarray  # (F, J, 4) local quaternions, scalar-last
     fps: float
     joint_translations: np.ndarray | None = None  # (F, J, 3) or None
     name: str = ""
@@ -96,8 +97,10 @@ class Motion:
         object.__setattr__(self, "rotations", np.asarray(self.rotations, dtype=float))
         f, j = self.root_positions.shape[0], self.skeleton.n_joints
         if self.root_positions.shape != (f, 3) or self.rotations.shape != (f, j, 4):
-            raise ValueError(f"motion {self.name!r}: root_positions {self.root_positions.shape} and rotations "
-                             f"{self.rotations.shape} do not match {j} joints")
+            raise ValueError(
+                f"motion {self.name!r}: root_positions {self.root_positions.shape} and rotations "
+                f"{self.rotations.shape} do not match {j} joints"
+            )
         if self.joint_translations is not None:
             jt = np.asarray(self.joint_translations, dtype=float)
             if jt.shape != (f, j, 3):
@@ -128,7 +131,7 @@ class Motion:
 class MarkerMotion:
     """Point-only motion (C3D markers): positions in metres, NaN where a marker was not seen."""
 
-    positions: np.ndarray          # (F, M, 3)
+    positions: np.ndarray  # (F, M, 3)
     labels: tuple[str, ...]
     fps: float
     name: str = ""
@@ -137,8 +140,9 @@ class MarkerMotion:
     def __post_init__(self):
         object.__setattr__(self, "positions", np.asarray(self.positions, dtype=float))
         if self.positions.ndim != 3 or self.positions.shape[1:] != (len(self.labels), 3):
-            raise ValueError(f"marker motion {self.name!r}: positions {self.positions.shape} do not match "
-                             f"{len(self.labels)} labels")
+            raise ValueError(
+                f"marker motion {self.name!r}: positions {self.positions.shape} do not match {len(self.labels)} labels"
+            )
         if not self.fps > 0:
             raise ValueError(f"marker motion {self.name!r}: fps must be positive, got {self.fps}")
 
@@ -151,9 +155,9 @@ class MarkerMotion:
 class Pose:
     """World-space result of forward kinematics."""
 
-    positions: np.ndarray          # (F, J, 3) joint positions
-    orientations: np.ndarray       # (F, J, 4) joint world quaternions
-    end_positions: np.ndarray      # (F, E, 3) end-site positions
+    positions: np.ndarray  # (F, J, 3) joint positions
+    orientations: np.ndarray  # (F, J, 4) joint world quaternions
+    end_positions: np.ndarray  # (F, E, 3) end-site positions
 
 
 def forward_kinematics(motion: Motion) -> Pose:

@@ -2,14 +2,15 @@
 
 Frame k of a motion sits at time k / fps; a motion of F frames spans (F - 1) / fps seconds.
 """
+
 from __future__ import annotations
 
 from dataclasses import replace
 
 import numpy as np
 
-from stimuli.motion import Motion
-from stimuli.rotations import interval_positions, slerp_resample
+from morphlab.stimuli.core.motion import Motion
+from morphlab.stimuli.core.rotations import interval_positions, slerp_resample
 
 
 def _lerp(a: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -24,9 +25,13 @@ def resample_at(motion: Motion, t: np.ndarray, fps: float | None = None) -> Moti
     """Sample a motion at fractional frame positions t (0 .. F-1): positions linearly, rotations by slerp."""
     t = np.asarray(t, dtype=float)
     jt = None if motion.joint_translations is None else _lerp(motion.joint_translations, t)
-    return replace(motion, root_positions=_lerp(motion.root_positions, t),
-                   rotations=slerp_resample(motion.rotations, t), joint_translations=jt,
-                   fps=motion.fps if fps is None else fps)
+    return replace(
+        motion,
+        root_positions=_lerp(motion.root_positions, t),
+        rotations=slerp_resample(motion.rotations, t),
+        joint_translations=jt,
+        fps=motion.fps if fps is None else fps,
+    )
 
 
 def resample_steps(motion: Motion, n: int) -> Motion:
@@ -52,5 +57,6 @@ def trim(motion: Motion, start: int = 0, stop: int | None = None) -> Motion:
     if len(range(*sl.indices(motion.n_frames))) == 0:
         raise ValueError(f"trim [{start}:{stop}] leaves no frames of {motion.n_frames}")
     jt = None if motion.joint_translations is None else motion.joint_translations[sl]
-    return replace(motion, root_positions=motion.root_positions[sl], rotations=motion.rotations[sl],
-                   joint_translations=jt)
+    return replace(
+        motion, root_positions=motion.root_positions[sl], rotations=motion.rotations[sl], joint_translations=jt
+    )

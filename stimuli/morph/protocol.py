@@ -20,6 +20,7 @@ line as well:
     # prototype's), lambda = 1.0 (time-shift penalty, [x]² per primitive duration²), reference = "average" or
     # a prototype index, pca_components = 10 (default: 99 % of the variance), extrapolate = false
 """
+
 from __future__ import annotations
 
 import os
@@ -29,55 +30,72 @@ from pathlib import Path
 import numpy as np
 
 from morphlab.errors import InputError, load_toml
-from stimuli.correspondence import DEFAULT_LAMBDA
-from stimuli.motion import Motion
-from stimuli.schedule import Schedule, constant, per_primitive, piecewise, ramp
+from morphlab.resources import mocap_dir
+from morphlab.stimuli.core.motion import Motion
+from morphlab.stimuli.morph.correspondence import DEFAULT_LAMBDA
+from morphlab.stimuli.morph.schedule import Schedule, constant, per_primitive, piecewise, ramp
 
 SCHEDULES = ("weights", "per_primitive", "ramp", "piecewise")
-FIELDS = {"prototypes", "segmentation", "method", "out", "steps", "fps", "lambda", "reference", "pca_components",
-          "extrapolate", *SCHEDULES}
+FIELDS = {
+    "prototypes",
+    "segmentation",
+    "method",
+    "out",
+    "steps",
+    "fps",
+    "lambda",
+    "reference",
+    "pca_components",
+    "extrapolate",
+    *SCHEDULES,
+}
 # the command-line option that sets a protocol field, for errors in jobs made from arguments
-OPTIONS = {"prototypes": "--prototype", "segmentation": "--segmentation", "lambda": "--lambda",
-           "pca_components": "--pca-components", "weights": "--weights", "ramp": "--ramp", "steps": "--steps",
-           "fps": "--fps", "reference": "--reference", "method": "--method"}
+OPTIONS = {
+    "prototypes": "--prototype",
+    "segmentation": "--segmentation",
+    "lambda": "--lambda",
+    "pca_components": "--pca-components",
+    "weights": "--weights",
+    "ramp": "--ramp",
+    "steps": "--steps",
+    "fps": "--fps",
+    "reference": "--reference",
+    "method": "--method",
+}
 
 
 # numeric protocol fields: (field, MorphJob attribute, what is expected, check)
-NUMBERS = (("steps", "steps", "an integer >= 3", lambda v: isinstance(v, int) and v >= 3),
-           ("fps", "fps", "a positive number (Hz)", lambda v: isinstance(v, (int, float)) and v > 0),
-           ("lambda", "lam", "a number >= 0", lambda v: isinstance(v, (int, float)) and v >= 0),
-           ("pca_components", "pca_components", "an integer >= 1", lambda v: isinstance(v, int) and v >= 1))
+NUMBERS = (
+    ("steps", "steps", "an integer >= 3", lambda v: isinstance(v, int) and v >= 3),
+    ("fps", "fps", "a positive number (Hz)", lambda v: isinstance(v, (int, float)) and v > 0),
+    ("lambda", "lam", "a number >= 0", lambda v: isinstance(v, (int, float)) and v >= 0),
+    ("pca_components", "pca_components", "an integer >= 1", lambda v: isinstance(v, int) and v >= 1),
+)
 
 
 @dataclass(frozen=True)
 class MorphJob:
     prototypes: tuple[Path, ...]
-    segmentations: tuple[Path, ...] = ()     # () whole motions; one: template for prototype 0; else one each
+    segmentations: tuple[Path, ...] = ()  # () whole motions; one: template for prototype 0; else one each
     method: str = "hstmm-continuous"
-    schedule: Schedule | None = None         # None: equal weights
+    schedule: Schedule | None = None  # None: equal weights
     out: Path | None = None
     steps: int = 200
     fps: float | None = None
     lam: float = DEFAULT_LAMBDA
     reference: str | int = "average"
     pca_components: int | None = None
-    source: str = "command line"             # where the job came from, for error messages
+    source: str = "command line"  # where the job came from, for error messages
 
     def where(self, key: str) -> str:
         """How the error message names a field: morph.<key> in a protocol, the option on the command line."""
         return OPTIONS.get(key, key) if self.source == "command line" else f"morph.{key}"
 
 
-def mocap_dir() -> Path:
-    """The motion-capture folder: $MORPHLAB_MOCAP_DIR, else ../shared/mocap beside the repository."""
-    env = os.environ.get("MORPHLAB_MOCAP_DIR")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "mocap"
-
-
 def resolve_path(text: str, base: Path = Path()) -> Path:
     """A job's path: "mocap:<path>" in the motion-capture folder, else relative to base (or absolute)."""
     if text.startswith("mocap:"):
-        return mocap_dir() / text[len("mocap:"):]
+        return mocap_dir() / text[len("mocap:") :]
     p = Path(os.path.expanduser(text))
     return p if p.is_absolute() else base / p
 
@@ -107,14 +125,18 @@ def schedule_from_table(table: dict, source, prefix: str = "morph") -> Schedule 
         raise InputError(source, f"{prefix}.{key}", str(exc)) from None
 
 
-_FORMS = {"weights": "a list of weights, one per prototype", "per_primitive": "a list of weight lists",
-          "ramp": "a table {start = [...], end = [...]}",
-          "piecewise": "a table {knots = [...], values = [[...], ...]}"}
+_FORMS = {
+    "weights": "a list of weights, one per prototype",
+    "per_primitive": "a list of weight lists",
+    "ramp": "a table {start = [...], end = [...]}",
+    "piecewise": "a table {knots = [...], values = [[...], ...]}",
+}
 
 
 def _numbers(value) -> list[float]:
-    if not isinstance(value, (list, tuple)) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                       for v in value):
+    if not isinstance(value, (list, tuple)) or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+    ):
         raise TypeError("not a list of numbers")
     return [float(v) for v in value]
 
@@ -129,7 +151,7 @@ def parse_weights(text: str, source: str = "--weights") -> list[float]:
 
 def read_morph_protocol(path: str | Path) -> MorphJob:
     """Read and validate a morph protocol (see module docstring)."""
-    from stimuli.morph import METHODS
+    from morphlab.stimuli.morph.methods import METHODS
 
     path = Path(path)
     table = load_toml(path).get("morph")
@@ -144,8 +166,11 @@ def read_morph_protocol(path: str | Path) -> MorphJob:
     segs = table.get("segmentation", [])
     segs = [segs] if isinstance(segs, str) else segs
     if not isinstance(segs, list) or not all(isinstance(s, str) for s in segs) or len(segs) not in (0, 1, len(protos)):
-        raise InputError(path, "morph.segmentation", f"expected one segmentation file or one per prototype "
-                                                     f"({len(protos)}), found {table.get('segmentation')!r}")
+        raise InputError(
+            path,
+            "morph.segmentation",
+            f"expected one segmentation file or one per prototype ({len(protos)}), found {table.get('segmentation')!r}",
+        )
     method = table.get("method", "hstmm-continuous")
     if method not in METHODS:
         raise InputError(path, "morph.method", f"expected one of {', '.join(METHODS)}, found {method!r}")
@@ -153,9 +178,14 @@ def read_morph_protocol(path: str | Path) -> MorphJob:
     if out is not None and not isinstance(out, str):
         raise InputError(path, "morph.out", f"expected an output file name, found {out!r}")
     base = path.parent
-    job = MorphJob(tuple(resolve_path(p, base) for p in protos), tuple(resolve_path(s, base) for s in segs),
-                   method, schedule_from_table(table, path), None if out is None else resolve_path(out, base),
-                   source=str(path))
+    job = MorphJob(
+        tuple(resolve_path(p, base) for p in protos),
+        tuple(resolve_path(s, base) for s in segs),
+        method,
+        schedule_from_table(table, path),
+        None if out is None else resolve_path(out, base),
+        source=str(path),
+    )
     for key, attr, what, ok in NUMBERS:
         if key in table:
             value = table[key]
@@ -165,8 +195,11 @@ def read_morph_protocol(path: str | Path) -> MorphJob:
     if "reference" in table:
         ref = table["reference"]
         if ref != "average" and not (isinstance(ref, int) and not isinstance(ref, bool) and 0 <= ref < len(protos)):
-            raise InputError(path, "morph.reference", f"expected \"average\" or a prototype index 0 .. "
-                                                      f"{len(protos) - 1}, found {ref!r}")
+            raise InputError(
+                path,
+                "morph.reference",
+                f'expected "average" or a prototype index 0 .. {len(protos) - 1}, found {ref!r}',
+            )
         job = replace(job, reference=ref)
     return job
 
@@ -175,25 +208,27 @@ def run_job(job: MorphJob) -> Motion:
     """Load the prototypes and segmentations, morph, and write BVH to job.out when set.
 
     Errors name the job's source and the field (or option) they concern."""
-    from stimuli.io.bvh import write_bvh
-    from stimuli.io.load import load_motion
-    from stimuli.morph import build_model, synthesize
-    from stimuli.segmentation import KATA_JOINTS, segment_like
-    from stimuli.segmentation_file import read_segmentation
+    from morphlab.stimuli.io.bvh import write_bvh
+    from morphlab.stimuli.io.load import load_motion
+    from morphlab.stimuli.morph.methods import build_model, synthesize
+    from morphlab.stimuli.morph.segmentation import KATA_JOINTS, segment_like
+    from morphlab.stimuli.morph.segmentation_file import read_segmentation
 
     protos = [load_motion(p) for p in job.prototypes]
-    for p, m in zip(job.prototypes, protos):
+    for p, m in zip(job.prototypes, protos, strict=True):
         if not isinstance(m, Motion):
             raise InputError(p, None, "expected a skeletal motion (.bvh or .amc); marker files cannot be morphed")
     files = [read_segmentation(s) for s in job.segmentations]
-    for f, m in zip(files, protos):
+    # one file may be the template of the first prototype only; a count mismatch is reported below
+    for f, m in zip(files, protos, strict=False):
         f.check_motion(m)
     segs = None
     try:
         if len(files) == 1 and len(protos) > 1:
             joints = files[0].joints or KATA_JOINTS
-            segs = [files[0].segmentation] + [segment_like(protos[0], files[0].segmentation, m, joints)
-                                              for m in protos[1:]]
+            segs = [files[0].segmentation] + [
+                segment_like(protos[0], files[0].segmentation, m, joints) for m in protos[1:]
+            ]
         elif files:
             segs = [f.segmentation for f in files]
     except ValueError as exc:
@@ -202,23 +237,37 @@ def run_job(job: MorphJob) -> Motion:
     schedule = job.schedule or constant(np.full(n, 1.0 / n))
     key = {"constant": "weights"}.get(schedule.kind, schedule.kind)
     if schedule.n_prototypes != n:
-        raise InputError(job.source, job.where(key), f"expected {n} weights per vector (one per prototype), found "
-                                                     f"{schedule.n_prototypes}")
+        raise InputError(
+            job.source,
+            job.where(key),
+            f"expected {n} weights per vector (one per prototype), found {schedule.n_prototypes}",
+        )
     primitives = segs[0].n_primitives if segs else 1
     if schedule.kind == "per_primitive" and len(schedule.values) != primitives:
-        raise InputError(job.source, job.where(key), f"expected {primitives} weight vectors (one per primitive), "
-                                                     f"found {len(schedule.values)}")
+        raise InputError(
+            job.source,
+            job.where(key),
+            f"expected {primitives} weight vectors (one per primitive), found {len(schedule.values)}",
+        )
     try:
         model = build_model(protos, segs, steps=job.steps, fps=job.fps, lam=job.lam, reference=job.reference)
     except ValueError as exc:
         raise InputError(job.source, job.where("prototypes"), str(exc)) from None
     if job.method == "pca" and job.pca_components is not None and job.pca_components > len(model.posture_pca[1]):
-        raise InputError(job.source, job.where("pca_components"), f"expected at most {len(model.posture_pca[1])} "
-                                                                  f"components, found {job.pca_components}")
+        raise InputError(
+            job.source,
+            job.where("pca_components"),
+            f"expected at most {len(model.posture_pca[1])} components, found {job.pca_components}",
+        )
     try:
-        result = synthesize(model, job.method, schedule, pca_components=job.pca_components,
-                            name=f"{job.method} morph of {', '.join(p.stem for p in job.prototypes)}")
-    except ValueError as exc:   # what is left depends on the weights: a warp or a duration they break
+        result = synthesize(
+            model,
+            job.method,
+            schedule,
+            pca_components=job.pca_components,
+            name=f"{job.method} morph of {', '.join(p.stem for p in job.prototypes)}",
+        )
+    except ValueError as exc:  # what is left depends on the weights: a warp or a duration they break
         raise InputError(job.source, job.where(key), str(exc)) from None
     if job.out is not None:
         job.out.parent.mkdir(parents=True, exist_ok=True)

@@ -26,36 +26,40 @@ by at most 9 %, the light hands' by 22 %). The rate of change of a segment's ang
 H' = I w' + w x (I w) (the inertia turning with the segment), with the world angular velocity w = 2 q' q*
 and acceleration w' = 2 q'' q* (vector parts; q' q'* is real) of the carrier joint's world quaternion q.
 q, its derivatives and the CoM accelerations all come from one pass of the smoothing differentiator of
-stimuli.derivatives with cut-off cutoff_hz, so the linear and the rotational terms are filtered alike.
+morphlab.stimuli.core.derivatives with cut-off cutoff_hz, so the linear and the rotational terms are filtered alike.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from stimuli.body_model import BodyModel, BodyState
-from stimuli.derivatives import smooth_derivatives
-from stimuli.quaternion import quat_conj, quat_mul
-from stimuli.rotations import continuous_sign
+from morphlab.stimuli.core.derivatives import smooth_derivatives
+from morphlab.stimuli.core.quaternion import quat_conj, quat_mul
+from morphlab.stimuli.core.rotations import continuous_sign
+from morphlab.stimuli.physics.body_model import BodyModel, BodyState
 
-GRAVITY = 9.81   # m/s^2
-MIN_SUPPORT = 0.2   # vertical force / body weight below which the ZMP is undefined (near free fall)
+GRAVITY = 9.81  # m/s^2
+MIN_SUPPORT = 0.2  # vertical force / body weight below which the ZMP is undefined (near free fall)
 
 
 @dataclass(frozen=True, eq=False)
 class Dynamics:
     """Per-frame whole-body quantities (metres, seconds, newtons)."""
 
-    com: np.ndarray             # (F, 3) whole-body centre of mass (smoothed)
-    zmp: np.ndarray             # (F, 3) on the floor (y = floor); NaN where vertical_force < MIN_SUPPORT m g
+    com: np.ndarray  # (F, 3) whole-body centre of mass (smoothed)
+    zmp: np.ndarray  # (F, 3) on the floor (y = floor); NaN where vertical_force < MIN_SUPPORT m g
     vertical_force: np.ndarray  # (F,) sum m (a_y + g)
-    floor: np.ndarray           # (F,) floor height used
+    floor: np.ndarray  # (F,) floor height used
 
 
 # segment -> the two segments whose origins give its mediolateral axis (left -> right)
-ML_AXIS = {"upper_trunk": ("upper_arm_l", "upper_arm_r"), "middle_trunk": ("thigh_l", "thigh_r"),
-           "lower_trunk": ("thigh_l", "thigh_r")}
+ML_AXIS = {
+    "upper_trunk": ("upper_arm_l", "upper_arm_r"),
+    "middle_trunk": ("thigh_l", "thigh_r"),
+    "lower_trunk": ("thigh_l", "thigh_r"),
+}
 
 
 def angular_velocity(q: np.ndarray, fps: float, cutoff_hz: float) -> tuple[np.ndarray, np.ndarray]:
@@ -74,8 +78,8 @@ def inertia_apply(model: BodyModel, state: BodyState, v: np.ndarray) -> np.ndarr
     """(F, S, 3) I_i v_i: every segment's world inertia tensor (kg m^2) applied to vectors v (F, S, 3)."""
     u = _unit(state.other - state.origin)
     seg = {s: k for k, s in enumerate(model.segments)}
-    r2_long = (model.r_long ** 2)[None, :, None]
-    r2_trans = (0.5 * (model.r_sag ** 2 + model.r_trans ** 2))[None, :, None]
+    r2_long = (model.r_long**2)[None, :, None]
+    r2_trans = (0.5 * (model.r_sag**2 + model.r_trans**2))[None, :, None]
     along = np.sum(u * v, axis=-1, keepdims=True) * u
     out = r2_long * along + r2_trans * (v - along)
     for name, (left, right) in ML_AXIS.items():
@@ -84,8 +88,10 @@ def inertia_apply(model: BodyModel, state: BodyState, v: np.ndarray) -> np.ndarr
         b = _unit(b - np.sum(b * u[:, k], axis=-1, keepdims=True) * u[:, k])
         a = np.cross(u[:, k], b)
         vk = v[:, k]
-        transverse = model.r_sag[k] ** 2 * np.sum(a * vk, -1, keepdims=True) * a \
+        transverse = (
+            model.r_sag[k] ** 2 * np.sum(a * vk, -1, keepdims=True) * a
             + model.r_trans[k] ** 2 * np.sum(b * vk, -1, keepdims=True) * b
+        )
         out[:, k] = model.r_long[k] ** 2 * along[:, k] + transverse
     return model.masses[None, :, None] * out
 
@@ -96,8 +102,9 @@ def angular_momentum_rate(model: BodyModel, state: BodyState, fps: float, cutoff
     return inertia_apply(model, state, dw) + np.cross(w, inertia_apply(model, state, w))
 
 
-def zero_moment_point(model: BodyModel, state: BodyState, fps: float, floor=0.0, cutoff_hz: float = 6.0,
-                      rotation: bool = True) -> Dynamics:
+def zero_moment_point(
+    model: BodyModel, state: BodyState, fps: float, floor=0.0, cutoff_hz: float = 6.0, rotation: bool = True
+) -> Dynamics:
     """ZMP and CoM of every frame (metres) of segment states sampled at fps (Hz); floor: floor height (m),
     scalar or (F,); cutoff_hz: the differentiator's cut-off (Hz); rotation=False drops the H' terms."""
     f = state.com.shape[0]
@@ -121,4 +128,3 @@ def zero_moment_point(model: BodyModel, state: BodyState, fps: float, floor=0.0,
     zmp[~ok] = np.nan
     com = np.einsum("s,fsi->fi", model.masses, pos) / model.mass
     return Dynamics(com=com, zmp=zmp, vertical_force=force, floor=np.array(floor))
-

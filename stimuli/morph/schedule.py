@@ -11,13 +11,14 @@ Kinds: constant (one weight vector), per_primitive (one vector per primitive: st
 ramp (linear from `start` at s = 0 to `end` at s = n: the kata study's beginner -> master), and
 piecewise (linear between knots in s, constant beyond the first and last knot).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from stimuli.correspondence import check_weights
+from morphlab.stimuli.morph.correspondence import check_weights
 
 KINDS = ("constant", "per_primitive", "ramp", "piecewise")
 
@@ -27,9 +28,9 @@ class Schedule:
     """A weight schedule (see module docstring); build it with constant(), per_primitive(), ramp(), piecewise()."""
 
     kind: str
-    values: np.ndarray                 # constant (1, P); per_primitive (n, P); ramp (2, P); piecewise (K, P)
-    knots: np.ndarray | None = None    # piecewise: (K,) increasing primitive-clock positions
-    extrapolate: bool = False          # allow weights outside [0, 1] (they must still sum to 1)
+    values: np.ndarray  # constant (1, P); per_primitive (n, P); ramp (2, P); piecewise (K, P)
+    knots: np.ndarray | None = None  # piecewise: (K,) increasing primitive-clock positions
+    extrapolate: bool = False  # allow weights outside [0, 1] (they must still sum to 1)
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -90,8 +91,9 @@ def ramp(start, end, extrapolate: bool = False) -> Schedule:
     """Linear from start (s = 0) to end (s = n): e.g. ramp([1, 0], [0, 1]) from prototype 0 to prototype 1."""
     start, end = np.asarray(start, float), np.asarray(end, float)
     if start.ndim != 1 or start.shape != end.shape:
-        raise ValueError(f"ramp start and end must be weight vectors of one length, got {start.tolist()} and "
-                         f"{end.tolist()}")
+        raise ValueError(
+            f"ramp start and end must be weight vectors of one length, got {start.tolist()} and {end.tolist()}"
+        )
     return Schedule("ramp", np.stack([start, end]), extrapolate=extrapolate)
 
 

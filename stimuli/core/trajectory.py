@@ -11,17 +11,17 @@ Columns of x (in this order, see TrajectoryLayout):
 Linear combinations of such vectors are meaningful only between motions that share the references, so
 prototypes that are morphed together take theirs from reference_rotations over all of them.
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
-from stimuli.motion import UP_AXIS, Motion, Skeleton
-from stimuli.quaternion import quat_conj, quat_mul, quat_rotate
-from stimuli.rotations import (continuous_sign, exp_map, log_map, mean_rotation,
-                               split_heading, yaw_quat)
+from morphlab.stimuli.core.motion import UP_AXIS, Motion, Skeleton
+from morphlab.stimuli.core.quaternion import quat_conj, quat_mul, quat_rotate
+from morphlab.stimuli.core.rotations import continuous_sign, exp_map, log_map, mean_rotation, split_heading, yaw_quat
 
 
 @dataclass(frozen=True, eq=False)
@@ -29,9 +29,9 @@ class TrajectoryLayout:
     """What the columns of a trajectory mean, and the registration to undo."""
 
     skeleton: Skeleton
-    references: np.ndarray          # (J, 4) reference rotation per joint (root: heading-free)
-    origin: np.ndarray              # (3,) world position subtracted before rotating (up component 0)
-    heading0: float                 # world heading of the first frame, radians
+    references: np.ndarray  # (J, 4) reference rotation per joint (root: heading-free)
+    origin: np.ndarray  # (3,) world position subtracted before rotating (up component 0)
+    heading0: float  # world heading of the first frame, radians
     animated_translations: bool = False
 
     @property
@@ -98,8 +98,9 @@ def to_trajectory(motion: Motion, references: np.ndarray | None = None) -> tuple
     return np.concatenate(parts, axis=1), layout
 
 
-def from_trajectory(x: np.ndarray, layout: TrajectoryLayout, fps: float, skeleton: Skeleton | None = None,
-                    name: str = "") -> Motion:
+def from_trajectory(
+    x: np.ndarray, layout: TrajectoryLayout, fps: float, skeleton: Skeleton | None = None, name: str = ""
+) -> Motion:
     """Exact inverse of to_trajectory; a different skeleton of the same topology gets the same joint angles."""
     skeleton = layout.skeleton if skeleton is None else skeleton
     x = np.asarray(x, dtype=float)

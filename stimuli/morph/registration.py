@@ -4,7 +4,7 @@ In the spirit of Kovar & Gleicher (2003), prototypes are aligned by a rigid 2-D 
 (rotation about the up axis, horizontal shift) that best overlays them at corresponding primitive boundaries:
 least squares over the root positions there and the root headings (2-D Procrustes with a heading term, so
 that motions performed on the spot, whose boundary positions nearly coincide, still align by their facing
-direction). The transform acts on the flat trajectory (stimuli.trajectory): the root position turns and
+direction). The transform acts on the flat trajectory (morphlab.stimuli.core.trajectory): the root position turns and
 shifts, the root heading gains the angle, all joint rotations stay. The layout gets the inverse, so
 from_trajectory still returns the prototype in its own world frame.
 
@@ -12,28 +12,33 @@ A morph is put back into a world frame blended from the prototypes' frames (orig
 combined with the morph's weights), so that a unit weight gives that prototype exactly. Bone lengths of
 performers with the same skeleton topology are combined with the same weights.
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
-from typing import Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stimuli.motion import UP_AXIS, Skeleton
-from stimuli.rotations import yaw_quat
-from stimuli.trajectory import TrajectoryLayout
+from morphlab.stimuli.core.motion import UP_AXIS, Skeleton
+from morphlab.stimuli.core.rotations import yaw_quat
+from morphlab.stimuli.core.trajectory import TrajectoryLayout
 
-PLANE = [k for k in range(3) if k != UP_AXIS]   # horizontal axes (x, z)
-HEADING_SCALE = 0.5   # m: a heading mismatch of 1 rad weighs like a 0.5 m root offset (about the body's reach)
+PLANE = [k for k in range(3) if k != UP_AXIS]  # horizontal axes (x, z)
+HEADING_SCALE = 0.5  # m: a heading mismatch of 1 rad weighs like a 0.5 m root offset (about the body's reach)
 
 
 def _yaw(angle: float) -> Rotation:
     return Rotation.from_quat(yaw_quat(np.asarray(angle, dtype=float)))
 
 
-def planar_alignment(source: np.ndarray, target: np.ndarray, source_heading: np.ndarray | None = None,
-                     target_heading: np.ndarray | None = None) -> tuple[float, np.ndarray]:
+def planar_alignment(
+    source: np.ndarray,
+    target: np.ndarray,
+    source_heading: np.ndarray | None = None,
+    target_heading: np.ndarray | None = None,
+) -> tuple[float, np.ndarray]:
     """Yaw angle (rad) and horizontal shift (3,) that best map points source (K, 3) onto target (K, 3).
 
     Least squares over the horizontal components, minimising sum |yaw(angle) s_k + shift - t_k|² and, with
@@ -53,15 +58,16 @@ def planar_alignment(source: np.ndarray, target: np.ndarray, source_heading: np.
         dh = np.asarray(source_heading, float) - np.asarray(target_heading, float)
         if dh.shape != (len(s),):
             raise ValueError(f"planar_alignment needs one heading per point ({len(s)}), got {dh.shape}")
-        cross += HEADING_SCALE ** 2 * np.sum(np.exp(1j * dh))
+        cross += HEADING_SCALE**2 * np.sum(np.exp(1j * dh))
     angle = float(-np.angle(cross)) if abs(cross) > 1e-12 and (len(s) > 1 or source_heading is not None) else 0.0
     shift = np.zeros(3)
     shift[PLANE] = t[:, PLANE].mean(0) - _yaw(angle).apply(np.insert(s[:, PLANE].mean(0), UP_AXIS, 0.0))[PLANE]
     return angle, shift
 
 
-def apply_alignment(x: np.ndarray, layout: TrajectoryLayout, angle: float, shift: np.ndarray
-                    ) -> tuple[np.ndarray, TrajectoryLayout]:
+def apply_alignment(
+    x: np.ndarray, layout: TrajectoryLayout, angle: float, shift: np.ndarray
+) -> tuple[np.ndarray, TrajectoryLayout]:
     """Turn and shift a flat trajectory in the ground plane; the returned layout still inverts it exactly."""
     x = np.array(x, dtype=float)
     root = layout.root_position
@@ -72,13 +78,14 @@ def apply_alignment(x: np.ndarray, layout: TrajectoryLayout, angle: float, shift
     return x, replace(layout, heading0=heading0, origin=origin)
 
 
-def register(trajectories: Sequence[np.ndarray], layouts: Sequence[TrajectoryLayout],
-             boundaries: Sequence[np.ndarray]) -> tuple[list[np.ndarray], list[TrajectoryLayout]]:
+def register(
+    trajectories: Sequence[np.ndarray], layouts: Sequence[TrajectoryLayout], boundaries: Sequence[np.ndarray]
+) -> tuple[list[np.ndarray], list[TrajectoryLayout]]:
     """Align every prototype to prototype 0 at corresponding boundary frames (planar_alignment with headings)."""
     xs, outs = [np.asarray(trajectories[0], float)], [layouts[0]]
     b0 = np.asarray(boundaries[0])
     target, target_heading = xs[0][b0, layouts[0].root_position], xs[0][b0, layouts[0].heading][:, 0]
-    for x, lay, b in zip(trajectories[1:], layouts[1:], boundaries[1:]):
+    for x, lay, b in zip(trajectories[1:], layouts[1:], boundaries[1:], strict=True):
         x, b = np.asarray(x), np.asarray(b)
         angle, shift = planar_alignment(x[b, lay.root_position], target, x[b, lay.heading][:, 0], target_heading)
         x2, lay2 = apply_alignment(x, lay, angle, shift)
@@ -105,27 +112,33 @@ def check_topology(skeletons: Sequence[Skeleton], labels: Sequence[str] | None =
     the same order, the same parents and the same end sites (bone lengths may differ)."""
     labels = list(labels) if labels is not None else [f"skeleton {k}" for k in range(len(skeletons))]
     first = skeletons[0]
-    for sk, label in zip(skeletons[1:], labels[1:]):
+    for sk, label in zip(skeletons[1:], labels[1:], strict=True):
         if sk.names != first.names:
             only_a = [j for j in first.names if j not in sk.names]
             only_b = [j for j in sk.names if j not in first.names]
             if only_a or only_b:
-                why = (f"joints only in {labels[0]}: {', '.join(only_a) or '-'}; only in {label}: "
-                       f"{', '.join(only_b) or '-'}")
+                why = (
+                    f"joints only in {labels[0]}: {', '.join(only_a) or '-'}; only in {label}: "
+                    f"{', '.join(only_b) or '-'}"
+                )
             else:
-                k = next(k for k, (a, b) in enumerate(zip(first.names, sk.names)) if a != b)
+                k = next(k for k, (a, b) in enumerate(zip(first.names, sk.names, strict=True)) if a != b)
                 why = f"the same joints in another order (joint {k} is {first.names[k]} vs {sk.names[k]})"
         elif not np.array_equal(sk.parents, first.parents):
             k = int(np.flatnonzero(sk.parents != first.parents)[0])
-            why = (f"joint {first.names[k]} hangs from {first.names[first.parents[k]]} in {labels[0]} but from "
-                   f"{sk.names[sk.parents[k]]} in {label}")
+            why = (
+                f"joint {first.names[k]} hangs from {first.names[first.parents[k]]} in {labels[0]} but from "
+                f"{sk.names[sk.parents[k]]} in {label}"
+            )
         elif not np.array_equal(sk.end_parents, first.end_parents):
-            ends = lambda s: ", ".join(s.names[j] for j in s.end_parents) or "none"   # noqa: E731
+            ends = lambda s: ", ".join(s.names[j] for j in s.end_parents) or "none"  # noqa: E731
             why = f"end sites differ: on {ends(first)} in {labels[0]}, on {ends(sk)} in {label}"
         else:
             continue
-        raise ValueError(f"{labels[0]} and {label} differ in skeleton topology ({why}); morphing needs one "
-                         "topology, only bone lengths may differ")
+        raise ValueError(
+            f"{labels[0]} and {label} differ in skeleton topology ({why}); morphing needs one "
+            "topology, only bone lengths may differ"
+        )
 
 
 def blend_skeleton(skeletons: Sequence[Skeleton], w: np.ndarray) -> Skeleton:

@@ -15,18 +15,19 @@ point-symmetric extension at both ends: this keeps the end points pinned (T = 0 
 boundaries) and keeps the warp monotone, because a non-negative kernel preserves monotonicity. X_p is the
 residual against the smoothed warp, so x_r(t + T_p(t)) + X_p(t) gives x_p back exactly.
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numba
 import numpy as np
 
-DEFAULT_LAMBDA = 1.0      # [x]² per (segment duration)²
-DEFAULT_SUBSTEPS = 2      # reference grid refinement of the DP: warp resolution 1/2 sample, slope >= 1/2
-DEFAULT_MAX_SLOPE = 2.0   # largest local tempo ratio the warp can express
-DEFAULT_SMOOTH = 0.025    # Gaussian sigma of the warp smoothing, fraction of the segment (5 of 200 samples)
+DEFAULT_LAMBDA = 1.0  # [x]² per (segment duration)²
+DEFAULT_SUBSTEPS = 2  # reference grid refinement of the DP: warp resolution 1/2 sample, slope >= 1/2
+DEFAULT_MAX_SLOPE = 2.0  # largest local tempo ratio the warp can express
+DEFAULT_SMOOTH = 0.025  # Gaussian sigma of the warp smoothing, fraction of the segment (5 of 200 samples)
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,9 +66,15 @@ def _sample(x, pos):
     return out
 
 
-def correspond(x_p: np.ndarray, x_r: np.ndarray, lam: float = DEFAULT_LAMBDA, weights: np.ndarray | None = None,
-               substeps: int = DEFAULT_SUBSTEPS, max_slope: float = DEFAULT_MAX_SLOPE,
-               smooth: float = DEFAULT_SMOOTH) -> Correspondence:
+def correspond(
+    x_p: np.ndarray,
+    x_r: np.ndarray,
+    lam: float = DEFAULT_LAMBDA,
+    weights: np.ndarray | None = None,
+    substeps: int = DEFAULT_SUBSTEPS,
+    max_slope: float = DEFAULT_MAX_SLOPE,
+    smooth: float = DEFAULT_SMOOTH,
+) -> Correspondence:
     """Correspondence of prototype x_p (N, d) to reference x_r (N, d) minimising eq. 2 (see module docstring).
 
     weights: (d,) non-negative per-dimension weights of |X|² (default 1); lam >= 0 in [x]² per duration²;
@@ -77,8 +84,10 @@ def correspond(x_p: np.ndarray, x_r: np.ndarray, lam: float = DEFAULT_LAMBDA, we
     x_p = np.ascontiguousarray(x_p, dtype=float)
     x_r = np.ascontiguousarray(x_r, dtype=float)
     if x_p.ndim != 2 or x_p.shape != x_r.shape or len(x_p) < 2:
-        raise ValueError(f"correspondence needs two trajectories of one shape (N >= 2, d); got {x_p.shape} "
-                         f"and {x_r.shape} (resample both to the same number of steps first)")
+        raise ValueError(
+            f"correspondence needs two trajectories of one shape (N >= 2, d); got {x_p.shape} "
+            f"and {x_r.shape} (resample both to the same number of steps first)"
+        )
     if not lam >= 0:
         raise ValueError(f"lambda must be >= 0, got {lam}")
     d = x_p.shape[1]
@@ -144,7 +153,7 @@ def _dp_path(g, norms, lam, k, steps):
     na, bb, nxt = norms[0], norms[1], norms[2]
     m = k * (n - 1) + 1
     last = m - 1
-    off = steps                                   # inf-padded columns left of cell 0
+    off = steps  # inf-padded columns left of cell 0
     frac = np.zeros(m + off)
     base = np.zeros(m + off, np.int64)
     shift = np.zeros(m + off)
@@ -164,13 +173,13 @@ def _dp_path(g, norms, lam, k, steps):
     half = steps // 2
     for i in range(1, n):
         rest = n - 1 - i
-        lo = max(i, last - rest * steps) + off    # reachable from the start and able to reach the end
+        lo = max(i, last - rest * steps) + off  # reachable from the start and able to reach the end
         hi = min(i * steps, last - rest) + off
         gi, prev, cur = g[i], acc[i - 1], acc[i]
         for j in range(max(lo - 2 * (half - 1), 2), hi + 1):
             x, y = prev[j - 1], prev[j - 2]
             pair[j] = x if x < y else y
-        if steps == 4:                            # the default (substeps 2, max_slope 2), spelt out: faster
+        if steps == 4:  # the default (substeps 2, max_slope 2), spelt out: faster
             for j in range(lo, hi + 1):
                 x, y = pair[j], pair[j - 2]
                 cur[j] = x if x < y else y
@@ -191,7 +200,7 @@ def _dp_path(g, norms, lam, k, steps):
             c = nai + nb[j] - 2.0 * ((1.0 - u) * gi[q] + u * gi[q + 1])
             t = shift[j] - i
             cur[j] += (c if c > 0.0 else 0.0) + scale * t * t
-        for j in range(lo - off, lo):             # the next row reads up to `steps` cells either side
+        for j in range(lo - off, lo):  # the next row reads up to `steps` cells either side
             cur[j] = np.inf
         for j in range(hi + 1, min(m + off, hi + steps + 1)):
             cur[j] = np.inf
@@ -219,7 +228,7 @@ def smooth_warp(warp: np.ndarray, sigma: float) -> np.ndarray:
     x = np.arange(-r, r + 1)
     kernel = np.exp(-0.5 * (x / sigma) ** 2)
     out = _smooth(np.ascontiguousarray(warp, dtype=float), kernel / kernel.sum())
-    out[0], out[-1] = warp[0], warp[-1]          # exact in theory; drop the rounding
+    out[0], out[-1] = warp[0], warp[-1]  # exact in theory; drop the rounding
     return out
 
 
@@ -232,9 +241,9 @@ def _smooth(warp, kernel):
         s = 0.0
         for t in range(-r, r + 1):
             j = i + t
-            if j < 0:                             # point reflection about (0, warp[0])
+            if j < 0:  # point reflection about (0, warp[0])
                 v = 2.0 * warp[0] - warp[-j]
-            elif j > n - 1:                       # and about (n-1, warp[n-1])
+            elif j > n - 1:  # and about (n-1, warp[n-1])
                 v = 2.0 * warp[n - 1] - warp[2 * (n - 1) - j]
             else:
                 v = warp[j]
@@ -251,8 +260,10 @@ def check_weights(w: np.ndarray, extrapolate: bool = False, tol: float = 1e-6) -
     rows = w.reshape(-1, w.shape[-1])
     off = np.flatnonzero(np.abs(rows.sum(axis=1) - 1.0) > tol)
     out = np.flatnonzero(np.any((rows < -tol) | (rows > 1 + tol), axis=1)) if not extrapolate else []
-    for bad, rule in ((off, "must sum to 1 (convex combination)"),
-                      (out, "must lie in [0, 1] (pass extrapolate=True to allow extrapolation)")):
+    for bad, rule in (
+        (off, "must sum to 1 (convex combination)"),
+        (out, "must lie in [0, 1] (pass extrapolate=True to allow extrapolation)"),
+    ):
         if len(bad):
             k = bad[0]
             which = f"weight vector {k} of {len(rows)}" if len(rows) > 1 else "weights"
@@ -271,8 +282,9 @@ def combine(x_r: np.ndarray, corrs: Sequence[Correspondence], w: np.ndarray, ext
     return sample(x_r, warp) + np.tensordot(w, np.stack([c.X for c in corrs]), axes=1)
 
 
-def average_reference(segments: Sequence[np.ndarray], iterations: int = 3, **options
-                      ) -> tuple[np.ndarray, list[Correspondence]]:
+def average_reference(
+    segments: Sequence[np.ndarray], iterations: int = 3, **options
+) -> tuple[np.ndarray, list[Correspondence]]:
     """Reference as the space-time average of all segments (each (N, d)), refined iteratively.
 
     Starts from the plain mean. Each iteration corresponds every segment to the current reference, maps each
@@ -287,6 +299,6 @@ def average_reference(segments: Sequence[np.ndarray], iterations: int = 3, **opt
     ref = np.mean(segs, axis=0)
     for _ in range(iterations):
         inverse = [np.interp(grid, correspond(s, ref, **options).warp, grid) for s in segs]
-        aligned = np.mean([_sample(s, t) for s, t in zip(segs, inverse)], axis=0)
+        aligned = np.mean([_sample(s, t) for s, t in zip(segs, inverse, strict=True)], axis=0)
         ref = _sample(aligned, np.interp(grid, np.mean(inverse, axis=0), grid))
     return ref, [correspond(s, ref, **options) for s in segs]

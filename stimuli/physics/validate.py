@@ -1,18 +1,19 @@
 """Run every physical and artifact check on a motion: validate(motion) -> Validation, and tidy rows.
 
 Skeletal motions get all metrics (ZMP and support polygon need the de Leva body model: a named skeleton
-family or the generic mapping from joint names and topology, stimuli.body_model). Marker motions (C3D) get
+family or the generic mapping from joint names and topology, body_model). Marker motions (C3D) get
 the metrics that need no mass model: foot contacts and sliding from the heel/ankle and toe markers,
 bone-length change of marker pairs on one rigid segment, ground penetration and jerk; the others are NaN
 with a note saying why. Every metric's unit, threshold and meaning is in METRICS (printed by
-`morphlab stimuli validate`, written to validation.json); files and the figure: stimuli.validate_io.
+`morphlab stimuli validate`, written to validation.json); files and the figure: morphlab.stimuli.physics.validate_io.
 
 Example:
-    >>> from stimuli.example import walk
+    >>> from morphlab.stimuli.example import walk
     >>> v = validate(walk("normal"))
     >>> round(v.metrics["skating_ratio"], 2)    # the procedural walk plants its feet
     0.0
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -20,15 +21,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from morphlab.errors import InputError
-from stimuli import artifacts as art
-from stimuli.body_model import GENERIC, SEGMENTS, body_model, body_state
-from stimuli.contacts import detect_contacts, floor_height, moving_average, support_distance
-from stimuli.derivatives import savgol_window, smooth_derivatives
-from stimuli.motion import MarkerMotion, Motion, forward_kinematics
-from stimuli.zmp import MIN_SUPPORT, zero_moment_point
+from morphlab.stimuli.core.derivatives import savgol_window, smooth_derivatives
+from morphlab.stimuli.core.motion import MarkerMotion, Motion, forward_kinematics
+from morphlab.stimuli.physics import artifacts as art
+from morphlab.stimuli.physics.body_model import GENERIC, SEGMENTS, body_model, body_state
+from morphlab.stimuli.physics.contacts import detect_contacts, floor_height, moving_average, support_distance
+from morphlab.stimuli.physics.zmp import MIN_SUPPORT, zero_moment_point
 
-MOVING_AVERAGE_S = 0.5   # Fig. 5 of the paper: 60 frames at 120 Hz
-ZMP_OUTSIDE = 0.02       # m: a ZMP further than this outside the support polygon violates the criterion
+MOVING_AVERAGE_S = 0.5  # Fig. 5 of the paper: 60 frames at 120 Hz
+ZMP_OUTSIDE = 0.02  # m: a ZMP further than this outside the support polygon violates the criterion
 
 # name: (unit, threshold, meaning); every metric is a float (NaN where it does not apply). Shares are of the
 # motion's frames unless said otherwise; "support frames" have a foot point in contact and a ZMP.
@@ -37,28 +38,49 @@ METRICS = {
     "duration": ("s", "", "duration"),
     "zmp_distance_mean": ("m", "", "mean distance of the ZMP outside the support polygon (0 inside), support frames"),
     "zmp_distance_p95": ("m", "", "95th percentile of that distance"),
-    "zmp_distance_ma_max": ("m", "", f"largest {MOVING_AVERAGE_S:g} s moving average of that distance (Fig. 5 of "
-                            "the paper: 60 frames at 120 Hz)"),
+    "zmp_distance_ma_max": (
+        "m",
+        "",
+        f"largest {MOVING_AVERAGE_S:g} s moving average of that distance (Fig. 5 of the paper: 60 frames at 120 Hz)",
+    ),
     "zmp_outside_share": ("share", f"> {ZMP_OUTSIDE} m", "share of support frames with the ZMP further outside"),
-    "unloaded_share": ("share", f"< {MIN_SUPPORT:g} body weight", "share of frames with a foot down whose "
-                       "accelerations imply a vertical ground force below this (near free fall; no ZMP there)"),
+    "unloaded_share": (
+        "share",
+        f"< {MIN_SUPPORT:g} body weight",
+        "share of frames with a foot down whose "
+        "accelerations imply a vertical ground force below this (near free fall; no ZMP there)",
+    ),
     "flight_share": ("share", "", "share of frames with no foot point in contact"),
     "double_support_share": ("share", "", "share of frames with both feet in contact"),
-    "sliding_speed_mean": ("m/s", "", "mean horizontal speed of planted feet (two or more points resting on the "
-                           "floor; the slowest point's speed)"),
+    "sliding_speed_mean": (
+        "m/s",
+        "",
+        "mean horizontal speed of planted feet (two or more points resting on the floor; the slowest point's speed)",
+    ),
     "sliding_distance": ("m", "", "distance slid by planted feet"),
     "skating_ratio": ("share", f"> {art.SLIDE_SPEED} m/s", "share of frames with a planted foot sliding faster"),
-    "collision_share": ("share", f"> {art.COLLISION_DEPTH} m", "share of frames with a capsule penetration deeper "
-                        "(non-adjacent body segments)"),
+    "collision_share": (
+        "share",
+        f"> {art.COLLISION_DEPTH} m",
+        "share of frames with a capsule penetration deeper (non-adjacent body segments)",
+    ),
     "collision_depth_max": ("m", "", "deepest penetration between non-adjacent body segments"),
-    "joint_limit_share": ("share", "outside range", "share of frames with a joint angle outside its anatomical "
-                          "range (stimuli.artifacts.JOINT_LIMITS, degrees)"),
+    "joint_limit_share": (
+        "share",
+        "outside range",
+        "share of frames with a joint angle outside its anatomical "
+        "range (morphlab.stimuli.physics.artifacts.JOINT_LIMITS, degrees)",
+    ),
     "joint_limit_excess_max": ("deg", "", "largest excess of a joint angle beyond its range"),
     "bone_length_change_max": ("%", f"> {art.BONE_CHANGE} %", "largest change of a bone's length from its median"),
     "ground_penetration_max": ("m", "", "deepest body point below the motion's floor"),
     "ground_penetration_share": ("share", f"> {art.PENETRATION_DEPTH} m", "share of frames with a point deeper"),
-    "ldlj_mean": ("dimensionless", "", "log dimensionless jerk, mean over end effectors (more negative = jerkier; "
-                  "compare motions of similar content and duration)"),
+    "ldlj_mean": (
+        "dimensionless",
+        "",
+        "log dimensionless jerk, mean over end effectors (more negative = jerkier; "
+        "compare motions of similar content and duration)",
+    ),
     "effector_speed_mean": ("m/s", "", "mean speed of hands, feet and head"),
     "posture_distance_mean": ("m", "", "mean RMS distance of a frame's posture to the nearest prototype posture"),
     "posture_distance_p95": ("m", "", "95th percentile of that distance"),
@@ -72,8 +94,8 @@ class Validation:
     name: str
     fps: float
     metrics: dict[str, float]
-    series: dict[str, np.ndarray] = field(default_factory=dict)   # zmp_distance, zmp_distance_ma, ...
-    details: dict = field(default_factory=dict)                   # per joint / effector / pair values
+    series: dict[str, np.ndarray] = field(default_factory=dict)  # zmp_distance, zmp_distance_ma, ...
+    details: dict = field(default_factory=dict)  # per joint / effector / pair values
     notes: tuple[str, ...] = ()
 
     def row(self) -> dict:
@@ -89,7 +111,7 @@ def _check(motion, source: str) -> None:
     """InputError for what the numeric code cannot take: < 2 frames, non-finite frames, zero quaternions."""
     if motion.n_frames < 2:
         raise InputError(source, "frames", f"expected a motion of at least 2 frames, found {motion.n_frames}")
-    if isinstance(motion, MarkerMotion):    # unseen markers are NaN by design; a frame must see one
+    if isinstance(motion, MarkerMotion):  # unseen markers are NaN by design; a frame must see one
         pos = motion.positions
         bad = np.flatnonzero(np.isinf(pos).any(axis=(1, 2)) | np.isnan(pos).all(axis=(1, 2)))
         what = "frames with an infinite coordinate or no marker seen"
@@ -97,21 +119,29 @@ def _check(motion, source: str) -> None:
         sk = motion.skeleton
         if not (np.isfinite(sk.offsets).all() and np.isfinite(sk.end_offsets).all()):
             raise InputError(source, "skeleton offsets", "expected finite rest offsets, found NaN or infinity")
-        arrays = [motion.root_positions, motion.rotations] + \
-            ([] if motion.joint_translations is None else [motion.joint_translations])
+        arrays = [motion.root_positions, motion.rotations] + (
+            [] if motion.joint_translations is None else [motion.joint_translations]
+        )
         bad = np.any([~np.isfinite(a.reshape(motion.n_frames, -1)).all(axis=1) for a in arrays], axis=0)
         bad = np.flatnonzero(bad | (np.linalg.norm(motion.rotations, axis=-1) < 1e-12).any(axis=1))
         what = "frames with NaN or infinite root positions, rotations or translations, or zero quaternions"
     if len(bad):
         first = ", ".join(str(int(b)) for b in bad[:5])
-        raise InputError(source, f"frames {first}{' ...' if len(bad) > 5 else ''}",
-                         f"expected finite values in every frame, found {len(bad)} {what}")
+        raise InputError(
+            source,
+            f"frames {first}{' ...' if len(bad) > 5 else ''}",
+            f"expected finite values in every frame, found {len(bad)} {what}",
+        )
 
 
 def _model(motion: Motion, source: str, height: float, mass: float, sex: str):
     if not isinstance(motion, Motion):
-        raise InputError(source, "prototypes", f"expected a skeletal motion (BVH, ASF/AMC) as posture reference, "
-                         f"found a {type(motion).__name__}: marker motions have no segment mass model")
+        raise InputError(
+            source,
+            "prototypes",
+            f"expected a skeletal motion (BVH, ASF/AMC) as posture reference, "
+            f"found a {type(motion).__name__}: marker motions have no segment mass model",
+        )
     try:
         return body_model(motion.skeleton, height=height, mass=mass, sex=sex)
     except InputError as exc:
@@ -127,14 +157,23 @@ def _summary(x: np.ndarray, q: float | None = None) -> float:
 
 def _contact_metrics(contacts, fps: float) -> tuple[dict[str, float], art.FootSliding]:
     slide = art.foot_sliding(contacts, fps)
-    return {"flight_share": float(contacts.flight.mean()),
-            "double_support_share": float(contacts.foot_contact.all(axis=1).mean()),
-            "sliding_speed_mean": slide.mean_speed, "sliding_distance": slide.distance,
-            "skating_ratio": slide.skating_ratio}, slide
+    return {
+        "flight_share": float(contacts.flight.mean()),
+        "double_support_share": float(contacts.foot_contact.all(axis=1).mean()),
+        "sliding_speed_mean": slide.mean_speed,
+        "sliding_distance": slide.distance,
+        "skating_ratio": slide.skating_ratio,
+    }, slide
 
 
-def validate(motion: Motion | MarkerMotion, prototypes=(), height: float = 1.75, mass: float = 79.0,
-             sex: str = "male", cutoff_hz: float = 6.0) -> Validation:
+def validate(
+    motion: Motion | MarkerMotion,
+    prototypes=(),
+    height: float = 1.75,
+    mass: float = 79.0,
+    sex: str = "male",
+    cutoff_hz: float = 6.0,
+) -> Validation:
     """All metrics of METRICS for one motion; prototypes (Motions) give the posture references.
 
     height (m), mass (kg) and sex scale the de Leva model; cutoff_hz is the differentiator's cut-off for the
@@ -158,51 +197,74 @@ def validate(motion: Motion | MarkerMotion, prototypes=(), height: float = 1.75,
     dyn = zero_moment_point(model, state, fps, floor=contacts.floor, cutoff_hz=cutoff_hz)
     dist = support_distance(dyn.zmp, contacts)
     ma = moving_average(dist, max(1, int(round(MOVING_AVERAGE_S * fps))))
-    metrics = {"frames": float(motion.n_frames), "duration": motion.n_frames / fps,
-               "zmp_distance_mean": _summary(dist), "zmp_distance_p95": _summary(dist, 95),
-               "zmp_distance_ma_max": _max(ma),
-               "zmp_outside_share": float(np.mean(dist[np.isfinite(dist)] > ZMP_OUTSIDE))
-               if np.isfinite(dist).any() else np.nan,
-               "unloaded_share": float(np.mean(np.isnan(dyn.zmp[:, 0]) & ~contacts.flight))}
+    metrics = {
+        "frames": float(motion.n_frames),
+        "duration": motion.n_frames / fps,
+        "zmp_distance_mean": _summary(dist),
+        "zmp_distance_p95": _summary(dist, 95),
+        "zmp_distance_ma_max": _max(ma),
+        "zmp_outside_share": float(np.mean(dist[np.isfinite(dist)] > ZMP_OUTSIDE))
+        if np.isfinite(dist).any()
+        else np.nan,
+        "unloaded_share": float(np.mean(np.isnan(dyn.zmp[:, 0]) & ~contacts.flight)),
+    }
     contact_metrics, slide = _contact_metrics(contacts, fps)
     metrics |= contact_metrics
     coll = art.self_collision(model, state)
     limits = art.joint_limit_violations(art.joint_angles(state))
     sk = motion.skeleton
-    bones = np.flatnonzero((sk.parents > 0) & (np.linalg.norm(sk.offsets, axis=1) > 0.01))   # not root-attached
+    bones = np.flatnonzero((sk.parents > 0) & (np.linalg.norm(sk.offsets, axis=1) > 0.01))  # not root-attached
     change = art.bone_length_change(pose.positions[:, sk.parents[bones]], pose.positions[:, bones])
     points = np.concatenate([state.origin, state.other, state.feet.reshape(motion.n_frames, -1, 3)], axis=1)
     floor = float(floor_height(state.feet, contacts.speed, fps, window_s=None)[0])
     pen = art.ground_penetration(points, floor)
     effectors = {e: state.com[:, SEGMENTS.index(e)] for e in art.EFFECTORS}
     ldlj = {e: art.log_dimensionless_jerk(t, fps) for e, t in effectors.items()}
-    metrics |= {"collision_share": coll.share, "collision_depth_max": coll.max_depth,
-                "joint_limit_share": limits.share, "joint_limit_excess_max": limits.max_excess,
-                "bone_length_change_max": _max(change) if len(change) else 0.0,
-                "ground_penetration_max": _max(pen),
-                "ground_penetration_share": float(np.mean(pen > art.PENETRATION_DEPTH)),
-                "ldlj_mean": _summary(np.array(list(ldlj.values()))),
-                "effector_speed_mean": _mean_speed(effectors.values(), fps)}
+    metrics |= {
+        "collision_share": coll.share,
+        "collision_depth_max": coll.max_depth,
+        "joint_limit_share": limits.share,
+        "joint_limit_excess_max": limits.max_excess,
+        "bone_length_change_max": _max(change) if len(change) else 0.0,
+        "ground_penetration_max": _max(pen),
+        "ground_penetration_share": float(np.mean(pen > art.PENETRATION_DEPTH)),
+        "ldlj_mean": _summary(np.array(list(ldlj.values()))),
+        "effector_speed_mean": _mean_speed(effectors.values(), fps),
+    }
     notes = list(motion.notes)
     window = max(savgol_window(fps, cutoff_hz, k) for k in (0, 1, 2))
     if motion.n_frames < window:
-        notes.append(f"only {motion.n_frames} frames, fewer than the differentiator's window ({window} frames at "
-                     f"{cutoff_hz:g} Hz): derivatives are less smoothed")
+        notes.append(
+            f"only {motion.n_frames} frames, fewer than the differentiator's window ({window} frames at "
+            f"{cutoff_hz:g} Hz): derivatives are less smoothed"
+        )
     how = "joints found by name and topology" if model.family == GENERIC else "named family"
     notes.append(f"body model: {model.family} skeleton ({how}), de Leva {sex}, {height:g} m, {mass:g} kg")
     post = np.full(motion.n_frames, np.nan)
     if prototypes:
-        refs = np.concatenate([art.posture(body_state(pm, p)) for pm, p in zip(proto_models, prototypes)])
+        refs = np.concatenate([art.posture(body_state(pm, p)) for pm, p in zip(proto_models, prototypes, strict=True)])
         post = art.posture_distance(art.posture(state), refs)
     else:
         notes.append("posture distance: no prototypes given")
     metrics |= {"posture_distance_mean": _summary(post), "posture_distance_p95": _summary(post, 95)}
-    series = {"time": np.arange(motion.n_frames) / fps, "zmp_distance": dist, "zmp_distance_ma": ma,
-              "flight": contacts.flight, "foot_speed_in_contact": slide.speed, "collision_depth": coll.depth,
-              "ground_penetration": pen, "posture_distance": post, "floor": contacts.floor}
-    details = {"collision_worst_pair": coll.worst_pair, "joint_limit_worst": limits.worst_joint,
-               "joint_limit_excess_max": {k: float(v.max()) for k, v in limits.excess.items()},
-               "ldlj": ldlj, "bone_length_change": {sk.names[b]: float(c) for b, c in zip(bones, change)}}
+    series = {
+        "time": np.arange(motion.n_frames) / fps,
+        "zmp_distance": dist,
+        "zmp_distance_ma": ma,
+        "flight": contacts.flight,
+        "foot_speed_in_contact": slide.speed,
+        "collision_depth": coll.depth,
+        "ground_penetration": pen,
+        "posture_distance": post,
+        "floor": contacts.floor,
+    }
+    details = {
+        "collision_worst_pair": coll.worst_pair,
+        "joint_limit_worst": limits.worst_joint,
+        "joint_limit_excess_max": {k: float(v.max()) for k, v in limits.excess.items()},
+        "ldlj": ldlj,
+        "bone_length_change": {sk.names[b]: float(c) for b, c in zip(bones, change, strict=True)},
+    }
     return Validation(source, fps, {k: float(metrics[k]) for k in METRICS}, series, details, tuple(notes))
 
 
@@ -220,8 +282,10 @@ def _max(x: np.ndarray) -> float:
 # ---------------------------------------------------------------- marker motions
 
 _RIGID_PAIRS = [("LASI", "RASI"), ("LASI", "SACR"), ("RASI", "SACR")] + [
-    (f"{s}{a}", f"{s}{b}") for s in "LR" for a, b in (("THI", "KNE"), ("TIB", "ANK"), ("ANK", "HEE"),
-                                                      ("ANK", "TOE"), ("HEE", "TOE"), ("ELB", "WRI"))]
+    (f"{s}{a}", f"{s}{b}")
+    for s in "LR"
+    for a, b in (("THI", "KNE"), ("TIB", "ANK"), ("ANK", "HEE"), ("ANK", "TOE"), ("HEE", "TOE"), ("ELB", "WRI"))
+]
 _MARKER_EFFECTORS = ("LWRI", "RWRI", "LTOE", "RTOE")
 
 
@@ -239,8 +303,12 @@ def _validate_markers(motion: MarkerMotion, source: str, with_prototypes: bool) 
         heel = idx.get(f"{s}HEE", idx.get(f"{s}ANK"))
         toe = idx.get(f"{s}TOE")
         if heel is None or toe is None:
-            raise InputError(source, "markers", f"expected heel (or ankle) and toe markers {s}HEE/{s}ANK and "
-                                                f"{s}TOE for the foot contacts, found (seen) {', '.join(idx)}")
+            raise InputError(
+                source,
+                "markers",
+                f"expected heel (or ankle) and toe markers {s}HEE/{s}ANK and "
+                f"{s}TOE for the foot contacts, found (seen) {', '.join(idx)}",
+            )
         feet.append(np.stack([pos[:, heel], 0.5 * (pos[:, heel] + pos[:, toe]), pos[:, toe]], axis=1))
     feet = np.stack(feet, axis=1)
     contacts = detect_contacts(feet, fps)
@@ -249,20 +317,36 @@ def _validate_markers(motion: MarkerMotion, source: str, with_prototypes: bool) 
     contact_metrics, _ = _contact_metrics(contacts, fps)
     metrics |= contact_metrics
     pairs = [(a, b) for a, b in _RIGID_PAIRS if a in idx and b in idx]
-    change = art.bone_length_change(pos[:, [idx[a] for a, _ in pairs]], pos[:, [idx[b] for _, b in pairs]]) \
-        if pairs else np.array([])
+    change = (
+        art.bone_length_change(pos[:, [idx[a] for a, _ in pairs]], pos[:, [idx[b] for _, b in pairs]])
+        if pairs
+        else np.array([])
+    )
     floor = float(floor_height(feet, contacts.speed, fps, window_s=None)[0])
-    pen = art.ground_penetration(feet.reshape(motion.n_frames, -1, 3), floor)   # markers low on the body
+    pen = art.ground_penetration(feet.reshape(motion.n_frames, -1, 3), floor)  # markers low on the body
     tracks = {e: pos[:, idx[e]] for e in _MARKER_EFFECTORS if e in idx}
     ldlj = {e: art.log_dimensionless_jerk(t, fps) for e, t in tracks.items()}
-    metrics |= {"bone_length_change_max": _max(change), "ground_penetration_max": _max(pen),
-                "ground_penetration_share": float(np.mean(pen > art.PENETRATION_DEPTH)),
-                "ldlj_mean": _summary(np.array(list(ldlj.values()))),
-                "effector_speed_mean": _mean_speed(tracks.values(), fps)}
-    notes = list(motion.notes) + ["marker motion: no segment mass model, so no ZMP, self-collision, joint "
-                                  "limits or posture distance" + (" (prototypes ignored)" if with_prototypes else "")]
-    series = {"time": np.arange(motion.n_frames) / fps, "zmp_distance": np.full(motion.n_frames, nan),
-              "zmp_distance_ma": np.full(motion.n_frames, nan), "flight": contacts.flight,
-              "ground_penetration": pen, "floor": contacts.floor}
-    details = {"ldlj": ldlj, "bone_length_change": {f"{a}-{b}": float(c) for (a, b), c in zip(pairs, change)}}
+    metrics |= {
+        "bone_length_change_max": _max(change),
+        "ground_penetration_max": _max(pen),
+        "ground_penetration_share": float(np.mean(pen > art.PENETRATION_DEPTH)),
+        "ldlj_mean": _summary(np.array(list(ldlj.values()))),
+        "effector_speed_mean": _mean_speed(tracks.values(), fps),
+    }
+    notes = list(motion.notes) + [
+        "marker motion: no segment mass model, so no ZMP, self-collision, joint "
+        "limits or posture distance" + (" (prototypes ignored)" if with_prototypes else "")
+    ]
+    series = {
+        "time": np.arange(motion.n_frames) / fps,
+        "zmp_distance": np.full(motion.n_frames, nan),
+        "zmp_distance_ma": np.full(motion.n_frames, nan),
+        "flight": contacts.flight,
+        "ground_penetration": pen,
+        "floor": contacts.floor,
+    }
+    details = {
+        "ldlj": ldlj,
+        "bone_length_change": {f"{a}-{b}": float(c) for (a, b), c in zip(pairs, change, strict=True)},
+    }
     return Validation(source, fps, {k: float(metrics[k]) for k in METRICS}, series, details, tuple(notes))

@@ -1,12 +1,12 @@
 """Foot contacts, floor estimate, support polygon and the ZMP's distance from it.
 
-Contact points are heel, ball and toe tip of each foot (stimuli.body_model.foot_points), 6 points per frame.
+Contact points are heel, ball and toe tip of each foot (body_model.foot_points), 6 points per frame.
 A point is in contact when it is near the floor and slow, with hysteresis so that noise near a threshold
 does not flicker: it enters contact when its height is below HEIGHT_ON and its speed below SPEED_ON, and
 leaves when its height exceeds HEIGHT_OFF or its speed SPEED_OFF. Heights are measured above the floor and
 above the point's own resting height (a toe joint sits a few cm above the sole; see detect_contacts).
 The speed limits are loose on purpose: a foot that slides on the floor stays in contact, so that
-stimuli.artifacts can measure the sliding.
+morphlab.stimuli.physics.artifacts can measure the sliding.
 
 Floor: recordings disagree on where the floor is (Bandai walks stand 2-4 cm above y = 0; in the Hachaj kata
 the whole figure sinks and rises by up to 10 cm, within seconds, while standing), so the floor is estimated
@@ -22,6 +22,7 @@ the distance is the minimum over all point pairs' segments; inside means inside 
 points (Caratheodory), where the distance is 0. The loops run over point pairs and triples, not frames.
 The paper's Fig. 5 smooths this distance by 60-frame (0.5 s at 120 Hz) moving averages (moving_average).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -30,16 +31,16 @@ from itertools import combinations
 import numpy as np
 from scipy.ndimage import percentile_filter, uniform_filter1d
 
-from stimuli.derivatives import smooth_derivatives
-from stimuli.motion import UP_AXIS
+from morphlab.stimuli.core.derivatives import smooth_derivatives
+from morphlab.stimuli.core.motion import UP_AXIS
 
-HEIGHT_ON, HEIGHT_OFF = 0.05, 0.07     # m above floor + resting height
-SPEED_ON, SPEED_OFF = 0.5, 0.8         # m/s, 3-D speed of the point
-MAX_REST_HEIGHT = 0.06                 # m: resting height above its foot's sole allowed for a contact point
-STILL_SPEED = 0.3                      # m/s: a point this slow may be standing on the floor
+HEIGHT_ON, HEIGHT_OFF = 0.05, 0.07  # m above floor + resting height
+SPEED_ON, SPEED_OFF = 0.5, 0.8  # m/s, 3-D speed of the point
+MAX_REST_HEIGHT = 0.06  # m: resting height above its foot's sole allowed for a contact point
+STILL_SPEED = 0.3  # m/s: a point this slow may be standing on the floor
 FLOOR_WINDOW_S, FLOOR_QUANTILE = 0.5, 10.0
-CONTACT_CUTOFF_HZ = 10.0               # Hz: point speeds; lower cut-offs smear the swing speed into contact
-HALF_WIDTH = (0.11, 0.18, 0.09)        # heel, ball, toe: half the sole's breadth there, in foot lengths
+CONTACT_CUTOFF_HZ = 10.0  # Hz: point speeds; lower cut-offs smear the swing speed into contact
+HALF_WIDTH = (0.11, 0.18, 0.09)  # heel, ball, toe: half the sole's breadth there, in foot lengths
 HORIZONTAL = [k for k in range(3) if k != UP_AXIS]
 
 
@@ -47,12 +48,12 @@ HORIZONTAL = [k for k in range(3) if k != UP_AXIS]
 class Contacts:
     """Contact state of the 6 foot points (left/right x heel/ball/toe) in every frame."""
 
-    points: np.ndarray            # (F, 2, 3, 3) positions, m
-    floor: np.ndarray             # (F,) floor height, m
-    height: np.ndarray            # (F, 2, 3) height above floor and resting height, m
-    speed: np.ndarray             # (F, 2, 3) 3-D speed, m/s
+    points: np.ndarray  # (F, 2, 3, 3) positions, m
+    floor: np.ndarray  # (F,) floor height, m
+    height: np.ndarray  # (F, 2, 3) height above floor and resting height, m
+    speed: np.ndarray  # (F, 2, 3) 3-D speed, m/s
     horizontal_speed: np.ndarray  # (F, 2, 3) m/s
-    in_contact: np.ndarray        # (F, 2, 3) bool
+    in_contact: np.ndarray  # (F, 2, 3) bool
 
     @property
     def flight(self) -> np.ndarray:
@@ -65,8 +66,9 @@ class Contacts:
         return self.in_contact.any(axis=2)
 
 
-def floor_height(points: np.ndarray, speed: np.ndarray, fps: float,
-                 window_s: float | None = FLOOR_WINDOW_S) -> np.ndarray:
+def floor_height(
+    points: np.ndarray, speed: np.ndarray, fps: float, window_s: float | None = FLOOR_WINDOW_S
+) -> np.ndarray:
     """(F,) floor height (m): the lowest still contact point, tracked over time (see the module docstring).
 
     points (F, ..., 3) and their speeds (F, ...); a point is still below STILL_SPEED. Frames without a still
@@ -85,8 +87,7 @@ def floor_height(points: np.ndarray, speed: np.ndarray, fps: float,
         return np.full(f, np.percentile(lowest[ok], FLOOR_QUANTILE))
     lowest = np.interp(np.arange(f), np.flatnonzero(ok), lowest[ok])
     size = max(1, int(round(window_s * fps)))
-    return uniform_filter1d(percentile_filter(lowest, FLOOR_QUANTILE, size=size, mode="nearest"), size,
-                            mode="nearest")
+    return uniform_filter1d(percentile_filter(lowest, FLOOR_QUANTILE, size=size, mode="nearest"), size, mode="nearest")
 
 
 def hysteresis(on: np.ndarray, off: np.ndarray) -> np.ndarray:
@@ -109,8 +110,9 @@ def detect_contacts(points: np.ndarray, fps: float, floor=None, cutoff_hz: float
     vel = smooth_derivatives(points, fps, cutoff_hz, orders=(1,))[0]
     speed = np.linalg.norm(vel, axis=-1)
     hspeed = np.linalg.norm(vel[..., HORIZONTAL], axis=-1)
-    floor = (floor_height(points, speed, fps) if floor is None
-             else np.broadcast_to(np.asarray(floor, float), (f,)).copy())
+    floor = (
+        floor_height(points, speed, fps) if floor is None else np.broadcast_to(np.asarray(floor, float), (f,)).copy()
+    )
     above = points[..., UP_AXIS] - floor[:, None, None]
     # resting height of each point above its foot's lowest point (a toe joint sits above the sole)
     lowest = np.where(np.isnan(above), np.inf, above).min(axis=2, keepdims=True)
@@ -120,9 +122,10 @@ def detect_contacts(points: np.ndarray, fps: float, floor=None, cutoff_hz: float
     rest[seen] = np.clip(np.nanpercentile(relative[:, seen], 5.0, axis=0), 0.0, MAX_REST_HEIGHT)
     height = above - rest
     on = (height < HEIGHT_ON) & (speed < SPEED_ON)
-    off = (height > HEIGHT_OFF) | (speed > SPEED_OFF) | np.isnan(height) | np.isnan(speed)   # unseen markers
-    return Contacts(points=points, floor=floor, height=height, speed=speed, horizontal_speed=hspeed,
-                    in_contact=hysteresis(on, off))
+    off = (height > HEIGHT_OFF) | (speed > SPEED_OFF) | np.isnan(height) | np.isnan(speed)  # unseen markers
+    return Contacts(
+        points=points, floor=floor, height=height, speed=speed, horizontal_speed=hspeed, in_contact=hysteresis(on, off)
+    )
 
 
 def _segment_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -166,9 +169,9 @@ def sole_outline(points: np.ndarray) -> np.ndarray:
     0.36 foot lengths), so each point becomes two, HALF_WIDTH[point] foot lengths to either side.
     """
     ground = points[..., HORIZONTAL]
-    axis = ground[:, :, 2] - ground[:, :, 0]                                # heel -> toe, (F, 2, 2)
+    axis = ground[:, :, 2] - ground[:, :, 0]  # heel -> toe, (F, 2, 2)
     length = np.linalg.norm(axis, axis=-1, keepdims=True)
-    lateral = np.stack([-axis[..., 1], axis[..., 0]], axis=-1)              # length-scaled, horizontal
+    lateral = np.stack([-axis[..., 1], axis[..., 0]], axis=-1)  # length-scaled, horizontal
     offset = np.asarray(HALF_WIDTH)[None, None, :, None] * lateral[:, :, None, :] * (length > 1e-9)[:, :, None]
     return np.stack([ground + offset, ground - offset], axis=3)
 

@@ -1,6 +1,6 @@
 """Which joint of an arbitrary skeleton is which: legs, arms, neck, head and trunk from names and topology.
 
-Used by stimuli.body_model for skeletons outside its named families (Mixamo 'mixamorig:LeftUpLeg', Rigify
+Used by physics.body_model for skeletons outside its named families (Mixamo 'mixamorig:LeftUpLeg', Rigify
 'DEF-thigh.L', CMU BVH conversions 'LeftUpLeg', 3ds Max Biped 'Bip01 L Thigh', Unreal 'thigh_l', Kinect
 'KneeLeft', OpenSim 'femur_l', ...).
 
@@ -28,6 +28,7 @@ Topology settles what the names leave open:
 Positions are those of the rest pose (offsets summed, every rotation identity), so the rest pose must not
 fold limbs onto each other; any T-pose, A-pose or standing rest pose serves, in any orientation.
 """
+
 from __future__ import annotations
 
 import re
@@ -36,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from morphlab.errors import InputError
-from stimuli.motion import Skeleton
+from morphlab.stimuli.core.motion import Skeleton
 
 # role -> keywords, preferred first; a name's (side-free) key must equal one of them
 ROLE_KEYS = {
@@ -50,19 +51,19 @@ ROLE_KEYS = {
     "neck": ("neck", "lowerneck", "upperneck"),
     "head": ("head", "skull"),
 }
-SIDED = ("hip", "knee", "ankle", "ball", "shoulder", "elbow", "wrist")   # roles that come in pairs
+SIDED = ("hip", "knee", "ankle", "ball", "shoulder", "elbow", "wrist")  # roles that come in pairs
 _KEY_ROLE = {key: (role, rank) for role, keys in ROLE_KEYS.items() for rank, key in enumerate(keys)}
 _SIDE_TOKENS = {"l": "l", "left": "l", "lft": "l", "lt": "l", "r": "r", "right": "r", "rgt": "r", "rt": "r"}
 _FILLER = {"joint", "jnt", "jt", "bone", "bn"}
 LEG, ARM = ("hip", "knee", "ankle"), ("shoulder", "elbow", "wrist")
 SIDE_WORD = {"l": "left", "r": "right", None: "unsided"}
 
-MIN_BONE = 0.02          # m: joints closer than this are one point (zero-length helper joints)
-HEAD_TOP_MIN = 0.12      # m: a head point this far above the head joint is its top (de Leva: 0.20 m to the
-                         # mid-gonion, which sits near the head joint); nearer ones are forehead or eye sites
+MIN_BONE = 0.02  # m: joints closer than this are one point (zero-length helper joints)
+HEAD_TOP_MIN = 0.12  # m: a head point this far above the head joint is its top (de Leva: 0.20 m to the
+# mid-gonion, which sits near the head joint); nearer ones are forehead or eye sites
 # de Leva (1996) male trunk: suprasternale-xiphoid 170.7, xiphoid-omphalion 215.5, omphalion-mid-hip 145.7 mm
-TRUNK_FRACTIONS = (170.7 / 531.9, 386.2 / 531.9)   # xiphoid, navel: fraction of the way from neck to mid-hip
-_NEAR = 0.15             # fraction: a joint this close to a trunk landmark stands for it
+TRUNK_FRACTIONS = (170.7 / 531.9, 386.2 / 531.9)  # xiphoid, navel: fraction of the way from neck to mid-hip
+_NEAR = 0.15  # fraction: a joint this close to a trunk landmark stands for it
 
 
 def parse_name(name: str) -> tuple[str | None, str | None, int]:
@@ -75,9 +76,9 @@ def parse_name(name: str) -> tuple[str | None, str | None, int]:
         hit = _KEY_ROLE.get("".join(words[i:]))
         if hit:
             return side, hit[0], hit[1]
-    if side is None and len(words) == 1:       # glued side prefix: CMU 'lfemur', 'rhumerus', 'leftupleg'
+    if side is None and len(words) == 1:  # glued side prefix: CMU 'lfemur', 'rhumerus', 'leftupleg'
         for prefix in ("left", "right", "l", "r"):
-            hit = _KEY_ROLE.get(words[0][len(prefix):]) if words[0].startswith(prefix) else None
+            hit = _KEY_ROLE.get(words[0][len(prefix) :]) if words[0].startswith(prefix) else None
             if hit:
                 return _SIDE_TOKENS[prefix], hit[0], hit[1]
     return side, None, 0
@@ -89,8 +90,8 @@ class Leg:
     knee: int
     ankle: int
     ball: int | None
-    toe: tuple[int, int | None]     # joint, and which of its end sites (None: the joint itself)
-    toe_extends_ball: bool          # the foot ends at the ball (zero-length end site): continue the ball
+    toe: tuple[int, int | None]  # joint, and which of its end sites (None: the joint itself)
+    toe_extends_ball: bool  # the foot ends at the ball (zero-length end site): continue the ball
 
 
 @dataclass(frozen=True)
@@ -104,11 +105,11 @@ class Arm:
 class Roles:
     """Joint indices of the anatomical points; trunk landmarks as weighted joint lists [(joint, weight)]."""
 
-    legs: dict[str, Leg]            # 'l', 'r'
+    legs: dict[str, Leg]  # 'l', 'r'
     arms: dict[str, Arm]
     neck: int
     head: int
-    head_top: tuple[int, int | None] | None   # as Leg.toe; None: no head top in the skeleton
+    head_top: tuple[int, int | None] | None  # as Leg.toe; None: no head top in the skeleton
     xiphoid: tuple[tuple[int, float], ...]
     navel: tuple[tuple[int, float], ...]
 
@@ -123,7 +124,7 @@ class _Tree:
             pos[j] = pos[sk.parents[j]] + sk.offsets[j]
         self.pos = pos
         self.ends = pos[sk.end_parents] + sk.end_offsets
-        self.size = np.ones(sk.n_joints, int)          # joints in each subtree
+        self.size = np.ones(sk.n_joints, int)  # joints in each subtree
         for j in range(sk.n_joints - 1, 0, -1):
             self.size[sk.parents[j]] += self.size[j]
 
@@ -173,9 +174,9 @@ class _Tree:
     def path(self, a: int, b: int) -> list[int]:
         """Joints from a to b through their common ancestor, both included."""
         c = self.lca(a, b)
-        up_a = ([a] + self.ancestors(a))
-        up_b = ([b] + self.ancestors(b))
-        return up_a[:up_a.index(c) + 1] + up_b[:up_b.index(c)][::-1]
+        up_a = [a] + self.ancestors(a)
+        up_b = [b] + self.ancestors(b)
+        return up_a[: up_a.index(c) + 1] + up_b[: up_b.index(c)][::-1]
 
 
 def _best(tree: _Tree, cands: list[tuple[int, int]], among=None) -> int | None:
@@ -192,8 +193,10 @@ def _chain(tree: _Tree, cands: dict, roles: tuple[str, str, str], side) -> tuple
     if distal is None:
         middle = _best(tree, c[mid_role])
         if middle is None:
-            return (f"no joint named like {'/'.join(ROLE_KEYS[dist_role])} (or "
-                    f"{'/'.join(ROLE_KEYS[mid_role])} with one below it)")
+            return (
+                f"no joint named like {'/'.join(ROLE_KEYS[dist_role])} (or "
+                f"{'/'.join(ROLE_KEYS[mid_role])} with one below it)"
+            )
         distal = tree.first_below(middle)
         if distal is None:
             return f"no joint below {tree.sk.names[middle]!r} for the {dist_role}"
@@ -219,12 +222,16 @@ def _limbs(tree: _Tree, cands: dict, roles, limb: str, left_axis=None):
     anchors = [j for j, _ in cands.get((None, roles[2]), []) or cands.get((None, roles[1]), [])]
     if len(anchors) != 2:
         found = ", ".join(repr(tree.sk.names[j]) for j in anchors) or "none"
-        return {}, [f"{limb}s: expected a left and a right joint named like {'/'.join(ROLE_KEYS[roles[2]])} "
-                    f"(or {'/'.join(ROLE_KEYS[roles[1]])}), found {found}"]
+        return {}, [
+            f"{limb}s: expected a left and a right joint named like {'/'.join(ROLE_KEYS[roles[2]])} "
+            f"(or {'/'.join(ROLE_KEYS[roles[1]])}), found {found}"
+        ]
     chains = []
-    for a in anchors:     # resolve each chain from its own anchor, the other's joints excluded
-        own = {k: [(j, r) for j, r in v if j == a or j in tree.ancestors(a) or a in tree.ancestors(j)]
-               for k, v in cands.items()}
+    for a in anchors:  # resolve each chain from its own anchor, the other's joints excluded
+        own = {
+            k: [(j, r) for j, r in v if j == a or j in tree.ancestors(a) or a in tree.ancestors(j)]
+            for k, v in cands.items()
+        }
         chains.append(_chain(tree, own, roles, None))
     errors = [f"{limb}: {c}" for c in chains if isinstance(c, str)]
     if errors:
@@ -247,8 +254,9 @@ def _foot(tree: _Tree, cands: dict, hip: int, knee: int, ankle: int) -> Leg | st
     return Leg(hip, knee, ankle, ball, toe, extend)
 
 
-def _trunk_point(tree: _Tree, neck: int, spine: list[int], hips: tuple[int, int], target: float,
-                 above: float) -> tuple[tuple[tuple[int, float], ...], float]:
+def _trunk_point(
+    tree: _Tree, neck: int, spine: list[int], hips: tuple[int, int], target: float, above: float
+) -> tuple[tuple[tuple[int, float], ...], float]:
     """Weighted joints of the trunk landmark at fraction `target` of the way from the neck to the mid-hip
     point, below fraction `above`; and the fraction it stands at."""
     mid_hip = ((hips[0], 0.5), (hips[1], 0.5))
@@ -272,13 +280,13 @@ def find_roles(sk: Skeleton) -> Roles:
     cands: dict = {}
     for j, name in enumerate(sk.names):
         side, role, rank = parse_name(name)
-        if role == "hip" and side is None:      # 'Hips', 'Hip': the pelvis, not a hip joint
+        if role == "hip" and side is None:  # 'Hips', 'Hip': the pelvis, not a hip joint
             continue
         if role:
             cands.setdefault((side if role in SIDED else None, role), []).append((j, rank))
     errors = []
 
-    def leg_left(chains):      # up x forward of the rest pose
+    def leg_left(chains):  # up x forward of the rest pose
         up = sum(tree.pos[c[0]] - tree.pos[c[2]] for c in chains)
         fwd = sum(tree.point(tree.furthest(c[2])[0]) - tree.pos[c[2]] for c in chains)
         if up @ up < 1e-12:
@@ -322,5 +330,12 @@ def find_roles(sk: Skeleton) -> Roles:
     xiphoid, above = _trunk_point(tree, neck, spine, hips, TRUNK_FRACTIONS[0], 0.0)
     navel, _ = _trunk_point(tree, neck, spine, hips, TRUNK_FRACTIONS[1], above)
     top, dist = tree.furthest(head)
-    return Roles(legs=legs, arms=arms, neck=neck, head=head, head_top=top if dist >= HEAD_TOP_MIN else None,
-                 xiphoid=xiphoid, navel=navel)
+    return Roles(
+        legs=legs,
+        arms=arms,
+        neck=neck,
+        head=head,
+        head_top=top if dist >= HEAD_TOP_MIN else None,
+        xiphoid=xiphoid,
+        navel=navel,
+    )

@@ -1,0 +1,1 @@
+"""Motion types, forward kinematics, rotations, the flat trajectory, resampling and differentiation."""

@@ -1,0 +1,1 @@
+"""Segmentation into primitives, space-time correspondence, registration, weight schedules, the five methods."""

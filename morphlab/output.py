@@ -1,0 +1,232 @@
+"""Writing outputs safely: atomic files, outputs checked before the work starts, run folders that never mix.
+
+Every command writes through this module:
+
+- ``atomic_open`` / ``write_text`` / ``write_bytes``: the data goes to a temporary file beside the target and
+  is renamed over it when complete, so a killed process leaves either the old file or the new one, never a
+  truncated one.
+- ``check_output_file``: before any computation, the output path must be a writable file path that is not
+  one of the inputs (the same file, not only the same name).
+- ``RunFolder``: an output folder owned by one kind of run. A run writes into a new or empty folder, or
+  into a folder of an earlier run of the same kind, whose files (listed in the folder's index) it removes
+  first; any other content is refused unless ``force``. The index says whether the run finished, so a
+  half-finished run is never mistaken for a finished one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+import uuid
+from collections.abc import Iterable, Iterator
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import IO
+
+from morphlab.errors import InputError
+
+INDEX = ".morphlab-run.json"
+
+
+@contextlib.contextmanager
+def atomic_open(
+    path: str | Path, mode: str = "w", encoding: str | None = "utf-8", newline: str | None = None
+) -> Iterator[IO]:
+    """Open a temporary file beside ``path`` for writing; it replaces ``path`` only if the block succeeds."""
+    path = Path(path)
+    binary = "b" in mode
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(
+            fd, "wb" if binary else "w", encoding=None if binary else encoding, newline=None if binary else newline
+        ) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """Write text (UTF-8) atomically; returns the path."""
+    with atomic_open(path, "w", newline="") as fh:
+        fh.write(text)
+    return Path(path)
+
+
+def write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write bytes atomically; returns the path."""
+    with atomic_open(path, "wb") as fh:
+        fh.write(data)
+    return Path(path)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def check_output_file(
+    path: str | Path | None, where: str = "--out", inputs: Iterable[str | Path] = (), suffixes: tuple[str, ...] = ()
+) -> Path:
+    """The output file path, checked before the work starts (InputError naming ``where`` otherwise).
+
+    It must be given, end in one of ``suffixes`` (when given), not be a folder, lie in an existing writable
+    folder, and not be one of ``inputs``.
+    """
+    if path is None or str(path).strip() == "":
+        raise InputError(where, None, "expected an output file path, found an empty one")
+    out = Path(path)
+    if suffixes and out.suffix.lower() not in suffixes:
+        raise InputError(where, None, f"expected a {' or '.join(suffixes)} file, found {str(out)!r}")
+    if out.is_dir():
+        raise InputError(where, None, f"expected a file path, found the folder {str(out)!r}")
+    parent = out.parent
+    if not parent.is_dir():
+        found = "a file" if parent.exists() else "nothing"
+        raise InputError(where, None, f"expected an existing folder for {str(out)!r}, found {found} at {str(parent)!r}")
+    if not os.access(parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise InputError(where, None, f"expected a writable location, {str(out)!r} cannot be written")
+    for given in inputs:
+        if _same_file(out, Path(given)) or out.resolve() == Path(given).resolve():
+            raise InputError(where, None, f"the output {str(out)!r} is the input {str(given)!r}; choose another file")
+    return out
+
+
+def inside(base: str | Path, path: str | Path, where: str, source: str | Path = "command line") -> Path:
+    """``path`` (relative paths taken from ``base``) if it stays inside ``base``; InputError otherwise."""
+    base = Path(base).resolve()
+    full = (base / path).resolve()
+    if not full.is_relative_to(base):
+        raise InputError(source, where, f"expected a path inside {str(base)!r}, found {str(path)!r}")
+    return full
+
+
+class RunFolder:
+    """An output folder owned by one run of one kind (e.g. "analyze"); see the module docstring.
+
+    Use as a context manager: files are registered by ``path(name)`` (or written by ``write_text`` /
+    ``write_bytes``); leaving the block normally marks the run complete in the index, an exception leaves it
+    marked incomplete. ``run_id`` and ``started`` identify the run in the reports it writes.
+    """
+
+    def __init__(self, folder: str | Path, kind: str, force: bool = False, where: str = "--out"):
+        if folder is None or str(folder).strip() == "":
+            raise InputError(where, None, "expected an output folder, found an empty path")
+        self.folder, self.kind, self.where = Path(folder), kind, where
+        self.run_id = uuid.uuid4().hex[:12]
+        self.started = datetime.now(UTC).replace(microsecond=0).isoformat()
+        self.files: list[str] = []
+        self._claim(force)
+
+    # -- the index ------------------------------------------------------------------------------------------
+    def _index(self) -> dict | None:
+        try:
+            return json.loads((self.folder / INDEX).read_text(encoding="utf-8"))
+        except (FileNotFoundError, ValueError, UnicodeDecodeError):
+            return None
+
+    def _write_index(self, complete: bool) -> None:
+        doc = {
+            "kind": self.kind,
+            "run_id": self.run_id,
+            "started": self.started,
+            "complete": complete,
+            "files": sorted(set(self.files)),
+        }
+        if complete:
+            doc["finished"] = datetime.now(UTC).replace(microsecond=0).isoformat()
+        write_text(self.folder / INDEX, json.dumps(doc, indent=1) + "\n")
+
+    def _claim(self, force: bool) -> None:
+        if self.folder.exists() and not self.folder.is_dir():
+            raise InputError(self.where, None, f"expected a folder, found the file {str(self.folder)!r}")
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(
+                self.where, None, f"cannot create the folder {str(self.folder)!r}: {exc.strerror}"
+            ) from None
+        if not os.access(self.folder, os.W_OK):
+            raise InputError(self.where, None, f"expected a writable folder, {str(self.folder)!r} is not")
+        earlier = self._index()
+        present = {p.relative_to(self.folder).as_posix() for p in self.folder.rglob("*") if p.is_file()} - {INDEX}
+        if earlier is not None and earlier.get("kind") != self.kind and not force:
+            raise InputError(
+                self.where,
+                None,
+                f"{str(self.folder)!r} holds the output of a {earlier.get('kind')!r} "
+                f"run, not {self.kind!r}; choose another folder or pass --force",
+            )
+        owned = set(earlier.get("files", [])) if earlier is not None and earlier.get("kind") == self.kind else set()
+        foreign = sorted(present - owned)
+        if foreign and not force:
+            shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+            raise InputError(
+                self.where,
+                None,
+                f"expected a new or empty folder (or one of an earlier "
+                f"{self.kind!r} run), found other files in {str(self.folder)!r}: "
+                f"{shown}; choose another folder or pass --force to replace them",
+            )
+        for name in sorted(present if force else owned):
+            with contextlib.suppress(FileNotFoundError):
+                (self.folder / name).unlink()
+        for d in sorted((p for p in self.folder.rglob("*") if p.is_dir()), key=lambda p: -len(p.parts)):
+            with contextlib.suppress(OSError):
+                d.rmdir()  # only empty folders
+        self._write_index(complete=False)
+
+    # -- writing ---------------------------------------------------------------------------------------------
+    def path(self, name: str) -> Path:
+        """The path of an output file of this run (folders created), registered in the index."""
+        target = inside(self.folder, name, self.where)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        self.files.append(target.relative_to(self.folder.resolve()).as_posix())
+        self._write_index(complete=False)
+        return self.folder / name
+
+    def write_text(self, name: str, text: str) -> Path:
+        return write_text(self.path(name), text)
+
+    def write_bytes(self, name: str, data: bytes) -> Path:
+        return write_bytes(self.path(name), data)
+
+    def open(self, name: str, mode: str = "w", **kwargs):
+        """``atomic_open`` on a registered output file."""
+        return atomic_open(self.path(name), mode, **kwargs)
+
+    def __enter__(self) -> RunFolder:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self._write_index(complete=True)
+
+
+def is_complete(folder: str | Path) -> bool:
+    """Whether ``folder`` holds the output of a run that finished."""
+    try:
+        return bool(json.loads((Path(folder) / INDEX).read_text(encoding="utf-8")).get("complete"))
+    except (FileNotFoundError, ValueError):
+        return False
+
+
+__all__ = [
+    "INDEX",
+    "RunFolder",
+    "atomic_open",
+    "check_output_file",
+    "inside",
+    "is_complete",
+    "write_bytes",
+    "write_text",
+]

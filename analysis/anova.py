@@ -89,13 +89,13 @@ class WideData:
 
 def anova(
     data: pd.DataFrame,
+    *,
     dv: str,
-    subject: str,
     within: Sequence[str] = (),
+    subject: str,
     between: Sequence[str] = (),
     ss_type: int = 3,
     correction: bool = True,
-    *,
     observed: Sequence[str] = (),
     aggregate: bool = False,
     source: str = "data",
@@ -116,7 +116,7 @@ def anova(
         res = anova(df, "rating", "participant", within=["method"], between=["group"])
         print(format_effect(res.table.set_index("effect").loc["method"]))
     """
-    wide = wide_data(data, dv, subject, within, between, aggregate=aggregate, source=source)
+    wide = wide_data(data, dv=dv, subject=subject, within=within, between=between, aggregate=aggregate, source=source)
     n_between = [len(levels) for levels in wide.between_levels]
     cells = (
         np.ravel_multi_index(tuple(wide.between_codes.T), n_between)
@@ -306,11 +306,11 @@ def anova_batch(
 
 def wide_data(
     data: pd.DataFrame,
-    dv: str,
-    subject: str,
-    within: Sequence[str] = (),
-    between: Sequence[str] = (),
     *,
+    dv: str,
+    within: Sequence[str] = (),
+    subject: str,
+    between: Sequence[str] = (),
     aggregate: bool = False,
     source: str = "data",
 ) -> WideData:
@@ -319,6 +319,8 @@ def wide_data(
     between = [between] if isinstance(between, str) else list(between)
     if not isinstance(data, pd.DataFrame):
         raise InputError(source, None, f"expected a pandas DataFrame, found {type(data).__name__}")
+    if data.empty:
+        raise InputError(source, None, "expected one row per observation, found an empty DataFrame")
     named = [dv, subject, *within, *between]
     for col in named:
         if named.count(col) > 1:

@@ -414,7 +414,13 @@ def run_plan(
             cells[col] = pd.Categorical(cells[col].astype(str), level_order(plan, col, cells[col].astype(str)))
         notes += level_notes(plan, spec, cells)
         result = anova(
-            cells, "value", plan.subject, spec.within, spec.between, plan.ss_type, source=f"{source} ({spec.id})"
+            cells,
+            dv="value",
+            within=spec.within,
+            subject=plan.subject,
+            between=spec.between,
+            ss_type=plan.ss_type,
+            source=f"{source} ({spec.id})",
         )
         notes += [f"{spec.id}: {n}" for n in result.notes]
         if result.dropped_subjects:
@@ -449,7 +455,7 @@ def _posthoc_vs_reference(spec: PosthocSpec, cells: pd.DataFrame, plan: Plan, so
             f"expected a level of {spec.factor} in the data ({', '.join(levels)}), found {spec.reference!r}",
         )
     pairs = pairwise_tests(
-        cells, "value", plan.subject, within=spec.factor, padjust="none", source=f"{source} ({spec.id})"
+        cells, dv="value", within=spec.factor, subject=plan.subject, padjust="none", source=f"{source} ({spec.id})"
     )
     mine = pairs[(pairs["A"] == spec.reference) | (pairs["B"] == spec.reference)].copy()
     flip = (mine["B"] == spec.reference).to_numpy()  # orient every row as reference minus other

@@ -43,12 +43,12 @@ def adjust_p(p: np.ndarray, method: str = "holm") -> np.ndarray:
 
 def pairwise_tests(
     data: pd.DataFrame,
+    *,
     dv: str,
-    subject: str,
     within: str | None = None,
+    subject: str,
     between: str | None = None,
     padjust: str = "holm",
-    *,
     welch: bool = True,
     within_first: bool = True,
     source: str = "data",
@@ -67,7 +67,13 @@ def pairwise_tests(
     if within is None and between is None:
         raise InputError(source, "factors", "pairwise_tests needs a within or a between factor")
     wide = wide_data(
-        data, dv, subject, [within] if within else [], [between] if between else [], aggregate=True, source=source
+        data,
+        dv=dv,
+        within=[within] if within else [],
+        subject=subject,
+        between=[between] if between else [],
+        aggregate=True,
+        source=source,
     )
     blocks = []
     if within:
@@ -115,12 +121,12 @@ def pairwise_tests(
 
 def simple_effects(
     data: pd.DataFrame,
+    *,
     dv: str,
-    subject: str,
     within: Sequence[str] = (),
+    subject: str,
     between: Sequence[str] = (),
     by: str | None = None,
-    *,
     ss_type: int = 3,
     correction: bool = True,
     observed: Sequence[str] = (),
@@ -142,19 +148,19 @@ def simple_effects(
     rest_b = [f for f in between if f != by]
     if not rest_w and not rest_b:
         raise InputError(source, "by", "simple effects need a second factor besides 'by'")
-    wide = wide_data(data, dv, subject, within, between, aggregate=aggregate, source=source)
+    wide = wide_data(data, dv=dv, within=within, subject=subject, between=between, aggregate=aggregate, source=source)
     complete = data[data[subject].isin(wide.subjects)]
     levels = dict(zip(wide.within + wide.between, wide.within_levels + wide.between_levels, strict=True))[by]
     tables = []
     for level in levels:
         res = anova(
             complete[complete[by] == level],
-            dv,
-            subject,
-            rest_w,
-            rest_b,
-            ss_type,
-            correction,
+            dv=dv,
+            within=rest_w,
+            subject=subject,
+            between=rest_b,
+            ss_type=ss_type,
+            correction=correction,
             observed=[f for f in observed if f != by],
             aggregate=aggregate,
             source=f"{source} ({by} = {level})",

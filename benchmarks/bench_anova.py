@@ -77,7 +77,7 @@ def main() -> None:
     f2, f3 = type2["F"][: args.loop][:, idx], type3["F"][: args.loop][:, idx]
 
     frame0 = long_frame(values[0], groups)
-    t_single = best_of(lambda: anova(frame0, "rating", "subject", within=["method"], between=["group"]), 5)
+    t_single = best_of(lambda: anova(frame0, dv="rating", subject="subject", within=["method"], between=["group"]), 5)
 
     print(f"design: mixed ANOVA, {sum(SIZES)} subjects ({SIZES[0]} + {SIZES[1]}) x {LEVELS} within levels")
     print(f"batch engine, {args.n} datasets, type III: {t_batch3:.3f} s  ({t_batch3 / args.n * 1e6:.1f} us per ANOVA)")

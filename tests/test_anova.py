@@ -30,7 +30,7 @@ def test_mixed_one_within_one_between_matches_pingouin(sizes, k):
     ref_np2 = pg.mixed_anova(data, dv="y", within="w", between="g", subject="s")["np2"].to_numpy()
     balanced = len(set(sizes)) == 1
     for ss_type in (2, 3):
-        ours = anova(data, "y", "s", within=["w"], between=["g"], ss_type=ss_type).table.set_index("effect")
+        ours = anova(data, dv="y", subject="s", within=["w"], between=["g"], ss_type=ss_type).table.set_index("effect")
         # pingouin's within main effect uses weighted marginal means: that is type II, and equals
         # type III only with equal group sizes (type III is checked against afex below).
         effects = ["g", "w", "g:w"] if ss_type == 2 or balanced else ["g", "g:w"]
@@ -46,15 +46,15 @@ def test_mixed_one_within_one_between_matches_pingouin(sizes, k):
         np.testing.assert_allclose(ours.loc["w", "mauchly_W"], ref.loc["w", "W_spher"], rtol=1e-10)
         np.testing.assert_allclose(ours.loc["w", "mauchly_p"], ref.loc["w", "p_spher"], rtol=1e-8)
     if not balanced:
-        type2 = anova(data, "y", "s", within=["w"], between=["g"], ss_type=2).table.set_index("effect")
-        type3 = anova(data, "y", "s", within=["w"], between=["g"], ss_type=3).table.set_index("effect")
+        type2 = anova(data, dv="y", subject="s", within=["w"], between=["g"], ss_type=2).table.set_index("effect")
+        type3 = anova(data, dv="y", subject="s", within=["w"], between=["g"], ss_type=3).table.set_index("effect")
         assert abs(type2.loc["w", "F"] - type3.loc["w", "F"]) > 1e-3
 
 
 def test_two_level_within_factor_has_no_sphericity_correction():
     data = mixed_data([2, 9, 5], 2, seed=16)  # three unequal groups, one of two subjects
     ref = pg.mixed_anova(data, dv="y", within="w", between="g", subject="s").set_index("Source")
-    ours = anova(data, "y", "s", within=["w"], between=["g"], ss_type=2).table.set_index("effect")
+    ours = anova(data, dv="y", subject="s", within=["w"], between=["g"], ss_type=2).table.set_index("effect")
     np.testing.assert_allclose(ours.loc[["g", "w", "g:w"], "F"], ref["F"], rtol=1e-10)
     within = ours.loc[["w", "g:w"]]
     assert (within["eps_GG"] == 1).all() and (within["eps_HF"] == 1).all()
@@ -70,7 +70,7 @@ def test_repeated_measures_one_and_two_within_match_pingouin(levels):
         .set_index("Source")
         .rename(index={"w * v": "w:v"})
     )
-    ours2 = anova(data, "y", "s", within=["w", "v"]).table.set_index("effect").loc[ref2.index]
+    ours2 = anova(data, dv="y", subject="s", within=["w", "v"]).table.set_index("effect").loc[ref2.index]
     for col, rcol in [
         ("SS", "SS"),
         ("F", "F"),
@@ -84,7 +84,7 @@ def test_repeated_measures_one_and_two_within_match_pingouin(levels):
         np.testing.assert_allclose(ours2[col], ref2[rcol], rtol=1e-8, err_msg=col)
     one = data.groupby(["s", "v"], as_index=False)["y"].mean()
     ref1 = pg.rm_anova(one, dv="y", within="v", subject="s", correction=True, effsize="ng2", detailed=True).iloc[0]
-    ours1 = anova(one, "y", "s", within=["v"]).table.iloc[0]
+    ours1 = anova(one, dv="y", subject="s", within=["v"]).table.iloc[0]
     for col, rcol in [
         ("SS", "SS"),
         ("F", "F"),
@@ -104,7 +104,7 @@ def test_repeated_measures_one_and_two_within_match_pingouin(levels):
 def test_two_within_matches_statsmodels_anovarm():
     data = mixed_data([9], 3, seed=11, n_within2=2)
     ref = AnovaRM(data, "y", "s", within=["w", "v"]).fit().anova_table
-    ours = anova(data, "y", "s", within=["w", "v"]).table.set_index("effect").loc[["w", "v", "w:v"]]
+    ours = anova(data, dv="y", subject="s", within=["w", "v"]).table.set_index("effect").loc[["w", "v", "w:v"]]
     np.testing.assert_allclose(ours["F"], ref["F Value"], rtol=1e-10)
     np.testing.assert_allclose(ours["df2"], ref["Den DF"])
     np.testing.assert_allclose(ours["p"], ref["Pr > F"], rtol=1e-8)
@@ -119,7 +119,9 @@ def test_between_only_matches_statsmodels_ols(sizes):
     for ss_type in (2, 3):
         ref = anova_lm(smf.ols(formula, data).fit(), typ=ss_type).rename(index=names)
         ref = ref.drop(index=[i for i in ("Intercept", "Residual") if i in ref.index])
-        ours = anova(data, "y", "s", between=between, ss_type=ss_type).table.set_index("effect").loc[ref.index]
+        ours = (
+            anova(data, dv="y", subject="s", between=between, ss_type=ss_type).table.set_index("effect").loc[ref.index]
+        )
         np.testing.assert_allclose(ours["SS"], ref["sum_sq"], rtol=1e-10)
         np.testing.assert_allclose(ours["F"], ref["F"], rtol=1e-10)
         np.testing.assert_allclose(ours["p"], ref["PR(>F)"], rtol=1e-8)
@@ -138,7 +140,9 @@ def test_matches_least_squares_fits_of_the_long_data(sizes, within):
     data, between, within = factorial_data(sizes, within, seed=sum(np.ravel(sizes)))
     for ss_type in (2, 3):
         ref = stratum_anova(data, "y", "s", within, between, ss_type).astype(float)
-        ours = anova(data, "y", "s", within=within, between=between, ss_type=ss_type).table.set_index("effect")
+        ours = anova(data, dv="y", subject="s", within=within, between=between, ss_type=ss_type).table.set_index(
+            "effect"
+        )
         assert sorted(ours.index) == sorted(ref.index)
         for col in ref.columns:
             np.testing.assert_allclose(ours.loc[ref.index, col], ref[col], rtol=1e-9, err_msg=f"{col}, type {ss_type}")
@@ -146,7 +150,7 @@ def test_matches_least_squares_fits_of_the_long_data(sizes, within):
 
 def test_between_only_matches_scipy_one_way():
     data = mixed_data([4, 6, 5], 2, seed=3)
-    ours = anova(data, "y", "s", between=["g"], aggregate=True).table.iloc[0]
+    ours = anova(data, dv="y", subject="s", between=["g"], aggregate=True).table.iloc[0]
     means = data.groupby(["g", "s"])["y"].mean()
     ref = stats.f_oneway(*[means[g].to_numpy() for g in ["g0", "g1", "g2"]])
     np.testing.assert_allclose([ours["F"], ours["p"]], [ref.statistic, ref.pvalue], rtol=1e-10)
@@ -163,7 +167,14 @@ def obk():
 
 def obk_table(obk, within, between, ss_type=3, observed=(), aggregate=False):
     return anova(
-        obk, "value", "id", within=within, between=between, ss_type=ss_type, observed=observed, aggregate=aggregate
+        obk,
+        dv="value",
+        subject="id",
+        within=within,
+        between=between,
+        ss_type=ss_type,
+        observed=observed,
+        aggregate=aggregate,
     ).table.set_index("effect")
 
 
@@ -250,7 +261,7 @@ def test_maxwell_delaney_two_within_table_12_6():
     long = wide.melt(id_vars="rownames", var_name="cell", value_name="rt")
     long["angle"] = long["cell"].str.extract(r"deg(\d)", expand=False).astype(int)
     long["noise"] = long["cell"].str[-2:]
-    ours = anova(long, "rt", "rownames", within=["angle", "noise"]).table.set_index("effect")
+    ours = anova(long, dv="rt", subject="rownames", within=["angle", "noise"]).table.set_index("effect")
     ref = read_ref("maxwell_delaney_table12_6.csv")
     assert list(ours.index) == list(ref.index)
     for col in ref.columns:
@@ -261,7 +272,7 @@ def test_maxwell_delaney_two_within_table_12_6():
 def test_jasp_verified_one_way_repeated_measures(name):
     wide = pd.read_csv(REFS / name, comment="#").reset_index()  # one row per subject
     long = wide.melt(id_vars="index", value_vars=[c for c in wide.columns if c not in ("index", "Groups")])
-    ours = anova(long, "value", "index", within=["variable"]).table.iloc[0]
+    ours = anova(long, dv="value", subject="index", within=["variable"]).table.iloc[0]
     check_printed(ours, read_ref("jasp_rm_oneway.csv", index="data").loc[name], name)
 
 
@@ -270,20 +281,20 @@ def test_jasp_verified_one_way_repeated_measures(name):
 
 def test_zero_error_gives_infinite_or_undefined_f_with_a_note():
     data = mixed_data([4, 5], 3, seed=1)
-    constant = anova(data.assign(y=3.0), "y", "s", within=["w"], between=["g"])
+    constant = anova(data.assign(y=3.0), dv="y", subject="s", within=["w"], between=["g"])
     assert constant.table[["F", "p", "eps_GG", "eps_HF", "mauchly_W"]].isna().all().all()
     assert (constant.table["SS"] == 0).all() and (constant.table["SS_error"] == 0).all()
     assert "error SS is 0 for g, w, g:w" in constant.notes[0]
     # subject offset + a within effect, no noise: the within effect is exact, the interaction absent
     exact = data.assign(y=data["s"].str[1:].astype(float) + 0.1 * data["w"].str[1:].astype(float))
-    res = anova(exact, "y", "s", within=["w"], between=["g"])
+    res = anova(exact, dv="y", subject="s", within=["w"], between=["g"])
     table = res.table.set_index("effect")
     assert table.loc["w", "F"] == np.inf and table.loc["w", "p"] == 0 and np.isnan(table.loc["g:w", "F"])
     assert np.isfinite(table.loc["g", "F"]) and np.isnan(table.loc["w", "eps_GG"])
     assert res.notes and "w, g:w" in res.notes[0]
     assert format_effect(table.loc["w"]) == "F(2, 14) = ∞ (error SS is 0), p < .001, η²p = 1.00"
     assert format_effect(table.loc["g:w"], correction="GG").startswith("F(2, 14) undefined")
-    assert anova(data, "y", "s", within=["w"], between=["g"]).notes == ()
+    assert anova(data, dv="y", subject="s", within=["w"], between=["g"]).notes == ()
 
 
 def test_numeric_subject_ids_and_levels_are_ordered_numerically():
@@ -293,11 +304,11 @@ def test_numeric_subject_ids_and_levels_are_ordered_numerically():
         g=data["g"].str[1:].astype(int) + 1,
         w=data["w"].map({"w0": 2, "w1": 10, "w2": 1}),
     )
-    res = anova(numeric, "y", "s", within=["w"], between=["g"])
-    pd.testing.assert_frame_equal(res.table, anova(data, "y", "s", within=["w"], between=["g"]).table)
+    res = anova(numeric, dv="y", subject="s", within=["w"], between=["g"])
+    pd.testing.assert_frame_equal(res.table, anova(data, dv="y", subject="s", within=["w"], between=["g"]).table)
     assert "between g (2) [n: 1 5, 2 6]" in res.design
     gap = numeric[~((numeric["s"] == 3) & (numeric["w"] == 10))]
-    assert anova(gap, "y", "s", within=["w"], between=["g"]).dropped_subjects == (3,)
+    assert anova(gap, dv="y", subject="s", within=["w"], between=["g"]).dropped_subjects == (3,)
 
 
 # --- invariants and the batch form ---------------------------------------------------------
@@ -311,7 +322,7 @@ def test_batch_is_the_single_call_per_dataset():
     out = anova_batch(values, groups, (k,), between_names=["g"], within_names=["w"])
     assert out["effects"] == ("g", "w", "g:w")
     for i, data in enumerate(datasets):
-        table = anova(data, "y", "s", within=["w"], between=["g"]).table
+        table = anova(data, dv="y", subject="s", within=["w"], between=["g"]).table
         for col in COLUMNS[1:]:
             np.testing.assert_allclose(
                 np.broadcast_to(out[col], out["F"].shape)[i], table[col], rtol=1e-12, err_msg=col
@@ -338,11 +349,11 @@ def test_batch_two_between_factors_combined_codes(obk):
 
 def test_invariant_to_row_order_level_names_and_scale():
     data = mixed_data([6, 9], 4, seed=7)
-    base = anova(data, "y", "s", within=["w"], between=["g"]).table
+    base = anova(data, dv="y", subject="s", within=["w"], between=["g"]).table
     shuffled = data.sample(frac=1.0, random_state=1).assign(
         w=lambda d: d["w"].map({"w0": "z", "w1": "b", "w2": "a", "w3": "m"}), y=lambda d: 3 * d["y"] + 5
     )
-    other = anova(shuffled, "y", "s", within=["w"], between=["g"]).table
+    other = anova(shuffled, dv="y", subject="s", within=["w"], between=["g"]).table
     np.testing.assert_allclose(other["SS"], 9 * base["SS"], rtol=1e-10)
     for col in ["F", "p", "eta2_p", "eta2_g", "eps_GG", "eps_HF", "mauchly_W", "mauchly_p"]:
         np.testing.assert_allclose(other[col], base[col], rtol=1e-9, err_msg=col)
@@ -350,12 +361,12 @@ def test_invariant_to_row_order_level_names_and_scale():
 
 def test_paper_degrees_of_freedom():
     data = mixed_data([8, 11], 5, seed=1)
-    mixed = anova(data, "y", "s", within=["w"], between=["g"]).table.set_index("effect")
+    mixed = anova(data, dv="y", subject="s", within=["w"], between=["g"]).table.set_index("effect")
     assert (mixed.loc["w", "df1"], mixed.loc["w", "df2"]) == (4, 68)
-    within = anova(data, "y", "s", within=["w"]).table.iloc[0]
+    within = anova(data, dv="y", subject="s", within=["w"]).table.iloc[0]
     assert (within["df1"], within["df2"]) == (4, 72)
     two = data[data["w"].isin(["w0", "w1"])]
-    assert tuple(anova(two, "y", "s", within=["w"]).table.iloc[0][["df1", "df2"]]) == (1, 18)
+    assert tuple(anova(two, dv="y", subject="s", within=["w"]).table.iloc[0][["df1", "df2"]]) == (1, 18)
 
 
 # --- bad input -----------------------------------------------------------------------------
@@ -365,15 +376,15 @@ def test_incomplete_subject_is_dropped_and_reported():
     data = mixed_data([6, 7], 3, seed=2)
     gap = data.drop(index=data.index[(data["s"] == "s03") & (data["w"] == "w1")])
     gap.loc[(gap["s"] == "s08") & (gap["w"] == "w2"), "y"] = np.nan
-    res = anova(gap, "y", "s", within=["w"], between=["g"])
+    res = anova(gap, dv="y", subject="s", within=["w"], between=["g"])
     assert res.dropped_subjects == ("s03", "s08") and res.n_subjects == 11
     assert "s03" in res.design and "s08" in res.design
-    ref = anova(data[~data["s"].isin(["s03", "s08"])], "y", "s", within=["w"], between=["g"])
+    ref = anova(data[~data["s"].isin(["s03", "s08"])], dv="y", subject="s", within=["w"], between=["g"])
     pd.testing.assert_frame_equal(res.table, ref.table)
     even = data["s"].str[-1].astype(int) % 2 == 0
     everyone_incomplete = data[~((even & (data["w"] == "w0")) | (~even & (data["w"] == "w1")))]
     with pytest.raises(InputError, match="no subject has data in every within cell"):
-        anova(everyone_incomplete, "y", "s", within=["w"], between=["g"])
+        anova(everyone_incomplete, dv="y", subject="s", within=["w"], between=["g"])
 
 
 @pytest.mark.parametrize(
@@ -396,30 +407,30 @@ def test_incomplete_subject_is_dropped_and_reported():
 def test_bad_input_gives_clear_error(change, match):
     data = mixed_data([6, 5], 3, seed=4)
     with pytest.raises(InputError, match=match):
-        anova(change(data), "y", "s", within=["w"], between=["g"], source="ratings.csv")
+        anova(change(data), dv="y", subject="s", within=["w"], between=["g"], source="ratings.csv")
 
 
 def test_error_messages_name_the_source_and_aggregate_averages():
     data = mixed_data([5, 5], 3, seed=6)
     with pytest.raises(InputError, match=r"^ratings.csv, column 'rating': not in the data"):
-        anova(data, "rating", "s", within=["w"], source="ratings.csv")
+        anova(data, dv="rating", subject="s", within=["w"], source="ratings.csv")
     doubled = pd.concat([data, data.assign(y=data["y"] + 2.0)])
-    res = anova(doubled, "y", "s", within=["w"], between=["g"], aggregate=True)
-    ref = anova(data.assign(y=data["y"] + 1.0), "y", "s", within=["w"], between=["g"])
+    res = anova(doubled, dv="y", subject="s", within=["w"], between=["g"], aggregate=True)
+    ref = anova(data.assign(y=data["y"] + 1.0), dv="y", subject="s", within=["w"], between=["g"])
     pd.testing.assert_frame_equal(res.table, ref.table)
 
 
 def test_empty_between_combination_is_an_error(obk):
     no_female_a = obk[~((obk["treatment"] == "A") & (obk["gender"] == "F"))]
     with pytest.raises(InputError, match="no complete subject in treatment='A', gender='F'"):
-        anova(no_female_a, "value", "id", within=["phase"], between=["treatment", "gender"], aggregate=True)
+        anova(no_female_a, dv="value", subject="id", within=["phase"], between=["treatment", "gender"], aggregate=True)
 
 
 def test_error_after_deletion_leaves_a_between_factor_with_one_level():
     data = mixed_data([3, 4], 3, seed=8)
     gap = data[~((data["g"] == "g0") & (data["w"] == "w2"))]
     with pytest.raises(InputError, match="fewer than two levels left after dropping"):
-        anova(gap, "y", "s", within=["w"], between=["g"])
+        anova(gap, dv="y", subject="s", within=["w"], between=["g"])
 
 
 # --- APA text ------------------------------------------------------------------------------

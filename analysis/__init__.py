@@ -9,8 +9,8 @@ Examples
 >>> data = pd.DataFrame({"subject": [s for s in "abcd" for _ in range(2)],
 ...                      "method": ["x", "y"] * 4, "rating": [1, 3, 2, 4, 2, 3, 1, 4]})
 >>> result = ma.anova(data, dv="rating", within=["method"], subject="subject")
->>> round(float(result.table.loc[0, "F"]), 2)
-27.0
+>>> round(float(result.table.loc[0, "F"]), 2)  # two levels: F is the paired t squared, (2 / (0.8165 / 2))²
+24.0
 """
 
 from morphlab._lazy import lazy_api

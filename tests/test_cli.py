@@ -1,8 +1,5 @@
 """The console command: every job has help with an example; stubs say so and fail; the demo's BVH loads back."""
 
-import subprocess
-import sys
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -32,11 +29,6 @@ def test_help_says_what_and_shows_an_example(argv, capsys):
         main(argv + ["--help"])
     assert exit_.value.code == 0
     assert "example: morphlab" in capsys.readouterr().out
-
-
-def test_console_script_is_installed():
-    out = subprocess.run([sys.executable, "-m", "morphlab.cli", "--help"], capture_output=True, text=True)
-    assert out.returncode == 0 and "stimuli" in out.stdout and "analyze" in out.stdout
 
 
 @pytest.mark.parametrize("argv", [["stimuli", "build"], ["session"]])

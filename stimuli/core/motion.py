@@ -6,11 +6,21 @@ Conventions (fixed at load time by the readers, assumed everywhere else):
 - joints are in topological order (a parent comes before its children), root first;
 - a joint's world orientation is parent_world * local, its world position is
   parent_world_position + parent_world_orientation.apply(local offset).
+
+Physical bounds, checked where data enters (every reader, `--fps`, validate()):
+- frame rates from MIN_FPS to MAX_FPS (1 Hz - 10 kHz): slower is no motion capture, faster than any
+  capture system and would only multiply memory and time;
+- every sample finite and no coordinate farther than MAX_DISTANCE_M (1 km) from the origin: root positions,
+  joint offsets and translations, markers. A lab's capture volume is tens of metres; a sample beyond 1 km is
+  a corrupt file (or a unit error of 10^3 and more), and the numeric code would turn it into plausible-looking
+  metrics. World positions are then bounded by the skeleton depth times 1 km, far from overflow.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
+from numbers import Real
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -19,10 +29,93 @@ from morphlab.errors import InputError
 from morphlab.stimuli.core.quaternion import quat_mul
 
 UP_AXIS = 1  # index of the vertical axis (Y)
+MIN_FPS, MAX_FPS = 1.0, 10_000.0  # Hz, see the module docstring
+MAX_DISTANCE_M = 1000.0
 
 
 class MotionFormatError(InputError):
     """Bad motion input (file, line or field, what was expected, what was found)."""
+
+
+def rate_problem(fps) -> str | None:
+    """Why fps (Hz) is no frame rate (not a real number, not finite, outside MIN_FPS..MAX_FPS); None if it is one."""
+    if isinstance(fps, bool) or not isinstance(fps, Real):
+        return f"expected a frame rate in Hz (a number), found {type(fps).__name__} {fps!r}"
+    if not (math.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS):
+        return f"expected a frame rate of {MIN_FPS:g} to {MAX_FPS:g} Hz, found {fps!r}"
+    return None
+
+
+def check_rate(fps, source, where: str = "fps", error: type[InputError] = MotionFormatError) -> float:
+    """fps as a float if it is a frame rate (see rate_problem); ``error`` naming source and where otherwise."""
+    problem = rate_problem(fps)
+    if problem:
+        raise error(source, where, problem)
+    return float(fps)
+
+
+def _first_far(x: np.ndarray) -> tuple[int, ...] | None:
+    """Index of the first sample (..., 3) that is not finite or lies beyond MAX_DISTANCE_M; None if none."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = ~(np.abs(x) <= MAX_DISTANCE_M).all(axis=-1)  # NaN compares False: caught too
+    if not bad.any():
+        return None
+    return tuple(int(i) for i in np.argwhere(bad)[0])
+
+
+def check_samples(motion: Motion | MarkerMotion, source) -> None:
+    """MotionFormatError naming source, frame and joint (or marker) for the first sample that is not finite or
+    has a coordinate beyond MAX_DISTANCE_M (module docstring). Unseen markers (all three coordinates NaN) are
+    missing samples, not bad ones."""
+    limit = f"finite coordinates within {MAX_DISTANCE_M:g} m of the origin (see morphlab.stimuli.core.motion)"
+    if isinstance(motion, MarkerMotion):
+        pos = motion.positions
+        seen = ~np.isnan(pos).all(axis=-1)
+        found = _first_far(np.where(seen[..., None], pos, 0.0))
+        if found is not None:
+            f, m = found
+            raise MotionFormatError(
+                source, f"frame {f}, marker {motion.labels[m]}", f"expected {limit}, found {pos[f, m].tolist()}"
+            )
+        return
+    sk = motion.skeleton
+    for what, offsets, names in (
+        ("offset", sk.offsets, sk.names),
+        ("end-site offset", sk.end_offsets, [sk.names[p] for p in sk.end_parents]),
+    ):
+        found = _first_far(offsets)
+        if found is not None:
+            raise MotionFormatError(
+                source,
+                f"joint {names[found[0]]}",
+                f"expected an {what} within {MAX_DISTANCE_M:g} m, found {offsets[found[0]].tolist()}",
+            )
+    found = _first_far(motion.root_positions)
+    if found is not None:
+        raise MotionFormatError(
+            source,
+            f"frame {found[0]}, joint {sk.names[0]}",
+            f"expected {limit}, found the root at {motion.root_positions[found[0]].tolist()}",
+        )
+    if motion.joint_translations is not None:
+        found = _first_far(motion.joint_translations[:, 1:])
+        if found is not None:
+            f, j = found[0], found[1] + 1
+            raise MotionFormatError(
+                source,
+                f"frame {f}, joint {sk.names[j]}",
+                f"expected translations within {MAX_DISTANCE_M:g} m, found {motion.joint_translations[f, j].tolist()}",
+            )
+    with np.errstate(invalid="ignore"):
+        norms = np.linalg.norm(motion.rotations, axis=-1)
+    bad = np.argwhere(~(norms > 1e-12) | ~np.isfinite(norms))
+    if len(bad):
+        f, j = (int(i) for i in bad[0])
+        raise MotionFormatError(
+            source,
+            f"frame {f}, joint {sk.names[j]}",
+            f"expected a finite rotation, found the quaternion {motion.rotations[f, j].tolist()}",
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,6 +166,10 @@ class Skeleton:
     def scaled(self, factor: float) -> Skeleton:
         return replace(self, offsets=self.offsets * factor, end_offsets=self.end_offsets * factor)
 
+    def __repr__(self) -> str:
+        shown = ", ".join(self.names[:4]) + (", ..." if self.n_joints > 4 else "")
+        return f"Skeleton({self.n_joints} joints: {shown}; {len(self.end_parents)} end sites)"
+
 
 @dataclass(frozen=True, eq=False)
 class Motion:
@@ -117,6 +214,12 @@ class Motion:
     def duration(self) -> float:
         return self.n_frames / self.fps
 
+    def __repr__(self) -> str:
+        return (
+            f"Motion({self.name or 'unnamed'!r}: {self.n_frames} frames at {self.fps:g} Hz = {self.duration:.2f} s, "
+            f"{self.skeleton.n_joints} joints)"
+        )
+
     def local_translations(self) -> np.ndarray:
         """(F, J, 3) local translation of every joint (root row = root position)."""
         if self.joint_translations is None:
@@ -150,8 +253,12 @@ class MarkerMotion:
     def n_frames(self) -> int:
         return self.positions.shape[0]
 
+    def __repr__(self) -> str:
+        name = self.name or "unnamed"
+        return f"MarkerMotion({name!r}: {self.n_frames} frames at {self.fps:g} Hz, {len(self.labels)} markers)"
 
-@dataclass(frozen=True, eq=False)
+
+@dataclass(frozen=True, eq=False, repr=False)
 class Pose:
     """World-space result of forward kinematics."""
 

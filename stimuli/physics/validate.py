@@ -86,6 +86,9 @@ METRICS = {
     "posture_distance_p95": ("m", "", "95th percentile of that distance"),
 }
 
+# the metrics a repr shows: one per artifact category that observers report
+_REPR_METRICS = ("zmp_distance_mean", "sliding_speed_mean", "skating_ratio", "collision_share", "ldlj_mean")
+
 
 @dataclass(frozen=True, eq=False)
 class Validation:
@@ -101,6 +104,28 @@ class Validation:
     def row(self) -> dict:
         """One tidy row: stimulus (the motion's name) and every metric."""
         return {"stimulus": self.name, **self.metrics}
+
+    def to_frame(self):
+        """The metrics as a DataFrame, one row per metric: value, unit, threshold and meaning (see METRICS).
+
+        Examples
+        --------
+        >>> import morphlab.stimuli as ms
+        >>> v = ms.validate(ms.builtin_prototypes()["walk"])
+        >>> v.to_frame().loc["skating_ratio", ["value", "unit"]].tolist()[1]
+        'share'
+        """
+        import pandas as pd
+
+        rows = {
+            k: {"value": v, **dict(zip(("unit", "threshold", "meaning"), METRICS[k], strict=True))}
+            for k, v in self.metrics.items()
+        }
+        return pd.DataFrame.from_dict(rows, orient="index").rename_axis("metric")
+
+    def __repr__(self) -> str:
+        shown = ", ".join(f"{k}={self.metrics[k]:.3g}" for k in _REPR_METRICS if k in self.metrics)
+        return f"Validation({self.name!r}: {shown}; {len(self.metrics)} metrics, {len(self.notes)} notes)"
 
 
 def table_rows(results) -> list[dict]:

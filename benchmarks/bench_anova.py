@@ -4,7 +4,7 @@
 engine analyses all of them in one call; pingouin is timed on the first --loop datasets (long
 DataFrames built beforehand, only the mixed_anova calls timed) and extrapolated to all.
 
-    /work/venv/bin/python benchmarks/bench_anova.py [--n 10000] [--loop 200]
+    .venv/bin/python benchmarks/bench_anova.py [--n 10000] [--loop 200]
 """
 
 from __future__ import annotations

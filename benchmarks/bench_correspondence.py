@@ -7,7 +7,7 @@ dtaidistance: dtw_ndim.warping_path(a, b, use_c=True) (full N x N DTW, Euclidean
 dimensions, path back-tracked). morphlab: the eq. 2 DP on a twice-refined reference grid (N x 2N cells,
 slope-limited, time-shift penalty), warp smoothing and the residual X. Goal: ratio <= 0.3.
 
-    /work/venv/bin/python benchmarks/bench_correspondence.py [--repeats 30]
+    .venv/bin/python benchmarks/bench_correspondence.py [--repeats 30]
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ concatenation, time rescaling, inverse map to a Motion). Loading the BVH files i
 counted. Warm: one full run first (numba caches loaded), then the best of --repeats runs, in one thread.
 Goal: total < 1 s on the 2-core machine. The first (cold) run is printed too.
 
-    /work/venv/bin/python benchmarks/bench_morph_kata.py [--repeats 3]
+    .venv/bin/python benchmarks/bench_morph_kata.py [--repeats 3]
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ The motion capture of the kata is noisy (the prototypes themselves "slide" in a 
 the same ramp is also run on a control pair whose feet are planted exactly: the built-in walk -> limp over
 8 gait cycles. There, any sliding is the method's.
 
-    /work/venv/bin/python benchmarks/study_kata_physics.py --out kata_physics
+    .venv/bin/python benchmarks/study_kata_physics.py --out kata_physics
 """
 
 from __future__ import annotations

@@ -1,4 +1,11 @@
-"""The project's input error: every bad file or field a user can fix is reported through it."""
+"""The project's errors: every bad file, field or argument a user can fix is reported as an InputError.
+
+One hierarchy, so that callers catch one class (the command line turns it into one line on stderr and exit
+code 2): InputError (a ValueError) for bad input in general, with subclasses where the kind helps:
+ArgumentError for a bad argument of a Python function (source = the function, where = the argument), and
+morphlab.stimuli.core.motion.MotionFormatError for a bad motion file. This module imports nothing of the
+project, so that every module can use it.
+"""
 
 from __future__ import annotations
 
@@ -22,6 +29,16 @@ class InputError(ValueError):
         else:
             loc = f"{self.source}, {where}"
         super().__init__(f"{loc}: {message}")
+
+
+class ArgumentError(InputError, TypeError):
+    """A bad argument of a public Python function: names the function, the argument, what was expected and found.
+
+    It is a TypeError as well as a ValueError, so callers that caught either before still catch it.
+    """
+
+    def __init__(self, function: str, argument: str, message: str):
+        super().__init__(function, argument, message)
 
 
 def load_toml(path: str | Path) -> dict:

@@ -11,6 +11,8 @@ Every command writes through this module:
   into a folder of an earlier run of the same kind, whose files (listed in the folder's index) it removes
   first; any other content is refused unless ``force``. The index says whether the run finished, so a
   half-finished run is never mistaken for a finished one.
+- ``spreadsheet_safe`` / ``from_spreadsheet``: text cells of CSVs a lab opens in a spreadsheet, made safe
+  from formula injection and back, so that the data stays verbatim.
 """
 
 from __future__ import annotations
@@ -74,6 +76,12 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
+def _writable(path: Path) -> bool:
+    """Writable by this process and not marked read-only: root may write anywhere, but a file or folder whose
+    owner took every write bit away is one the lab means to keep (an atomic rename would replace it)."""
+    return os.access(path, os.W_OK) and bool(path.stat().st_mode & 0o222)
+
+
 def check_output_file(
     path: str | Path | None, where: str = "--out", inputs: Iterable[str | Path] = (), suffixes: tuple[str, ...] = ()
 ) -> Path:
@@ -93,8 +101,8 @@ def check_output_file(
     if not parent.is_dir():
         found = "a file" if parent.exists() else "nothing"
         raise InputError(where, None, f"expected an existing folder for {str(out)!r}, found {found} at {str(parent)!r}")
-    if not os.access(parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
-        raise InputError(where, None, f"expected a writable location, {str(out)!r} cannot be written")
+    if not _writable(parent) or (out.exists() and not _writable(out)):
+        raise InputError(where, None, f"expected a writable location, {str(out)!r} cannot be written (read-only)")
     for given in inputs:
         if _same_file(out, Path(given)) or out.resolve() == Path(given).resolve():
             raise InputError(where, None, f"the output {str(out)!r} is the input {str(given)!r}; choose another file")
@@ -155,7 +163,7 @@ class RunFolder:
             raise InputError(
                 self.where, None, f"cannot create the folder {str(self.folder)!r}: {exc.strerror}"
             ) from None
-        if not os.access(self.folder, os.W_OK):
+        if not _writable(self.folder):
             raise InputError(self.where, None, f"expected a writable folder, {str(self.folder)!r} is not")
         earlier = self._index()
         present = {p.relative_to(self.folder).as_posix() for p in self.folder.rglob("*") if p.is_file()} - {INDEX}
@@ -204,12 +212,44 @@ class RunFolder:
         """``atomic_open`` on a registered output file."""
         return atomic_open(self.path(name), mode, **kwargs)
 
+    def adopt(self, name: str) -> list[str]:
+        """Register every file under the subfolder ``name`` (written by a nested run, e.g. ``analyze`` inside the
+        demo's folder) as this run's, so that the next run of this kind replaces them too."""
+        sub = inside(self.folder, name, self.where)
+        found = sorted(p.relative_to(self.folder.resolve()).as_posix() for p in sub.rglob("*") if p.is_file())
+        self.files += found
+        self._write_index(complete=False)
+        return found
+
     def __enter__(self) -> RunFolder:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None:
             self._write_index(complete=True)
+
+
+SPREADSHEET_TRIGGERS = ("=", "+", "-", "@", "\t", "\r", "\n")
+
+
+def spreadsheet_safe(text):
+    """A text cell as a spreadsheet shows it but never evaluates it (CSV formula injection).
+
+    A cell starting with = + - @ (or a tab or line break) is run as a formula by Excel, LibreOffice and
+    Sheets; a leading apostrophe makes it text, and the apostrophe itself is not shown. Cells that already
+    start with an apostrophe get one more, so that ``from_spreadsheet`` gives every text back exactly.
+    Anything that is not a str (numbers, NaN) is returned unchanged: only free text and names need this.
+    """
+    if isinstance(text, str) and text.startswith((*SPREADSHEET_TRIGGERS, "'")):
+        return "'" + text
+    return text
+
+
+def from_spreadsheet(text):
+    """The inverse of ``spreadsheet_safe``: the text as it was before it went into a spreadsheet-facing CSV."""
+    if isinstance(text, str) and text.startswith("'"):
+        return text[1:]
+    return text
 
 
 def is_complete(folder: str | Path) -> bool:
@@ -225,8 +265,10 @@ __all__ = [
     "RunFolder",
     "atomic_open",
     "check_output_file",
+    "from_spreadsheet",
     "inside",
     "is_complete",
+    "spreadsheet_safe",
     "write_bytes",
     "write_text",
 ]

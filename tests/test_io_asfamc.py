@@ -162,7 +162,7 @@ def test_find_asf(mocap_dir, tmp_path):
     assert find_asf(mocap_dir / "cmu_asfamc/135_06.amc") == mocap_dir / "cmu_asfamc/135.asf"
     (tmp_path / "a.asf").write_text("x")
     (tmp_path / "b.asf").write_text("x")
-    with pytest.raises(MotionFormatError, match="pass asf="):
+    with pytest.raises(MotionFormatError, match=r"load_motion\(\.\.\., asf=\)"):
         find_asf(tmp_path / "walk.amc")
 
 

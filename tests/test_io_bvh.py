@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from morphlab.errors import ArgumentError
 from morphlab.stimuli.core.motion import Motion, MotionFormatError, forward_kinematics
 from morphlab.stimuli.core.quaternion import euler_to_quat, quat_conj, quat_mul
 from morphlab.stimuli.io import format_bvh, load_motion, parse_bvh, read_bvh, write_bvh
@@ -261,7 +262,7 @@ def test_units_explicit_and_figure_span():
     np.testing.assert_allclose(inches.root_positions, cm.root_positions * 2.54)
     # span of ODD_BVH: Head end -> Head -> Spine -> Pelvis -> Leg -> Leg end = 5 + 20 + 10 + |(10,-50,0)| + 40
     assert figure_span(cm.skeleton) == pytest.approx((75 + np.hypot(10, 50)) * 0.01)
-    with pytest.raises(MotionFormatError, match="units"):
+    with pytest.raises(ArgumentError, match="units"):
         parse_bvh(ODD_BVH, units="furlong")
 
 
@@ -301,7 +302,7 @@ BAD_CASES = [
     ("nan value", lambda t: t.replace("-20 5", "-20 nan"), 34, "finite number"),
     ("missing Frame Time", lambda t: t.replace("Frame Time: 0.0416667\n", ""), 32, "expected 'Frame Time"),
     ("missing Frames", lambda t: t.replace("Frames: 2\n", ""), 31, "expected 'Frames: <count>'"),
-    ("zero frame time", lambda t: t.replace("0.0416667", "0"), 32, "positive Frame Time"),
+    ("zero frame time", lambda t: t.replace("0.0416667", "0"), 32, "Frame Time of 0.0001 to 1 s"),
     ("missing closing brace", lambda t: t.replace("}\nMOTION", "MOTION"), 29, "found the end of the hierarchy"),
     ("extra closing brace", lambda t: t.replace("}\nMOTION", "}\n}\nMOTION"), 30, "expected 'MOTION' after"),
     ("unknown channel", lambda t: t.replace("2 Xrotation Zrotation", "2 Xrotation Wrotation"), 9, "'Wrotation'"),

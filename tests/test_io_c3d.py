@@ -153,9 +153,9 @@ def test_c3d_without_points_or_with_unknown_units_and_axes(tmp_path):
     with format_error(path, "POINT:USED", "expected 3-D points, found none"):
         read_c3d(path)
     path = write_c3d(tmp_path / "f.c3d", units="furlong", y_screen="sideways")
-    with format_error(path, "POINT:UNITS", "found 'furlong'", "pass units="):
+    with format_error(path, "POINT:UNITS", "found 'furlong'", "load_motion(..., units=)"):
         read_c3d(path)
-    with format_error(path, "POINT:Y_SCREEN", "found 'SIDEWAYS'", "pass up="):
+    with format_error(path, "POINT:Y_SCREEN", "found 'SIDEWAYS'", "load_motion(..., up=)"):
         read_c3d(path, units="mm")
     assert read_c3d(path, units="mm", up="z").notes[1].startswith("axes: up was +Z (given)")
 

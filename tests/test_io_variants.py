@@ -183,7 +183,7 @@ def test_units_auto_takes_the_unit_of_a_human_figure_and_says_so(tmp_path):
         path = write(tmp_path, figure_bvh(cm_per_unit=cm_per_unit))
         m = read_bvh(path)
         assert m.notes[0].startswith(f"lengths: {unit} -> m (units='auto': figure span "), m.notes[0]
-        assert "pass units=" in m.notes[0]
+        assert "load_motion(..., units=)" in m.notes[0]
         assert_figure(m, metres_per_cm)
     assert "as cm it would be 0.945 m" in m.notes[0]
     overridden = read_bvh(path, units="cm")
@@ -214,7 +214,7 @@ BVH_ERRORS = [
         "a negative Frame Time",
         lambda t: t.replace("0.0333333", "-0.0333333"),
         51,
-        ["positive Frame Time", "'-0.0333333'", "fps="],
+        ["Frame Time of 0.0001 to 1 s", "'-0.0333333'", "fps="],
     ),
     (
         "an offset with two numbers",
@@ -256,7 +256,9 @@ def test_frame_times_as_printed_give_the_rate_meant():
     # precise or coarse times keep their own rate
     for token in ("0.0123", "0.033", "0.008340000"):
         assert _rate_from_frame_time(token)[0] == pytest.approx(1 / float(token)), token
-    assert _rate_from_frame_time("0.033")[1] == "rate: 30.303 Hz (Frame Time 0.033 s; if 30 Hz was meant, pass fps=30)"
+    assert _rate_from_frame_time("0.033")[1] == (
+        "rate: 30.303 Hz (Frame Time 0.033 s; if 30 Hz was meant, read it with load_motion(..., fps=30))"
+    )
 
 
 # ---------------------------------------------------------------- ASF / AMC

@@ -13,30 +13,53 @@ bandwidth (at 120 Hz and 6 Hz: 23, 27 and 15 frames), as after a low-pass filter
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
 from scipy.signal import freqz, savgol_coeffs, savgol_filter
 
+from morphlab.errors import ArgumentError
+
 POLYORDER = 3
+# Windows up to this half-length are searched exactly; beyond it the -3 dB point of a Savitzky-Golay filter
+# falls as 1/window (the filter's shape converges), so longer windows follow from the last one in O(1) time
+# instead of a search whose steps and cost grow with the frame rate (a 1 MHz Frame Time took minutes).
+_EXACT_HALF = 64
+
+
+def _f3db(half: int, polyorder: int, deriv: int, points: int = 2048) -> float:
+    """-3 dB point, as a fraction of the Nyquist frequency, of the k-th derivative filter against (j w)^k."""
+    w, h = freqz(savgol_coeffs(2 * half + 1, polyorder, deriv=deriv, use="conv"), worN=points)
+    ratio = np.abs(h)[1:] / w[1:] ** deriv  # against |(j w)^k|, per sample^k
+    low = np.flatnonzero(ratio < 2**-0.5)
+    return w[1 + low[0]] / np.pi if len(low) else 1.0
+
+
+@lru_cache(maxsize=16)
+def _table(polyorder: int, deriv: int) -> tuple[tuple[float, ...], float]:
+    """-3 dB points of the windows half = polyorder // 2 + 1 .. _EXACT_HALF, and window * -3 dB point of the
+    longest (on a finer grid), the constant of the 1/window law beyond."""
+    first = polyorder // 2 + 1
+    exact = tuple(_f3db(half, polyorder, deriv) for half in range(first, _EXACT_HALF + 1))
+    return exact, (2 * _EXACT_HALF + 1) * _f3db(_EXACT_HALF, polyorder, deriv, points=32768)
 
 
 @lru_cache(maxsize=64)
 def savgol_window(fps: float, cutoff_hz: float, deriv: int = 0, polyorder: int = POLYORDER) -> int:
     """Odd window length (frames) whose Savitzky-Golay k-th derivative (k = deriv), relative to the ideal
-    derivative, has its -3 dB point at or below cutoff_hz."""
-    if not cutoff_hz > 0:
-        raise ValueError(f"cut-off frequency must be positive, got {cutoff_hz} Hz")
+    derivative, has its -3 dB point at or below cutoff_hz. Constant time for any rate."""
+    if not (math.isfinite(fps) and fps > 0):
+        raise ArgumentError("savgol_window", "fps", f"expected a positive finite rate in Hz, found {fps!r}")
+    if not (math.isfinite(cutoff_hz) and cutoff_hz > 0):
+        raise ArgumentError("savgol_window", "cutoff_hz", f"expected a positive cut-off in Hz, found {cutoff_hz!r}")
     target = min(cutoff_hz / (0.5 * fps), 1.0)  # fraction of the Nyquist frequency
-    half = polyorder // 2 + 1
-    while True:
-        w, h = freqz(savgol_coeffs(2 * half + 1, polyorder, deriv=deriv, use="conv"), worN=2048)
-        ratio = np.abs(h)[1:] / w[1:] ** deriv  # against |(j w)^k|, per sample^k
-        low = np.flatnonzero(ratio < 2**-0.5)
-        f3db = w[1 + low[0]] / np.pi if len(low) else 1.0
-        if f3db <= target or half > 10 * fps:
-            return 2 * half + 1
-        half += 1
+    exact, constant = _table(polyorder, deriv)
+    first = polyorder // 2 + 1
+    for k, f3db in enumerate(exact):
+        if f3db <= target:
+            return 2 * (first + k) + 1
+    return 2 * math.ceil((constant / target - 1) / 2) + 1
 
 
 def smooth_derivatives(x: np.ndarray, fps: float, cutoff_hz: float = 6.0, orders=(0, 1, 2)) -> list[np.ndarray]:
@@ -46,6 +69,10 @@ def smooth_derivatives(x: np.ndarray, fps: float, cutoff_hz: float = 6.0, orders
     a single frame has zero derivatives. NaN samples (unseen markers) are bridged by linear interpolation
     for the filter and are NaN again in every output.
     """
+    with np.errstate(over="ignore", divide="ignore"):
+        steps = np.float64(1.0) / np.float64(fps) ** max(orders, default=0)
+    if not (np.isfinite(fps) and fps > 0 and np.isfinite(steps)):  # 1/fps**k is the scale of the k-th derivative
+        raise ArgumentError("smooth_derivatives", "fps", f"expected a positive rate in Hz, found {fps!r}")
     x = np.asarray(x, dtype=float)
     n = x.shape[0]
     missing = np.isnan(x)

@@ -266,6 +266,10 @@ class Pose:
     orientations: np.ndarray  # (F, J, 4) joint world quaternions
     end_positions: np.ndarray  # (F, E, 3) end-site positions
 
+    def __repr__(self) -> str:
+        f, j, _ = self.positions.shape
+        return f"Pose({f} frames, {j} joints, {self.end_positions.shape[1]} end sites)"
+
 
 def forward_kinematics(motion: Motion) -> Pose:
     """World positions and orientations of every joint and end site, vectorised over frames.
@@ -273,6 +277,27 @@ def forward_kinematics(motion: Motion) -> Pose:
     The only loops run over joints (tens), each step a batched quaternion product (numpy; scipy's
     Rotation products are much slower per element) or a vector sum over all frames. Local rotations
     are normalised first, as scipy's from_quat does.
+
+    Parameters
+    ----------
+    motion : Motion
+        F frames of a skeleton of J joints and E end sites.
+
+    Returns
+    -------
+    Pose
+        ``positions`` (F, J, 3) and ``end_positions`` (F, E, 3) in metres, ``orientations`` (F, J, 4) world
+        quaternions (scalar last).
+
+    Examples
+    --------
+    >>> from morphlab.stimuli import builtin_prototypes, forward_kinematics
+    >>> walk = builtin_prototypes()["walk"]
+    >>> pose = forward_kinematics(walk)
+    >>> pose.positions.shape == (walk.n_frames, walk.skeleton.n_joints, 3)
+    True
+    >>> bool(abs(pose.positions[:, 0] - walk.root_positions).max() == 0)  # the root is where it was put
+    True
     """
     sk = motion.skeleton
     f, n = motion.n_frames, sk.n_joints

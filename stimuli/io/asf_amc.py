@@ -22,6 +22,7 @@ ASF conventions followed (Acclaim spec 1.10 and VICON's notes on it):
 
 from __future__ import annotations
 
+import os
 import re
 import warnings
 from dataclasses import dataclass
@@ -30,10 +31,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from morphlab.stimuli.core.motion import Motion, MotionFormatError, Skeleton
+from morphlab.errors import ArgumentError
+from morphlab.stimuli.core.motion import Motion, MotionFormatError, Skeleton, check_rate, check_samples
 from morphlab.stimuli.core.quaternion import euler_to_quat, quat_conj, quat_mul
 from morphlab.stimuli.io.text import finite, normalise, read_text
-from morphlab.stimuli.io.units import resolve_units
+from morphlab.stimuli.io.units import check_units, resolve_units
 
 DEFAULT_FPS = 120.0  # CMU's capture rate; AMC files store none
 DOFS = ("rx", "ry", "rz", "tx", "ty", "tz", "l")
@@ -95,6 +97,7 @@ class AsfSkeleton:
 
 def read_asf(path: str | Path, units: str = "auto") -> AsfSkeleton:
     """Read an ASF skeleton (metres, degrees). units: the local unit behind `:units length` ('in' for CMU)."""
+    check_units(units, "read_asf")
     path = Path(path)
     return parse_asf(read_text(path), source=path, units=units)
 
@@ -390,6 +393,8 @@ def read_amc(path: str | Path, asf: AsfSkeleton | str | Path, fps: float | None 
 
     fps: the capture rate in Hz (AMC stores none; default 120, CMU's rate).
     """
+    if not isinstance(asf, (AsfSkeleton, str, os.PathLike)):
+        raise ArgumentError("read_amc", "asf", f"expected an AsfSkeleton or the ASF's path, found {type(asf).__name__}")
     if not isinstance(asf, AsfSkeleton):
         asf = read_asf(asf, units=units)
     path = Path(path)
@@ -401,8 +406,8 @@ def parse_amc(
 ) -> Motion:
     """Parse AMC text for asf (read_amc without the file)."""
     text = normalise(text)
-    if fps is not None and not (np.isfinite(fps) and fps > 0):
-        raise MotionFormatError(source, "fps", f"expected a positive rate in Hz, found {fps!r}")
+    if fps is not None:
+        check_rate(fps, "read_amc", "fps", ArgumentError)
     lines = text.split("\n")
     start, angle_unit = 0, asf.angle_unit
     while start < len(lines) and (not lines[start].strip() or lines[start].lstrip()[:1] in "#:"):
@@ -429,10 +434,10 @@ def parse_amc(
     rate_note = (
         f"rate: {fps:g} Hz (given)"
         if fps is not None
-        else f"rate: AMC stores none; assumed {DEFAULT_FPS:g} Hz (CMU's rate; pass fps=)"
+        else f"rate: AMC stores none; assumed {DEFAULT_FPS:g} Hz (CMU's rate; load_motion(..., fps=) sets another)"
     )
     notes = asf.notes + (f"AMC angles in {angle_unit}", rate_note)
-    return Motion(
+    motion = Motion(
         asf.skeleton,
         root,
         rotations,
@@ -441,6 +446,8 @@ def parse_amc(
         name=name,
         notes=notes,
     )
+    check_samples(motion, source)
+    return motion
 
 
 def _first_frame_layout(lines: list[str], start: int) -> list[str]:

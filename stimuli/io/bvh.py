@@ -31,10 +31,21 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from morphlab.stimuli.core.motion import Motion, MotionFormatError, Skeleton
+from morphlab.errors import ArgumentError
+from morphlab.output import write_text
+from morphlab.stimuli.core.motion import (
+    MAX_FPS,
+    MIN_FPS,
+    Motion,
+    MotionFormatError,
+    Skeleton,
+    check_rate,
+    check_samples,
+    rate_problem,
+)
 from morphlab.stimuli.core.quaternion import AXES, euler_to_quat
 from morphlab.stimuli.io.text import finite, normalise, read_text
-from morphlab.stimuli.io.units import METRES_PER_UNIT, resolve_units
+from morphlab.stimuli.io.units import METRES_PER_UNIT, check_units, resolve_units
 
 _CHANNEL_NAMES = {f"{a}{kind}".lower(): f"{a}{kind}" for kind in ("position", "rotation") for a in AXES}
 _FULL_POSITION = ("Xposition", "Yposition", "Zposition")
@@ -59,8 +70,9 @@ def parse_bvh(
     text: str, source: str | Path = "<bvh>", units: str = "auto", fps: float | None = None, name: str = ""
 ) -> Motion:
     """Parse BVH text (read_bvh without the file); errors name source and line."""
-    if fps is not None and not (np.isfinite(fps) and fps > 0):
-        raise MotionFormatError(source, "fps", f"expected a positive rate in Hz, found {fps!r}")
+    if fps is not None:
+        check_rate(fps, "read_bvh", "fps", ArgumentError)
+    check_units(units, "read_bvh")
     text = normalise(text)
     lines = text.split("\n")
     motion_line = next((i for i, line in enumerate(lines) if line.strip().upper() == "MOTION"), None)
@@ -73,7 +85,7 @@ def parse_bvh(
         raise MotionFormatError(
             source, line, f"expected 'MOTION' after the root's closing '}}', found {tok!r}{second_root}"
         )
-    n_frames, frame_time, data_start = _parse_motion_header(lines, motion_line, source, need_time=fps is None)
+    n_frames, frame_time, time_line, data_start = _parse_motion_header(lines, motion_line, source, fps is None)
     n_channels = sum(len(c) for c in skeleton.channels)
     if n_channels == 0:
         raise MotionFormatError(source, motion_line + 1, "expected at least one channel in the hierarchy, found none")
@@ -82,13 +94,16 @@ def parse_bvh(
     scale, unit_note = resolve_units(units, skeleton, source)
     if fps is None:
         fps, rate_note = _rate_from_frame_time(frame_time)
+        check_rate(fps, source, time_line)
     else:
         rate_note = f"rate: {fps:g} Hz (given; the file's Frame Time: {frame_time})"
     root, rotations, translations = _channels_to_motion(data, skeleton, scale)
     notes = (unit_note, "axes: Y up as stored (BVH convention), not reoriented", rate_note)
-    return Motion(
+    motion = Motion(
         skeleton.scaled(scale), root, rotations, float(fps), joint_translations=translations, name=name, notes=notes
     )
+    check_samples(motion, source)
+    return motion
 
 
 def _rate_from_frame_time(token: str) -> tuple[float, str]:
@@ -103,7 +118,7 @@ def _rate_from_frame_time(token: str) -> tuple[float, str]:
     printed = whole >= 1 and abs(frame_time - 1.0 / whole) <= 10.0 ** Decimal(token).as_tuple().exponent
     if printed and abs(frame_time * whole - 1.0) < 1e-3:
         return float(whole), f"rate: {whole} Hz (Frame Time {token} s, rounded as printed)"
-    hint = f"; if {whole} Hz was meant, pass fps={whole}" if printed else ""
+    hint = f"; if {whole} Hz was meant, read it with load_motion(..., fps={whole})" if printed else ""
     return rate, f"rate: {rate:g} Hz (Frame Time {token} s{hint})"
 
 
@@ -231,11 +246,11 @@ _FRAMES = re.compile(r"frames\s*:\s*(\S*)", re.IGNORECASE)
 _FRAME_TIME = re.compile(r"frame\s+time\s*:\s*(\S*)", re.IGNORECASE)
 
 
-def _parse_motion_header(lines: list[str], motion_line: int, source, need_time: bool) -> tuple[int, str, int]:
-    """(Frames, the Frame Time as written, index of the first data line) from the lines after 'MOTION'.
+def _parse_motion_header(lines: list[str], motion_line: int, source, need_time: bool) -> tuple[int, str, int, int]:
+    """(Frames, the Frame Time as written, its line, index of the first data line) from the lines after 'MOTION'.
 
     Spacing and case are free ('frames:12', 'Frame Time:\t.0083'). need_time False (a rate was given): a Frame
-    Time of 0 or none readable is let through.
+    Time of 0 or none readable is let through. A Frame Time must give a rate of MIN_FPS to MAX_FPS.
     """
     i = motion_line + 1
 
@@ -260,13 +275,14 @@ def _parse_motion_header(lines: list[str], motion_line: int, source, need_time: 
         )
     frame_time, line = next_header(_FRAME_TIME, "'Frame Time: <seconds>'")
     seconds = finite(frame_time)
-    if need_time and not (seconds is not None and seconds > 1e-12):  # a rate above 1 THz is no rate
+    if need_time and not (seconds is not None and seconds > 0 and rate_problem(1.0 / seconds) is None):
         raise MotionFormatError(
             source,
             line,
-            f"expected a positive Frame Time in seconds, found {frame_time!r} (pass fps= if the file has none)",
+            f"expected a Frame Time of {1 / MAX_FPS:g} to {1 / MIN_FPS:g} s ({MIN_FPS:g} Hz to {MAX_FPS:g} Hz), "
+            f"found {frame_time!r} (a file without one can be read with load_motion(..., fps=))",
         )
-    return int(count), frame_time, i
+    return int(count), frame_time, line, i
 
 
 def _parse_frames(text: str, lines: list[str], start: int, n_frames: int, n_channels: int, source) -> np.ndarray:
@@ -345,19 +361,33 @@ def _channels_to_motion(data: np.ndarray, skeleton: Skeleton, scale: float):
 
 
 def write_bvh(motion: Motion, path: str | Path, units: str = "cm") -> None:
-    """Write motion as BVH with lengths in units ('cm' default, or 'm', 'mm', 'in'); read back with the same units."""
-    Path(path).write_text(format_bvh(motion, units), encoding="utf-8")
+    """Write motion as BVH with lengths in units ('cm' default, or 'm', 'mm', 'in'); read back with the same units.
+
+    The file is written atomically (a temporary file renamed over path): a killed process leaves the old file or
+    the new one, never a truncated one. Bad arguments raise morphlab.errors.ArgumentError.
+    """
+    if not isinstance(path, (str, Path)) or not str(path).strip():
+        raise ArgumentError("write_bvh", "path", f"expected a file path, found {type(path).__name__} {path!r}")
+    write_text(path, format_bvh(motion, units, "write_bvh"))
 
 
-def format_bvh(motion: Motion, units: str = "cm") -> str:
+def format_bvh(motion: Motion, units: str = "cm", function: str = "format_bvh") -> str:
     """BVH text of motion (see write_bvh)."""
+    if not isinstance(motion, Motion):
+        raise ArgumentError(function, "motion", f"expected a skeletal Motion, found {type(motion).__name__}")
     if units not in METRES_PER_UNIT:
-        raise ValueError(f"units must be one of {', '.join(METRES_PER_UNIT)}, got {units!r}")
+        raise ArgumentError(function, "units", f"expected one of {', '.join(METRES_PER_UNIT)}, found {units!r}")
     sk = motion.skeleton
     # the reader joins a name's words by single spaces (3ds Max 'Bip01 L Thigh'); other names would not read back
     bad = [n for n in sk.names if " ".join(n.split()) != n or not n or "{" in n or "}" in n]
     if bad:
-        raise ValueError(f"BVH joint names must be words separated by single spaces, without braces: {bad}")
+        raise ArgumentError(
+            function, "motion", f"expected BVH joint names of words separated by single spaces, no braces: {bad}"
+        )
+    problem = rate_problem(motion.fps)
+    if problem:
+        raise ArgumentError(function, "motion.fps", problem)
+    check_samples(motion, f"{function} motion {motion.name!r}")  # the reader would refuse the file
     per_unit = METRES_PER_UNIT[units]
     order = _depth_first(sk)
     translations = motion.local_translations()
@@ -369,7 +399,7 @@ def format_bvh(motion: Motion, units: str = "cm") -> str:
         layouts[j] = layout
         columns.append(values)
     out = ["HIERARCHY"]
-    _write_joint(sk, 0, 0, layouts, per_unit, out)
+    _write_hierarchy(sk, layouts, per_unit, out)
     out += ["MOTION", f"Frames: {motion.n_frames}", f"Frame Time: {1.0 / motion.fps!r}"]
     data = np.concatenate(columns, axis=1)
     out += [" ".join(map(repr, row)) for row in data.tolist()]
@@ -377,32 +407,47 @@ def format_bvh(motion: Motion, units: str = "cm") -> str:
 
 
 def _depth_first(sk: Skeleton) -> list[int]:
+    children = [[] for _ in range(sk.n_joints)]
+    for j in range(1, sk.n_joints):
+        children[sk.parents[j]].append(j)
     order, stack = [], [0]
     while stack:
         j = stack.pop()
         order.append(j)
-        stack.extend(sk.children(j)[::-1])
+        stack.extend(reversed(children[j]))
     return order
 
 
-def _write_joint(sk: Skeleton, j: int, depth: int, layouts: dict, per_unit: float, out: list[str]) -> None:
-    pad = "\t" * depth
-    out += [
-        f"{pad}{'ROOT' if j == 0 else 'JOINT'} {sk.names[j]}",
-        f"{pad}{{",
-        f"{pad}\tOFFSET {_numbers(sk.offsets[j] / per_unit)}",
-        f"{pad}\tCHANNELS {len(layouts[j])}{''.join(' ' + c for c in layouts[j])}",
-    ]
-    for c in sk.children(j):
-        _write_joint(sk, c, depth + 1, layouts, per_unit, out)
-    for e in np.flatnonzero(sk.end_parents == j):
+def _write_hierarchy(sk: Skeleton, layouts: dict, per_unit: float, out: list[str]) -> None:
+    """The joints depth-first, as _depth_first orders them; a stack instead of recursion, so any depth works."""
+    children = [[] for _ in range(sk.n_joints)]
+    for j in range(1, sk.n_joints):
+        children[sk.parents[j]].append(j)
+    ends = [[] for _ in range(sk.n_joints)]
+    for e, p in enumerate(sk.end_parents):
+        ends[p].append(e)
+    stack: list[tuple[int, int, bool]] = [(0, 0, False)]  # (joint, depth, its children are written)
+    while stack:
+        j, depth, closing = stack.pop()
+        pad = "\t" * depth
+        if closing:
+            for e in ends[j]:
+                out += [
+                    f"{pad}\tEnd Site",
+                    f"{pad}\t{{",
+                    f"{pad}\t\tOFFSET {_numbers(sk.end_offsets[e] / per_unit)}",
+                    f"{pad}\t}}",
+                ]
+            out.append(f"{pad}}}")
+            continue
         out += [
-            f"{pad}\tEnd Site",
-            f"{pad}\t{{",
-            f"{pad}\t\tOFFSET {_numbers(sk.end_offsets[e] / per_unit)}",
-            f"{pad}\t}}",
+            f"{pad}{'ROOT' if j == 0 else 'JOINT'} {sk.names[j]}",
+            f"{pad}{{",
+            f"{pad}\tOFFSET {_numbers(sk.offsets[j] / per_unit)}",
+            f"{pad}\tCHANNELS {len(layouts[j])}{''.join(' ' + c for c in layouts[j])}",
         ]
-    out.append(f"{pad}}}")
+        stack.append((j, depth, True))
+        stack.extend((c, depth + 1, False) for c in reversed(children[j]))
 
 
 def _numbers(v: np.ndarray) -> str:

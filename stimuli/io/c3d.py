@@ -12,6 +12,8 @@
   exactly (0, 0, 0), which many systems write for an unseen marker, count as missing too.
 - Size: the notes flag markers whose per-frame extent is not a human's (0.4-3 m), the sign of a
   POINT:UNITS that does not match the data; the file's unit is still used.
+- Samples farther than 1 km from the origin (MAX_DISTANCE_M) are kept and flagged in the notes, as a
+  unit mismatch is; validate() refuses them.
 - Every POINT entry is kept, including model outputs some files store as points (angles, forces:
   POINT:ANGLES, POINT:FORCES ... list them); notes count them, since they are not positions.
 """
@@ -19,12 +21,14 @@
 from __future__ import annotations
 
 import struct
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from morphlab.stimuli.core.motion import MarkerMotion, MotionFormatError
-from morphlab.stimuli.io.units import HUMAN_SPAN_M, METRES_PER_UNIT, UNIT_CHOICES, unit_named
+from morphlab.errors import ArgumentError
+from morphlab.stimuli.core.motion import MarkerMotion, MotionFormatError, check_rate, check_samples
+from morphlab.stimuli.io.units import HUMAN_SPAN_M, METRES_PER_UNIT, check_units, unit_named
 
 # rotations taking each up axis to +Y (right-handed, as (x, y, z) -> matrix @ (x, y, z))
 _TO_Y_UP = {
@@ -49,8 +53,9 @@ def read_c3d(path: str | Path, units: str = "auto", up: str = "auto") -> MarkerM
     path = Path(path)
     if not path.is_file():
         raise MotionFormatError(path, None, "file not found")
-    if units not in UNIT_CHOICES:
-        raise MotionFormatError(path, "units", f"expected one of {', '.join(UNIT_CHOICES)}, found {units!r}")
+    check_units(units, "read_c3d")
+    if not isinstance(up, str):
+        raise ArgumentError("read_c3d", "up", f"expected 'auto' or one of {', '.join(_TO_Y_UP)}, found {up!r}")
     try:
         c3d = ezc3d.c3d(str(path))
     except Exception as exc:  # ezc3d raises bare RuntimeError/IOError types for any bad file
@@ -71,8 +76,7 @@ def read_c3d(path: str | Path, units: str = "auto", up: str = "auto") -> MarkerM
     rate, rate_source = _first(point, "RATE", None), "POINT:RATE"
     if not rate:
         rate, rate_source = c3d["header"]["points"]["frame_rate"], "the header's rate; no POINT:RATE"
-    if not (np.isfinite(rate) and rate > 0):
-        raise MotionFormatError(path, "POINT:RATE", f"expected a positive rate, found {rate!r}")
+    rate = check_rate(float(rate), path, "POINT:RATE")
     labels = _labels(point, n_points)
 
     written = str(_first(point, "UNITS", "")).strip()
@@ -84,7 +88,9 @@ def read_c3d(path: str | Path, units: str = "auto", up: str = "auto") -> MarkerM
         unit = unit_named(written)
         if unit is None:
             raise MotionFormatError(
-                path, "POINT:UNITS", f"expected one of {', '.join(METRES_PER_UNIT)}, found {written!r} (pass units=)"
+                path,
+                "POINT:UNITS",
+                f"expected one of {', '.join(METRES_PER_UNIT)}, found {written!r} (load_motion(..., units=) sets it)",
             )
         unit_note = f"lengths: {unit} (POINT:UNITS {written!r}) -> m"
     if up == "auto":
@@ -95,7 +101,7 @@ def read_c3d(path: str | Path, units: str = "auto", up: str = "auto") -> MarkerM
     up = up.strip().upper()
     up = "+" + up if up in ("X", "Y", "Z") else up
     if up not in _TO_Y_UP:
-        where, hint = ("up", "") if up_source == "given" else ("POINT:Y_SCREEN", " (pass up=)")
+        where, hint = ("up", "") if up_source == "given" else ("POINT:Y_SCREEN", " (load_motion(..., up=) sets it)")
         raise MotionFormatError(path, where, f"expected one of {', '.join(_TO_Y_UP)}, found {up!r}{hint}")
 
     xyz = np.moveaxis(points, 0, -1).transpose(1, 0, 2)  # (F, M, 3)
@@ -120,9 +126,14 @@ def read_c3d(path: str | Path, units: str = "auto", up: str = "auto") -> MarkerM
     if np.isfinite(extent) and not lo / 2 <= extent <= hi:  # a wrong POINT:UNITS would go unnoticed
         notes.append(
             f"size: the markers span {extent:.3g} m per frame (median), not a human's {lo / 2:g}-{hi:g} m: "
-            "check POINT:UNITS or pass units="
+            "check POINT:UNITS (load_motion(..., units=) sets the unit)"
         )
-    return MarkerMotion(xyz, labels, float(rate), name=path.stem, notes=tuple(notes))
+    motion = MarkerMotion(xyz, labels, rate, name=path.stem, notes=tuple(notes))
+    try:
+        check_samples(motion, path)
+    except MotionFormatError as exc:  # kept, like a wrong POINT:UNITS (the size note): flagged; validate refuses it
+        return replace(motion, notes=motion.notes + (f"far sample: {exc.where}: {exc.detail}; validate refuses it",))
+    return motion
 
 
 def _header_frames(path: Path) -> int | None:

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import inspect
+import os
 from pathlib import Path
 
-from morphlab.stimuli.core.motion import MarkerMotion, Motion, MotionFormatError
-from morphlab.stimuli.io.asf_amc import read_amc
+from morphlab.errors import ArgumentError
+from morphlab.stimuli.core.motion import MarkerMotion, Motion, MotionFormatError, check_rate
+from morphlab.stimuli.io.asf_amc import AsfSkeleton, read_amc
 from morphlab.stimuli.io.bvh import read_bvh
 from morphlab.stimuli.io.c3d import read_c3d
+from morphlab.stimuli.io.units import check_units
 
 READERS = {".bvh": read_bvh, ".amc": read_amc, ".c3d": read_c3d}
 
@@ -19,7 +22,11 @@ def load_motion(path: str | Path, **opts) -> Motion | MarkerMotion:
     opts go to the reader (read_bvh: units, fps; read_amc: asf, units, fps; read_c3d: units, up).
     An AMC needs its skeleton: asf= (path or AsfSkeleton), else <name>.asf beside it, else the ASF whose
     name is the AMC's subject prefix (135_06.amc -> 135.asf), else the folder's only .asf file.
+    A bad argument (not a path, fps not a rate of 1 Hz to 10 kHz, an unknown unit) raises
+    morphlab.errors.ArgumentError naming it; a bad file, MotionFormatError naming the file and line.
     """
+    if isinstance(path, bytes) or not isinstance(path, (str, os.PathLike)) or not str(path).strip():
+        raise ArgumentError("load_motion", "path", f"expected a file path, found {type(path).__name__} {path!r}")
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in READERS:
@@ -36,7 +43,14 @@ def load_motion(path: str | Path, **opts) -> Motion | MarkerMotion:
         raise MotionFormatError(
             path, None, f"expected options among {', '.join(allowed)} for a {suffix} file, found {', '.join(unknown)}"
         )
-    if suffix == ".amc" and opts.get("asf") is None:
+    if opts.get("fps") is not None:
+        check_rate(opts["fps"], "load_motion", "fps", ArgumentError)
+    if "units" in opts:
+        check_units(opts["units"], "load_motion")
+    asf = opts.get("asf")
+    if asf is not None and not isinstance(asf, (AsfSkeleton, str, os.PathLike)):
+        raise ArgumentError("load_motion", "asf", f"expected an ASF path or AsfSkeleton, found {type(asf).__name__}")
+    if suffix == ".amc" and asf is None:
         opts["asf"] = find_asf(path)
     return reader(path, **opts)
 
@@ -55,5 +69,5 @@ def find_asf(amc: Path) -> Path:
         amc,
         None,
         f"expected its skeleton as {candidates[0].name}, {candidates[1].name} or the "
-        f"folder's only .asf, found {len(set(found))} .asf files (pass asf=)",
+        f"folder's only .asf, found {len(set(found))} .asf files (load_motion(..., asf=) names it)",
     )

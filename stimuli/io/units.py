@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from morphlab.errors import ArgumentError
 from morphlab.stimuli.core.motion import MotionFormatError, Skeleton
 
 METRES_PER_UNIT = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
@@ -38,6 +39,13 @@ def unit_named(text: str) -> str | None:
     word = text.strip().lower()
     word = _SPELLINGS.get(word.removesuffix("s"), word)
     return word if word in METRES_PER_UNIT else None
+
+
+def check_units(units, function: str) -> str:
+    """units if it is one of UNIT_CHOICES; ArgumentError naming the function's units= otherwise."""
+    if not isinstance(units, str) or units not in UNIT_CHOICES:
+        raise ArgumentError(function, "units", f"expected one of {', '.join(UNIT_CHOICES)}, found {units!r}")
+    return units
 
 
 def figure_span(skeleton: Skeleton) -> float:
@@ -77,7 +85,7 @@ def resolve_units(units: str, skeleton: Skeleton, source) -> tuple[float, str]:
             source, "units", "expected the bone lengths of a figure, found lengths too large to add up (overflow)"
         )
     if span == 0:
-        return 1.0, "lengths: figure has no extent to judge the unit by; assumed m (pass units=)"
+        return 1.0, "lengths: figure has no extent to judge the unit by; assumed m (load_motion(..., units=) sets it)"
     unit, others = _guess_unit(span)
     metres = span * METRES_PER_UNIT[unit]
     note = f"lengths: {unit} -> m (units='auto': figure span {span:.4g} file units = {metres:.3g} m"
@@ -85,7 +93,7 @@ def resolve_units(units: str, skeleton: Skeleton, source) -> tuple[float, str]:
         note += "; as " + ", ".join(f"{u} it would be {span * METRES_PER_UNIT[u]:.3g} m" for u in others)
     elif not HUMAN_SPAN_M[0] <= metres <= HUMAN_SPAN_M[1]:
         note += f"; no unit gives a human span of {HUMAN_SPAN_M[0]:g}-{HUMAN_SPAN_M[1]:g} m"
-    return METRES_PER_UNIT[unit], note + "; pass units= if this is wrong)"
+    return METRES_PER_UNIT[unit], note + "; load_motion(..., units=) sets it if this is wrong)"
 
 
 def _guess_unit(span: float) -> tuple[str, list[str]]:

@@ -476,14 +476,42 @@ def walk(
 
 
 def builtin_prototypes(cycles: int = 4, fps: float = 120.0) -> dict[str, Motion]:
-    """The embedded prototypes {"walk": normal walk, "limp": limping walk}: one skeleton, same cycle count."""
+    """The embedded prototypes {"walk": normal walk, "limp": limping walk}: one skeleton, same cycle count.
+
+    Made procedurally by morphlab (no data files): planted feet, a right-side limp.
+
+    Parameters
+    ----------
+    cycles : int
+        Gait cycles (strides) of each walk.
+    fps : float
+        Frame rate (Hz).
+
+    Returns
+    -------
+    dict of str to Motion
+
+    Examples
+    --------
+    >>> from morphlab.stimuli import builtin_prototypes
+    >>> protos = builtin_prototypes()
+    >>> {k: (m.n_frames, m.fps) for k, m in protos.items()}
+    {'walk': (524, 120.0), 'limp': (640, 120.0)}
+    """
     normal = walk("normal", cycles, fps)
     return {"walk": normal, "limp": replace(walk("limp", cycles, fps), skeleton=normal.skeleton)}
 
 
 def gait_cycles(motion: Motion, cycles: int = 4) -> Segmentation:
     """Movement primitives of a built-in walk of `cycles` cycles: one per stride, each from a right heel strike
-    (phase 0 of both styles) to the next; the last ends on the final frame."""
+    (phase 0 of both styles) to the next; the last ends on the final frame.
+
+    Examples
+    --------
+    >>> from morphlab.stimuli import builtin_prototypes, gait_cycles
+    >>> gait_cycles(builtin_prototypes()["walk"]).boundaries.tolist()
+    [0, 131, 262, 393, 523]
+    """
     stride = motion.n_frames // cycles
     if cycles < 1 or stride * cycles != motion.n_frames:
         raise InputError(

@@ -43,7 +43,27 @@ def resample_steps(motion: Motion, n: int) -> Motion:
 
 
 def resample_fps(motion: Motion, fps: float) -> Motion:
-    """Convert to another frame rate; the new frames cover the original time span from its first frame."""
+    """Convert to another frame rate; the new frames cover the original time span from its first frame.
+
+    Parameters
+    ----------
+    motion : Motion
+        F frames at ``motion.fps``.
+    fps : float
+        The new rate (Hz). Positions are interpolated linearly, rotations by slerp.
+
+    Returns
+    -------
+    Motion
+        floor((F - 1) * fps / motion.fps) + 1 frames at ``fps``.
+
+    Examples
+    --------
+    >>> from morphlab.stimuli import builtin_prototypes, resample_fps
+    >>> walk = builtin_prototypes()["walk"]          # 524 frames at 120 Hz
+    >>> resample_fps(walk, 60).n_frames
+    262
+    """
     if not fps > 0:
         raise ValueError(f"frame rate must be positive, got {fps}")
     span = (motion.n_frames - 1) / motion.fps
@@ -52,7 +72,14 @@ def resample_fps(motion: Motion, fps: float) -> Motion:
 
 
 def trim(motion: Motion, start: int = 0, stop: int | None = None) -> Motion:
-    """Frames start .. stop-1 (Python slice semantics, negative indices allowed); at least one frame must remain."""
+    """Frames start .. stop-1 (Python slice semantics, negative indices allowed); at least one frame must remain.
+
+    Examples
+    --------
+    >>> from morphlab.stimuli import builtin_prototypes, trim
+    >>> trim(builtin_prototypes()["walk"], 0, 131).n_frames
+    131
+    """
     sl = slice(start, stop)
     if len(range(*sl.indices(motion.n_frames))) == 0:
         raise ValueError(f"trim [{start}:{stop}] leaves no frames of {motion.n_frames}")

@@ -77,7 +77,36 @@ def reference_rotations(motions: Sequence[Motion]) -> np.ndarray:
 
 
 def to_trajectory(motion: Motion, references: np.ndarray | None = None) -> tuple[np.ndarray, TrajectoryLayout]:
-    """Flatten a motion into x (F, d) and the layout that inverts it (see module docstring)."""
+    """Flatten a motion into the trajectory x(t) that morphing combines linearly (see module docstring).
+
+    Parameters
+    ----------
+    motion : Motion
+        F frames, J joints.
+    references : ndarray, shape (J, 4), optional
+        Per-joint reference rotations of the log map; shared by all prototypes of a morph
+        (``reference_rotations(prototypes)``). Default: this motion's own.
+
+    Returns
+    -------
+    x : ndarray, shape (F, d)
+        Root position in the first frame's heading-registered ground frame (3), root heading (1), and a
+        rotation vector per joint (3 J), so d = 4 + 3 J plus any animated joint translations.
+    layout : TrajectoryLayout
+        What ``from_trajectory`` needs to invert it exactly.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from morphlab.stimuli import builtin_prototypes, forward_kinematics, from_trajectory, to_trajectory
+    >>> walk = builtin_prototypes()["walk"]
+    >>> x, layout = to_trajectory(walk)
+    >>> x.shape == (walk.n_frames, 4 + 3 * walk.skeleton.n_joints)
+    True
+    >>> back = from_trajectory(x, layout, walk.fps)
+    >>> bool(np.abs(forward_kinematics(back).positions - forward_kinematics(walk).positions).max() < 1e-9)
+    True
+    """
     if references is None:
         references = reference_rotations([motion])
     references = np.asarray(references, dtype=float)
@@ -101,7 +130,26 @@ def to_trajectory(motion: Motion, references: np.ndarray | None = None) -> tuple
 def from_trajectory(
     x: np.ndarray, layout: TrajectoryLayout, fps: float, skeleton: Skeleton | None = None, name: str = ""
 ) -> Motion:
-    """Exact inverse of to_trajectory; a different skeleton of the same topology gets the same joint angles."""
+    """Exact inverse of to_trajectory; a different skeleton of the same topology gets the same joint angles.
+
+    Parameters
+    ----------
+    x : ndarray, shape (F, d)
+        A trajectory in the columns of ``layout``.
+    layout : TrajectoryLayout
+        From ``to_trajectory`` (or a blend of layouts).
+    fps : float
+        Frame rate of the result (Hz).
+    skeleton : Skeleton, optional
+        Bone lengths to use (default: the layout's).
+    name : str
+        Name of the result.
+
+    Returns
+    -------
+    Motion
+        F frames. See ``to_trajectory`` for an example.
+    """
     skeleton = layout.skeleton if skeleton is None else skeleton
     x = np.asarray(x, dtype=float)
     if x.ndim != 2 or x.shape[1] != layout.dims:

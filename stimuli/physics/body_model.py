@@ -400,7 +400,32 @@ def detect_family(skeleton: Skeleton) -> str:
 def body_model(
     skeleton: Skeleton, height: float = 1.75, mass: float = 79.0, sex: str = "male", family: str | None = None
 ) -> BodyModel:
-    """The de Leva model on this skeleton (family detected from the joint names unless given)."""
+    """The de Leva (1996) segment model on this skeleton (family detected from the joint names unless given).
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+        Any skeleton whose pelvis, spine, head, arms and legs can be found (named families, else names and
+        topology, see ``core.joint_roles``).
+    height, mass : float
+        Body height (m, 0.5 - 2.5) and mass (kg, 10 - 300) that scale the table (the paper: 1.75 m, 79 kg).
+    sex : {"male", "female"}
+        Which de Leva table.
+    family : str, optional
+        Force a skeleton family (or "generic").
+
+    Returns
+    -------
+    BodyModel
+        Segment masses (kg), CoM locations and radii of gyration on the skeleton's joints.
+
+    Examples
+    --------
+    >>> from morphlab.stimuli import body_model, builtin_prototypes
+    >>> model = body_model(builtin_prototypes()["walk"].skeleton)
+    >>> round(float(model.masses.sum()), 6)
+    79.0
+    """
     if sex not in DE_LEVA:
         raise InputError("body model", "sex", f"expected 'male' or 'female', got {sex!r}")
     for what, v, lo, hi in (("height", height, 0.5, 2.5), ("mass", mass, 10.0, 300.0)):

@@ -100,7 +100,9 @@ def hysteresis(on: np.ndarray, off: np.ndarray) -> np.ndarray:
 
 
 def detect_contacts(points: np.ndarray, fps: float, floor=None, cutoff_hz: float = CONTACT_CUTOFF_HZ) -> Contacts:
-    """Contacts of foot points (F, 2, 3, 3); floor: (F,) or scalar height, None for floor_height(points).
+    """Contacts of foot points (F, 2, 3, 3): frames, left/right foot, heel/ball/toe, xyz (metres).
+
+    floor: (F,) or scalar height, None for floor_height(points); cutoff_hz: the velocity smoothing cut-off.
 
     Each point's resting height is the 5th percentile over frames of its height above the lowest point of its
     foot (clipped to 0..MAX_REST_HEIGHT), so a ball joint a few cm above the sole counts as touching when the

@@ -105,8 +105,28 @@ def angular_momentum_rate(model: BodyModel, state: BodyState, fps: float, cutoff
 def zero_moment_point(
     model: BodyModel, state: BodyState, fps: float, floor=0.0, cutoff_hz: float = 6.0, rotation: bool = True
 ) -> Dynamics:
-    """ZMP and CoM of every frame (metres) of segment states sampled at fps (Hz); floor: floor height (m),
-    scalar or (F,); cutoff_hz: the differentiator's cut-off (Hz); rotation=False drops the H' terms."""
+    """Zero-moment point and centre of mass of every frame, with the angular-momentum terms.
+
+    Parameters
+    ----------
+    model : BodyModel
+        Segment masses and inertia (``body_model``).
+    state : BodyState
+        Segment CoM positions (F, S, 3) and orientations of F frames (``body_state``).
+    fps : float
+        Frame rate (Hz).
+    floor : float or ndarray, shape (F,)
+        Floor height (m).
+    cutoff_hz : float
+        Cut-off of the smoothing differentiator for accelerations and rotation rates (Hz).
+    rotation : bool
+        False drops the rate of change of the segments' angular momentum (H').
+
+    Returns
+    -------
+    Dynamics
+        ZMP (F, 3) on the floor and the whole-body CoM (F, 3), metres. A static pose puts the ZMP under the CoM.
+    """
     f = state.com.shape[0]
     floor = np.broadcast_to(np.asarray(floor, dtype=float), (f,))
     pos, acc = smooth_derivatives(state.com, fps, cutoff_hz, orders=(0, 2))

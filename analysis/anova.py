@@ -393,16 +393,11 @@ def wide_data(
         )
     complete = (counts > 0).all(axis=1)
     if not complete.any():
-        empty = np.flatnonzero((counts == 0).all(axis=0))
-        detail = (
-            " (no value at all in cell "
-            + ", ".join(f"{f}={levels[f][i]!r}" for f, i in zip(within, np.unravel_index(empty[0], shape), strict=True))
-            + ")"
-            if len(empty)
-            else ""
-        )
         raise InputError(
-            source, f"column '{subject}'", f"no subject has data in every within cell ({n_cells} cells){detail}"
+            source,
+            f"column '{subject}'",
+            f"no subject has data in every within cell ({n_cells} cells)"
+            + _rare_levels(counts, within, levels, subj_ids),
         )
     kept = np.flatnonzero(complete)
     wide = WideData(
@@ -423,6 +418,23 @@ def wide_data(
                 f"fewer than two levels left after dropping incomplete subjects {list(wide.dropped_subjects)}",
             )
     return wide
+
+
+def _rare_levels(counts: np.ndarray, within: list[str], levels: dict, subj_ids) -> str:
+    """Within levels that only some subjects have (a misspelt level makes every subject incomplete)."""
+    shape = tuple(len(levels[f]) for f in within)
+    per = counts.reshape(len(subj_ids), *shape) > 0
+    found = []
+    for k, f in enumerate(within):
+        has = per.any(axis=tuple(1 + j for j in range(len(within)) if j != k))  # (subjects, levels of f)
+        n = has.sum(axis=0)
+        for i in np.flatnonzero(n < n.max()):
+            who = ", ".join(map(str, subj_ids[has[:, i]][:3])) + (", ..." if n[i] > 3 else "")
+            found.append(
+                (n[i], f"{f}={levels[f][i]!r} ({n[i]} of {len(subj_ids)} subjects{': ' + who if n[i] else ''})")
+            )
+    rarest = [text for _, text in sorted(found, key=lambda x: x[0])]
+    return f"; levels only some subjects have (misspelt?): {'; '.join(rarest)}" if found else ""
 
 
 def format_effect(row, es: str = "eta2_p", correction: str | None = None) -> str:

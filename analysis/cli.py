@@ -4,9 +4,32 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from morphlab.errors import InputError
+
+MAX_POWER = 1_000_000  # = analysis.power.MAX_SIMS (not imported: `morphlab --help` stays free of numpy)
+
+
+def _count(text: str) -> int:
+    """--power: a whole number of simulated studies 0..MAX_POWER."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of simulated studies, found {text!r}") from None
+    if not 0 <= n <= MAX_POWER:
+        raise argparse.ArgumentTypeError(f"expected 0..{MAX_POWER:,} simulated studies, found {n}")
+    return n
+
+
+def _seed(text: str) -> int:
+    """--seed: a whole number >= 0 (numpy's generators take no negative seeds)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, found {text!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, found {n}")
+    return n
 
 
 def register(jobs) -> None:
@@ -15,7 +38,8 @@ def register(jobs) -> None:
         help="run the ANOVAs of an analysis plan on response data",
         description="Run every analysis of a plan on tidy response data (CSV or SQLite, "
         "format in analysis/README.md) and write CSV tables, tables.txt, "
-        "figures and a self-contained report.html.",
+        "figures and a self-contained report.html into an output folder of its own "
+        "(a re-run replaces the earlier run's files; other files are refused without --force).",
         epilog="example: morphlab analyze protocols/paper_analysis.toml --data responses.csv --out results/\n"
         "example: morphlab analyze protocols/paper_analysis.toml --simulate --out sim/ --power 10000",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -28,30 +52,43 @@ def register(jobs) -> None:
         action="store_true",
         help="simulate observers in the paper's design (labelled SIMULATED) and analyse them",
     )
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, help="output folder (new, empty, or of an earlier analyze run)")
+    p.add_argument("--force", action="store_true", help="replace whatever the output folder holds")
     p.add_argument("--coding", help="manual coding CSV of the free reports (compared with the keyword coding)")
     p.add_argument("--metrics", help="per-stimulus metrics CSV (stimulus column + numeric metric columns)")
     p.add_argument(
         "--power",
-        type=int,
+        type=_count,
         default=0,
         metavar="N",
-        help="also estimate the power of every test from N simulated studies (e.g. 10000)",
+        help=f"also estimate the power of every test from N simulated studies (e.g. 10000; at most {MAX_POWER:,})",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of --simulate and --power (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed (>= 0) of --simulate and --power (default 0)")
+    # one line on stderr for every usage error, like the InputErrors below (the usage is in --help)
+    p.error = lambda message: p.exit(2, f"morphlab analyze: {message} (see morphlab analyze --help)\n")
     p.set_defaults(run=_run)
 
 
 def _run(args) -> int:
     from morphlab.analysis.run import analyze
-    from morphlab.analysis.simulate import simulate_study, write_study
+    from morphlab.analysis.simulate import simulate_study
+
+    def note(line: str) -> None:
+        print(f"morphlab analyze: {line}", file=sys.stderr)
 
     try:
-        data, coding, metrics = args.data, args.coding, args.metrics
-        if args.simulate:
-            paths = write_study(simulate_study(args.seed), Path(args.out) / "data")
-            data, coding, metrics = paths["responses"], coding or paths["coding"], metrics or paths["metrics"]
-        path = analyze(args.plan, data, args.out, coding=coding, metrics=metrics, power_sims=args.power, seed=args.seed)
+        data = simulate_study(args.seed) if args.simulate else args.data
+        path = analyze(
+            args.plan,
+            data,
+            args.out,
+            coding=args.coding,
+            metrics=args.metrics,
+            power_sims=args.power,
+            seed=args.seed,
+            force=args.force,
+            log=note,
+        )
     except InputError as exc:
         print(f"morphlab analyze: {exc}", file=sys.stderr)
         return 2

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,10 +44,7 @@ def read_cells(path: str | Path, what: str = "CSV file", required: tuple[str, ..
 
     required: column names of which the header must hold at least one (else: no header line).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(path, None, f"{what} not found")
-    data = path.read_bytes()
+    data = read_file(path, what)
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -64,6 +62,8 @@ def read_cells(path: str | Path, what: str = "CSV file", required: tuple[str, ..
     # strict: an unclosed quote is an error, not a field that swallows the rest of the file
     reader = csv.reader(io.StringIO(text, newline=""), delimiter=delimiter, strict=True)
     start = 1  # the line the current record starts on
+    # csv's default limit of 131,072 characters per field would cut long free reports (raised for this file only)
+    limit = csv.field_size_limit(max(csv.field_size_limit(), len(text) + 1))
     try:
         header = next(reader, None)
         if not header or not any(h.strip() for h in header):
@@ -72,12 +72,12 @@ def read_cells(path: str | Path, what: str = "CSV file", required: tuple[str, ..
         while header and not header[-1]:  # Excel's trailing empty columns
             header.pop()
         if required and not set(required) & set(header):
+            # not quoted: the file may be anything (e.g. a system file given by mistake)
             raise InputError(
                 path,
                 1,
-                f"expected a header line with the columns {', '.join(required)}; found "
-                f"{', '.join(map(repr, header[:6]))}{', ...' if len(header) > 6 else ''} "
-                "(is the header line missing?)",
+                f"expected a header line with the columns {', '.join(required)}; the first line names none of "
+                f"them ({len(header)} field(s)): is this a {what}, and does it start with its header line?",
             )
         rows, lines = [], []
         start = reader.line_num + 1
@@ -101,6 +101,8 @@ def read_cells(path: str | Path, what: str = "CSV file", required: tuple[str, ..
             f"not valid CSV: {exc} (a quote opened in this record is not closed, "
             "or a closing quote is not followed by the delimiter)",
         ) from None
+    finally:
+        csv.field_size_limit(limit)
     unnamed = [i + 1 for i, h in enumerate(header) if not h]
     if unnamed:
         raise InputError(path, 1, f"header column {unnamed[0]} has no name")
@@ -109,6 +111,26 @@ def read_cells(path: str | Path, what: str = "CSV file", required: tuple[str, ..
         raise InputError(path, 1, f"duplicate column names in the header: {', '.join(dup)}")
     frame = pd.DataFrame(rows, columns=header, dtype=object)
     return CsvCells(frame, np.array([f"line {n}" for n in lines], dtype=object), delimiter)
+
+
+def check_input(path: str | Path, what: str) -> Path:
+    """An input file that exists, is a regular file and can be read; InputError otherwise."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, None, f"{what} not found")
+    if not path.is_file():
+        raise InputError(path, None, f"expected a {what}, found {'a folder' if path.is_dir() else 'no regular file'}")
+    if not os.access(path, os.R_OK):
+        raise InputError(path, None, f"cannot read the {what}: permission denied")
+    return path
+
+
+def read_file(path: str | Path, what: str) -> bytes:
+    """The bytes of an input file (see `check_input`)."""
+    try:
+        return check_input(path, what).read_bytes()
+    except OSError as exc:
+        raise InputError(path, None, f"cannot read the {what}: {exc.strerror}") from None
 
 
 def stripped(frame: pd.DataFrame) -> pd.DataFrame:

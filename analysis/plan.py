@@ -52,9 +52,25 @@ class PosthocSpec:
     where: str = ""
 
 
+# the validation metrics (morphlab stimuli validate) that stand for the paper's free-report categories: foot
+# sliding, self-collision, joint limits, jerk, posture, balance (ZMP outside the support polygon)
+FIGURE_METRICS = {
+    "sliding_speed_mean": "foot sliding",
+    "collision_share": "self-collision",
+    "joint_limit_share": "joint limits",
+    "ldlj_mean": "jerk",
+    "posture_distance_mean": "posture",
+    "zmp_distance_mean": "balance (ZMP)",
+}
+UNKNOWN_LEVELS = ("error", "drop", "keep")  # [plan].unknown_levels: what a level the plan does not know does
+
+
 @dataclass(frozen=True)
 class MetricsSpec:
+    """[metrics]: the rating scales held against the metrics file; `figure`: the metric columns plotted."""
+
     scales: tuple[str, ...]
+    figure: tuple[str, ...] = tuple(FIGURE_METRICS)
 
 
 @dataclass(frozen=True)
@@ -68,6 +84,15 @@ class Plan:
     levels: dict[str, tuple[str, ...]] = field(default_factory=dict)
     subject: str = "participant"
     ss_type: int = 3
+    unknown_levels: str = "error"
+
+    def known_levels(self) -> dict[str, set[str]]:
+        """The block and scale levels the plan knows: those it analyses, plus any listed under [levels]."""
+        scales = {a.scale for a in self.anovas} | {rsp.FREE_REPORT} | set(self.metrics.scales if self.metrics else ())
+        return {
+            "block": {a.block for a in self.anovas} | set(self.levels.get("block", ())),
+            "scale": scales | set(self.levels.get("scale", ())),
+        }
 
 
 # --- reading -------------------------------------------------------------------------------
@@ -136,10 +161,15 @@ def read_plan(path: str | Path) -> Plan:
                 f"[{key}]",
                 f"expected [[{key}]] tables (double brackets, one per analysis), found a single [{key}] table",
             )
-    head = _Fields(path, "[plan]", doc.get("plan", dict), ("name", "subject", "ss_type"))
+    head = _Fields(path, "[plan]", doc.get("plan", dict), ("name", "subject", "ss_type", "unknown_levels"))
     ss_type = head.get("ss_type", int, 3)
     if ss_type not in (2, 3):
         raise InputError(path, "[plan].ss_type", f"expected 2 or 3, found {ss_type}")
+    unknown_levels = head.get("unknown_levels", str, "error")
+    if unknown_levels not in UNKNOWN_LEVELS:
+        raise InputError(
+            path, "[plan].unknown_levels", f"expected one of {', '.join(UNKNOWN_LEVELS)}, found {unknown_levels!r}"
+        )
     levels_table = _Fields(path, "[levels]", doc.get("levels", dict, {}), None)
     levels = {k: levels_table.strings(k) for k in levels_table.table}
     anovas = tuple(_anova(path, i, t) for i, t in enumerate(doc.get("anova", list)))
@@ -156,13 +186,17 @@ def read_plan(path: str | Path) -> Plan:
         anovas=anovas,
         posthocs=posthocs,
         free_reports=None if free is None else _free_reports(path, free),
-        metrics=None
-        if metrics is None
-        else MetricsSpec(_Fields(path, "[metrics]", metrics, ("scales",)).strings("scales")),
+        metrics=None if metrics is None else _metrics_spec(path, metrics),
         levels=levels,
         subject=head.get("subject", str, "participant"),
         ss_type=ss_type,
+        unknown_levels=unknown_levels,
     )
+
+
+def _metrics_spec(path: Path, table) -> MetricsSpec:
+    f = _Fields(path, "[metrics]", table, ("scales", "figure"))
+    return MetricsSpec(f.strings("scales"), f.strings("figure", tuple(FIGURE_METRICS)))
 
 
 def _unique_ids(path, where, ids) -> None:
@@ -274,6 +308,58 @@ def check_columns(plan: Plan, data: pd.DataFrame, source: str | Path) -> None:
             )
 
 
+def unknown_levels(plan: Plan, data: pd.DataFrame, source: str | Path) -> tuple[pd.DataFrame, list[str], dict]:
+    """Rows whose block, scale or ANOVA factor level the plan does not know, under [plan].unknown_levels.
+
+    Known: the blocks and scales the plan analyses (or lists under [levels].block / .scale), the free-report
+    scale, and for a factor with a [levels] list the levels listed there (a factor without a list accepts any
+    level). "error" raises an InputError naming the level, the participants and the fix; "drop" leaves such rows
+    out; "keep" keeps them (unknown blocks and scales are then simply not analysed). Returns the data to analyse,
+    notes, and per participant the unknown levels found in their rows (the reason they may lack cells).
+    """
+    known = plan.known_levels()
+    checks = [(np.ones(len(data), bool), col, known[col], f"[levels].{col}") for col in ("block", "scale")]
+    for spec in plan.anovas:
+        rows = ((data["block"] == spec.block) & (data["scale"] == spec.scale)).to_numpy()
+        checks += [
+            (rows, col, set(plan.levels[col]), f"[levels].{col}")
+            for col in (*spec.within, *spec.between)
+            if plan.levels.get(col)
+        ]
+    leave_out = np.zeros(len(data), bool)
+    notes, reasons, seen = [], {}, set()
+    for rows, col, levels, field_name in checks:
+        values = data[col].astype(str).to_numpy()
+        unknown = rows & ~np.isin(values, list(levels))
+        for level in dict.fromkeys(values[unknown]):
+            if (col, level) in seen:
+                continue
+            seen.add((col, level))
+            hit = unknown & (values == level)
+            who = sorted(set(data.loc[hit, plan.subject].astype(str)))
+            first = data[hit].iloc[0]
+            rows_text = (
+                f"{int(hit.sum())} row(s) of participant(s) {', '.join(who[:5])}{', ...' if len(who) > 5 else ''}"
+            )
+            if plan.unknown_levels == "error":
+                raise InputError(
+                    source,
+                    f"column '{col}'",
+                    f"unknown {col} level {level!r} in {rows_text} (first: trial {first['trial']}, stimulus "
+                    f"{first['stimulus']!r}); the plan {Path(plan.source).name} knows {', '.join(sorted(levels))}. "
+                    f"Correct the data, add the level to {field_name} of the plan, or set [plan].unknown_levels = "
+                    '"drop" to leave such rows out',
+                )
+            for w in who:
+                reasons.setdefault(w, []).append(f"{col} {level!r}")
+            if plan.unknown_levels == "drop":
+                leave_out |= hit
+                notes.append(f"left out {rows_text} with the {col} level {level!r}, which the plan does not know")
+            elif col in ("block", "scale"):  # "keep": factor levels are noted per analysis (level_notes)
+                notes.append(f"not analysed: {rows_text} with the {col} level {level!r}, which the plan does not know")
+    return (data[~leave_out] if leave_out.any() else data), notes, reasons
+
+
 def select(spec: AnovaSpec, plan: Plan, data: pd.DataFrame, source: str | Path) -> pd.DataFrame:
     """One value per subject and design cell: the spec's rating rows, averaged within each cell."""
     rows = data[(data["block"] == spec.block) & (data["scale"] == spec.scale)]
@@ -377,6 +463,16 @@ class MetricsOutcome:
     metrics: pd.DataFrame  # the metrics table as read
     correlations: pd.DataFrame  # scale x metric: n, Pearson r and p, Spearman rho and p
     unmatched: tuple[str, ...]  # rated stimuli missing from the metrics table
+    figure: tuple[str, ...] = ()  # the plan's figure metrics that the metrics table has
+
+
+@dataclass(frozen=True)
+class Dropped:
+    """A participant left out of one analysis, and why."""
+
+    analysis: str
+    participant: str
+    reason: str
 
 
 @dataclass(frozen=True)
@@ -390,6 +486,14 @@ class PlanResult:
     free_reports: FreeReportOutcome | None
     metrics: MetricsOutcome | None
     notes: tuple[str, ...]
+    dropped: tuple[Dropped, ...] = ()
+
+    def dropped_lines(self) -> list[str]:
+        """One line per participant and reason, naming the analyses they were left out of."""
+        grouped: dict[tuple[str, str], list[str]] = {}
+        for d in self.dropped:
+            grouped.setdefault((d.participant, d.reason), []).append(d.analysis)
+        return [f"participant {p} left out of {', '.join(a)}: {r}" for (p, r), a in grouped.items()]
 
 
 def run_plan(
@@ -406,7 +510,9 @@ def run_plan(
     """
     source = str(source)
     check_columns(plan, data, source)
-    notes: list[str] = []
+    everyone = list(dict.fromkeys(data[plan.subject].astype(str)))
+    data, notes, unknown = unknown_levels(plan, data, source)
+    dropped: list[Dropped] = []
     outcomes = []
     for spec in plan.anovas:
         cells = select(spec, plan, data, source)
@@ -423,15 +529,15 @@ def run_plan(
             source=f"{source} ({spec.id})",
         )
         notes += [f"{spec.id}: {n}" for n in result.notes]
-        if result.dropped_subjects:
-            notes.append(
-                f"{spec.id}: {len(result.dropped_subjects)} subject(s) without an answer in every cell "
-                f"dropped (listwise): {', '.join(map(str, result.dropped_subjects))}"
-            )
+        dropped += _dropped(spec, plan, cells, result.dropped_subjects, everyone, unknown)
         kept = cells[~cells[plan.subject].isin(result.dropped_subjects)]
         outcomes.append(AnovaOutcome(spec, result, kept, cell_summary(kept, [*spec.within, *spec.between])))
     by_id = {o.spec.id: o for o in outcomes}
     posthocs = tuple(_posthoc_vs_reference(p, by_id[p.anova].cells, plan, source) for p in plan.posthocs)
+    held = _metrics(plan, data, metrics) if metrics is not None and plan.metrics else None
+    if held is not None and len(held.figure) < len(plan.metrics.figure):
+        absent = [c for c in plan.metrics.figure if c not in held.figure]
+        notes.append(f"figure metrics ([metrics].figure) not in the metrics file: {', '.join(absent)}")
     return PlanResult(
         plan,
         source,
@@ -440,9 +546,32 @@ def run_plan(
         tuple(outcomes),
         posthocs,
         _free(plan, data, coding) if plan.free_reports else None,
-        _metrics(plan, data, metrics) if metrics is not None and plan.metrics else None,
+        held,
         tuple(dict.fromkeys(notes)),
+        tuple(dropped),
     )
+
+
+def _dropped(spec: AnovaSpec, plan: Plan, cells: pd.DataFrame, incomplete, everyone, unknown) -> list[Dropped]:
+    """The participants of the data an analysis lacks: no rows of its block and scale, or a missing cell."""
+    out = []
+    present = set(cells[plan.subject].astype(str))
+    within = list(spec.within)
+    combos = pd.MultiIndex.from_product([cells[f].cat.categories for f in within]) if within else None
+    for who in everyone:
+        if who not in present:
+            reason = f"no {spec.block}/{spec.scale} ratings"
+        elif who in map(str, incomplete):
+            have = cells[cells[plan.subject].astype(str) == who]
+            gaps = combos.difference(pd.MultiIndex.from_frame(have[within].astype(str))) if within else []
+            shown = [", ".join(f"{f}={v!r}" for f, v in zip(within, c, strict=True)) for c in gaps[:3]]
+            reason = f"no answer for {'; '.join(shown)}{f' and {len(gaps) - 3} more cells' if len(gaps) > 3 else ''}"
+        else:
+            continue
+        if who in unknown:
+            reason += f" (their rows with {', '.join(unknown[who])} are unknown to the plan)"
+        out.append(Dropped(spec.id, who, reason))
+    return out
 
 
 def _posthoc_vs_reference(spec: PosthocSpec, cells: pd.DataFrame, plan: Plan, source: str) -> PosthocOutcome:
@@ -498,4 +627,10 @@ def _metrics(plan: Plan, data: pd.DataFrame, path) -> MetricsOutcome:
             f"found {', '.join(map(repr, absent))}, which has no rating rows",
         )
     means = mx.stimulus_means(data, plan.metrics.scales)
-    return MetricsOutcome(means, table, mx.correlation_table(means, table), tuple(mx.unmatched_stimuli(means, table)))
+    return MetricsOutcome(
+        means,
+        table,
+        mx.correlation_table(means, table),
+        tuple(mx.unmatched_stimuli(means, table)),
+        tuple(c for c in plan.metrics.figure if c in mx.metric_columns(table)),
+    )

@@ -9,6 +9,7 @@ Wilson interval for its binomial error; power_GG uses the Greenhouse-Geisser cor
 from __future__ import annotations
 
 import itertools
+import numbers
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -21,12 +22,15 @@ from morphlab.analysis.simulate import (
     PAPER_SCALES,
     QUESTIONS,
     ScaleModel,
+    check_seed,
     paper_participants,
     paper_stimuli,
     simulate_cells,
 )
+from morphlab.errors import InputError
 
 CHUNK = 2500  # studies per engine call (bounds memory: CHUNK x subjects x cells floats)
+MAX_SIMS = 1_000_000  # bounds the run time: 10,000 studies of the paper plan take about 1 s on one core
 
 
 def wilson_interval(k: np.ndarray, n: int, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
@@ -115,6 +119,11 @@ def plan_power(
     participants; the paper's 19 when None or when they lack a column the model or plan needs. One
     row per analysis and effect; column `subjects` says whose participants were simulated.
     """
+    if isinstance(n_sims, bool) or not isinstance(n_sims, numbers.Integral) or not 1 <= n_sims <= MAX_SIMS:
+        raise InputError(
+            "n_sims", None, f"expected a whole number of simulated studies 1..{MAX_SIMS:,}, found {n_sims!r}"
+        )
+    check_seed(seed)
     movies = paper_stimuli()
     needed = {c for m in scales.values() for c in m.effects if c not in movies.columns and c != "part"}
     needed |= {b for a in plan.anovas for b in a.between}

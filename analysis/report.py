@@ -11,25 +11,36 @@ from __future__ import annotations
 import base64
 import html
 import io
-from datetime import UTC, datetime
+from pathlib import Path
 
-import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure  # not pyplot: rendering never touches the user's backend
+from matplotlib.ticker import MaxNLocator
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-
-from morphlab.analysis import metrics as mx  # noqa: E402
-from morphlab.analysis import responses as rsp  # noqa: E402
-from morphlab.analysis.anova import format_effect, format_p  # noqa: E402
-from morphlab.analysis.plan import AnovaOutcome, PlanResult  # noqa: E402
+from morphlab.analysis import responses as rsp
+from morphlab.analysis.anova import format_effect, format_p
+from morphlab.analysis.plan import FIGURE_METRICS, AnovaOutcome, MetricsOutcome, PlanResult
 
 SIMULATED = "SIMULATED DATA: these responses come from simulated observers (analysis/simulate.py), not from people."
 MAUCHLY_ALPHA = 0.05
 
 
 # --- text ----------------------------------------------------------------------------------
+
+
+def shown(path) -> str:
+    """A file as the report names it: relative to the current folder when inside it, else its name alone
+    (a report is shared; the machine's folders are nobody's business)."""
+    p = Path(path)
+    try:
+        return p.resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except (ValueError, OSError):
+        return p.name
+
+
+def _run_text(run) -> str:
+    return f"run {run.run_id}, started {run.started}" if run is not None else ""
 
 
 def sphericity_note(row) -> str:
@@ -76,12 +87,16 @@ def posthoc_rows(table: pd.DataFrame) -> list[str]:
     ]
 
 
-def text_report(res: PlanResult, power: pd.DataFrame | None = None) -> str:
-    """All results as plain text (the readable form of the CSV tables)."""
+def text_report(res: PlanResult, power: pd.DataFrame | None = None, run=None) -> str:
+    """All results as plain text (the readable form of the CSV tables); run: the output RunFolder (its id and
+    start time head the text, as in report.html, so that the two are seen to come from one run)."""
     out = []
     if res.simulated:
         out += [SIMULATED, ""]
-    out += [res.plan.name, f"plan: {res.plan.source}", f"data: {res.data_source}", _sample_text(res), ""]
+    out += [res.plan.name, f"plan: {shown(res.plan.source)}", f"data: {shown(res.data_source)}", _sample_text(res)]
+    out += [_run_text(run), ""] if run is not None else [""]
+    if res.dropped:
+        out += ["Participants left out"] + [f"  {line}" for line in res.dropped_lines()] + [""]
     out += [anova_text(o) + "\n" for o in res.anovas]
     for p in res.posthocs:
         out += [f"{p.spec.id}: {p.spec.title}"] + ([f"  paper: {p.spec.paper}"] if p.spec.paper else [])
@@ -142,10 +157,9 @@ def _sample_text(res: PlanResult) -> str:
 # --- figures -------------------------------------------------------------------------------
 
 
-def _png(fig) -> bytes:
+def _png(fig: Figure) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
     return buf.getvalue()
 
 
@@ -154,7 +168,8 @@ def anova_figure(o: AnovaOutcome) -> bytes:
     x_factor, *others = [*o.spec.within, *o.spec.between]
     s = o.summary
     levels = list(o.cells[x_factor].cat.categories)
-    fig, ax = plt.subplots(figsize=(max(5.0, 0.9 * len(levels) + 2), 3.4), constrained_layout=True)
+    fig = Figure(figsize=(max(5.0, 0.9 * len(levels) + 2), 3.4), layout="constrained")
+    ax = fig.subplots()
     series = s.groupby(others, sort=False, observed=True) if others else [((), s)]
     n_series = s.groupby(others, observed=True).ngroups if others else 1
     offsets = np.linspace(-0.12, 0.12, n_series) if n_series > 1 else [0.0]
@@ -183,7 +198,8 @@ def shares_figure(shares: pd.DataFrame) -> bytes:
     """Bars: share of each group reporting each category (first coding: manual if present)."""
     coding = "manual" if (shares["coding"] == "manual").any() else "keywords"
     table = shares[shares["coding"] == coding].pivot_table(index="label", columns="group", values="share", sort=False)
-    fig, ax = plt.subplots(figsize=(6.5, 3.2), constrained_layout=True)
+    fig = Figure(figsize=(6.5, 3.2), layout="constrained")
+    ax = fig.subplots()
     width = 0.8 / table.shape[1]
     for k, group in enumerate(table.columns):
         ax.bar(np.arange(len(table)) + (k - (table.shape[1] - 1) / 2) * width, 100 * table[group], width, label=group)
@@ -195,29 +211,38 @@ def shares_figure(shares: pd.DataFrame) -> bytes:
     return _png(fig)
 
 
-def metrics_figure(means: pd.DataFrame, metrics: pd.DataFrame) -> bytes | None:
-    """Stimulus mean rating against each metric (rows: scales, columns: metrics); None without shared stimuli."""
-    joined = means.merge(metrics, on="stimulus", how="inner")
-    if joined.empty:
+def metrics_figure(m: MetricsOutcome) -> bytes | None:
+    """Stimulus mean ratings against the plan's figure metrics: one row per scale, one column per metric, one
+    colour per block, Pearson r per block in each panel's title; None without shared stimuli or metrics."""
+    joined = m.means.merge(m.metrics, on="stimulus", how="inner")
+    cols, scales = list(m.figure), list(dict.fromkeys(joined["scale"]))
+    if joined.empty or not cols:
         return None
-    cols, scales = mx.metric_columns(metrics), list(dict.fromkeys(joined["scale"]))
-    fig, axes = plt.subplots(
-        len(scales), len(cols), figsize=(3.0 * len(cols), 2.6 * len(scales)), squeeze=False, constrained_layout=True
-    )
+    fig = Figure(figsize=(2.9 * len(cols), 2.6 * len(scales) + 0.4), layout="constrained")
+    axes = fig.subplots(len(scales), len(cols), squeeze=False, sharey="row")
     blocks = list(dict.fromkeys(joined["block"]))
+    r = m.correlations.set_index(["block", "scale", "metric"])["pearson_r"]
     for i, scale in enumerate(scales):
         part = joined[joined["scale"] == scale]
         for j, metric in enumerate(cols):
             ax = axes[i, j]
             for k, block in enumerate(blocks):
                 b = part[part["block"] == block]
-                ax.scatter(b[metric], b["mean"], s=22, color=f"C{k}", label=block)
-            ax.set_xlabel(metric, fontsize=8)
-            ax.set_ylabel(f"mean {scale}" if j == 0 else "", fontsize=8)
-            ax.set_ylim(1, rsp.SCALE_POINTS)
+                ax.scatter(b[metric], b["mean"], s=24, color=f"C{k}", label=block)
+            rs = ", ".join(f"{block} r = {_r(r.get((block, scale, metric), np.nan))}" for block in blocks)
+            ax.set_title(f"{FIGURE_METRICS.get(metric, metric)}\n{rs}", fontsize=8)
+            ax.set_xlabel(metric, fontsize=9)
+            if j == 0:
+                ax.set_ylabel(f"mean {scale} rating", fontsize=9)
+            ax.xaxis.set_major_locator(MaxNLocator(4))
             ax.tick_params(labelsize=7)
-    axes[0, 0].legend(fontsize=7)
+            ax.grid(alpha=0.3)
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside upper center", ncols=len(blocks), fontsize=8)
     return _png(fig)
+
+
+def _r(value: float) -> str:
+    return "n/a" if np.isnan(value) else f"{value:.2f}"  # n/a: a constant metric or too few stimuli
 
 
 def figures(res: PlanResult) -> dict[str, bytes]:
@@ -225,7 +250,7 @@ def figures(res: PlanResult) -> dict[str, bytes]:
     out = {f"anova_{o.spec.id}": anova_figure(o) for o in res.anovas}
     if res.free_reports:
         out["free_reports_shares"] = shares_figure(res.free_reports.shares)
-    if res.metrics and (png := metrics_figure(res.metrics.means, res.metrics.metrics)) is not None:
+    if res.metrics and (png := metrics_figure(res.metrics)) is not None:
         out["ratings_vs_metrics"] = png
     return out
 
@@ -304,20 +329,29 @@ def _anova_section(o: AnovaOutcome, png: bytes) -> str:
     return "".join(parts) + "</section>"
 
 
-def html_report(res: PlanResult, power: pd.DataFrame | None = None, figs: dict[str, bytes] | None = None) -> str:
-    """The whole report as one self-contained HTML page (figs: from `figures`, computed if not given)."""
+def html_report(
+    res: PlanResult, power: pd.DataFrame | None = None, figs: dict[str, bytes] | None = None, run=None
+) -> str:
+    """The whole report as one self-contained HTML page (figs: from `figures`, computed if not given; run: as
+    in `text_report`)."""
     figs = figures(res) if figs is None else figs
     title = f"morphlab analysis: {res.plan.name}"
     body = []
     if res.simulated:
         body.append(f'<div class="simulated" id="simulated-banner">{html.escape(SIMULATED)}</div>')
-    stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    stamp = f"; {_run_text(run)}" if run is not None else ""
     body.append(
-        f"<h1>{html.escape(title)}</h1><p class='note'>plan {html.escape(res.plan.source)}; data "
-        f"{html.escape(res.data_source)}; {html.escape(_sample_text(res))}; written {stamp}. "
+        f"<h1>{html.escape(title)}</h1><p class='note' id='provenance'>plan {html.escape(shown(res.plan.source))}; "
+        f"data {html.escape(shown(res.data_source))}; {html.escape(_sample_text(res))}{html.escape(stamp)}. "
         "Cell means with 95% t confidence intervals of the subjects' cell values; p values "
         "uncorrected unless marked GG (Greenhouse-Geisser) or Holm/Bonferroni.</p>"
     )
+    if res.dropped:
+        body.append(
+            "<section id='left-out'><h2>Participants left out</h2><ul class='note'>"
+            + "".join(f"<li>{html.escape(line)}</li>" for line in res.dropped_lines())
+            + "</ul></section>"
+        )
     if res.notes:
         body.append("<ul class='note'>" + "".join(f"<li>{html.escape(n)}</li>" for n in res.notes) + "</ul>")
     body += [_anova_section(o, figs[f"anova_{o.spec.id}"]) for o in res.anovas]

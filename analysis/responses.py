@@ -8,6 +8,7 @@ what was found.
 
 from __future__ import annotations
 
+import contextlib
 import sqlite3
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,8 +16,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from morphlab.analysis.csvfile import numbers, read_cells, stripped
+from morphlab.analysis.csvfile import check_input, numbers, read_cells, stripped
 from morphlab.errors import InputError
+from morphlab.output import write_bytes, write_text
 
 FREE_REPORT = "free_report"  # the scale of free-text rows (value empty, text holds the report)
 SCALE_POINTS = 5  # ratings are integers 1..SCALE_POINTS
@@ -69,9 +71,8 @@ def sqlite_schema(columns: list[str] | tuple[str, ...] = REQUIRED) -> str:
 def read_responses(path: str | Path) -> pd.DataFrame:
     """Read and validate tidy responses from a CSV file or an SQLite database (table 'responses')."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, None, "response file not found")
     if path.suffix.lower() in SQLITE_SUFFIXES:
+        check_input(path, "response database")
         raw, where = _read_sqlite(path)
         return check_responses(raw, path, where)
     cells = read_cells(path, "response file", REQUIRED)
@@ -84,16 +85,16 @@ def write_responses(frame: pd.DataFrame, path: str | Path) -> Path:
     known = [c.name for c in COLUMNS if c.name in frame.columns]
     frame = frame[known + [c for c in frame.columns if c not in known]]
     if path.suffix.lower() in SQLITE_SUFFIXES:
-        path.unlink(missing_ok=True)
-        with sqlite3.connect(path) as con:
+        with contextlib.closing(sqlite3.connect(":memory:")) as con:  # built in memory, written atomically
             con.execute(sqlite_schema(list(frame.columns)))
             cols = ", ".join(f'"{c}"' for c in frame.columns)
             marks = ", ".join("?" * frame.shape[1])
             rows = frame.astype(object).where(frame.notna(), None).itertuples(index=False, name=None)
             con.executemany(f"INSERT INTO {TABLE} ({cols}) VALUES ({marks})", rows)
-        con.close()
+            con.commit()
+            write_bytes(path, con.serialize())
     else:
-        frame.to_csv(path, index=False, float_format="%.10g")
+        write_text(path, frame.to_csv(index=False, float_format="%.10g"))
     return path
 
 

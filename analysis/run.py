@@ -1,7 +1,21 @@
-"""Run an analysis plan on a response file and write every table, figure and the report."""
+"""Run an analysis plan on a response file and write every table, figure and the report into one run folder.
+
+The output folder is a `morphlab.output.RunFolder` of kind "analyze": a new or empty folder, or one that an
+earlier analyze run wrote, whose files this run removes (so nothing of a simulated run stays beside a real
+one); other content is refused unless `force`. Every file is written atomically, report.html last, and the
+folder's index is marked complete only when all are written. The path problems a user can fix (an empty
+path, a file where the folder should be, a read-only place, an input inside the folder) are found before any
+computation; the inputs are read and the plan run before the folder is touched, so a bad input leaves an
+earlier run's results as they were.
+
+Tables that a lab opens in a spreadsheet (every CSV here but data/) have their text cells made safe from
+formula injection (`morphlab.output.spreadsheet_safe`); the response data in data/ stay verbatim.
+"""
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
@@ -10,22 +24,119 @@ from morphlab.analysis import report
 from morphlab.analysis import responses as rsp
 from morphlab.analysis.plan import read_plan, run_plan
 from morphlab.analysis.power import plan_power
+from morphlab.analysis.simulate import SimulatedStudy, check_seed, write_study
+from morphlab.errors import InputError
+from morphlab.output import RunFolder, spreadsheet_safe
+
+KIND = "analyze"
 
 
-def analyze(plan_path, data_path, out_dir, coding=None, metrics=None, power_sims: int = 0, seed: int = 0) -> Path:
-    """Run a plan on a response file and write every table, figure and report.html; returns the report path.
+def analyze(
+    plan_path: str | Path,
+    data: str | Path | SimulatedStudy,
+    out_dir: str | Path,
+    *,
+    coding: str | Path | None = None,
+    metrics: str | Path | None = None,
+    power_sims: int = 0,
+    seed: int = 0,
+    force: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> Path:
+    """Run a plan on response data and write every table, figure and report.html into a run folder.
 
-    Files in out_dir: anova.csv, cell_means.csv, posthoc.csv, free_reports_*.csv, metrics_*.csv,
-    power.csv (with power_sims > 0), tables.txt, figures/*.png, report.html.
+    Parameters
+    ----------
+    plan_path : str or Path
+        Analysis plan TOML (e.g. ``morphlab.resources.protocol_file("paper_analysis.toml")``).
+    data : str, Path or SimulatedStudy
+        Tidy responses (.csv, or .db/.sqlite with a ``responses`` table), or a simulated study, whose
+        responses, coding sheet and metrics are written to ``data/`` of the output folder and analysed
+        (``coding`` and ``metrics`` default to the study's).
+    out_dir : str or Path
+        Output folder: new, empty, or written by an earlier analyze run (see the module doc).
+    coding, metrics : str or Path, optional
+        Manual coding CSV of the free reports; per-stimulus metrics CSV.
+    power_sims : int
+        Simulated studies per analysis for the power table (0: none).
+    seed : int
+        Seed (>= 0) of the power simulation.
+    force : bool
+        Replace whatever the output folder holds.
+    log : callable, optional
+        Called with one line per participant left out of an analysis (the CLI prints them on stderr).
+
+    Returns
+    -------
+    Path
+        The report.html written. Beside it: anova.csv, cell_means.csv, posthoc.csv, free_reports_*.csv,
+        metrics_*.csv, power.csv (with power_sims > 0), tables.txt, figures/*.png and the index
+        ``.morphlab-run.json``.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from morphlab.analysis.simulate import simulate_study
+    >>> from morphlab.resources import protocol_file
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     path = analyze(protocol_file("paper_analysis.toml"), simulate_study(seed=1), pathlib.Path(tmp) / "res")
+    ...     print(path.name, (path.parent / "tables.txt").read_text(encoding="utf-8").startswith("SIMULATED"))
+    report.html True
     """
+    if isinstance(power_sims, bool) or not isinstance(power_sims, int) or power_sims < 0:
+        raise InputError("power_sims", None, f"expected a whole number >= 0, found {power_sims!r}")
+    check_seed(seed)
+    simulated = isinstance(data, SimulatedStudy)
+    inputs = {"plan": plan_path, "--coding": coding, "--metrics": metrics, "--data": None if simulated else data}
+    check_out_folder(out_dir, {k: v for k, v in inputs.items() if v is not None})
     plan = read_plan(plan_path)
-    data = rsp.read_responses(data_path)
-    res = run_plan(plan, data, data_path, coding=coding, metrics=metrics)
-    power = None
-    if power_sims > 0:
-        power = plan_power(plan, res.participants, n_sims=power_sims, seed=seed)
+    if simulated:  # our own data: the folder is claimed first, to hold them
+        folder = RunFolder(out_dir, KIND, force=force)
+        paths = write_study(data, folder)
+        data, coding, metrics = paths["responses"], coding or paths["coding"], metrics or paths["metrics"]
+        res = run_plan(plan, rsp.read_responses(data), data, coding=coding, metrics=metrics)
+    else:
+        res = run_plan(plan, rsp.read_responses(data), data, coding=coding, metrics=metrics)
+        folder = RunFolder(out_dir, KIND, force=force)
+    for line in res.dropped_lines() if log else ():
+        log(line)
+    with folder:
+        power = plan_power(plan, res.participants, n_sims=power_sims, seed=seed) if power_sims > 0 else None
+        for name, table in _tables(res, power).items():
+            folder.write_text(f"{name}.csv", _spreadsheet_safe(table).to_csv(index=False))
+        folder.write_text("tables.txt", report.text_report(res, power, run=folder))
+        figs = report.figures(res)
+        for name, png in figs.items():
+            folder.write_bytes(f"figures/{name}.png", png)
+        return folder.write_text("report.html", report.html_report(res, power, figs, run=folder))
+
+
+def check_out_folder(out_dir, inputs: dict[str, str | Path]) -> Path:
+    """The output folder, checked before any work: a path given, not a file, in a writable place, and holding
+    none of the inputs (its files are replaced). InputError naming --out otherwise."""
+    if out_dir is None or str(out_dir).strip() == "":
+        raise InputError("--out", None, "expected an output folder, found an empty path")
     out = Path(out_dir)
-    (out / "figures").mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise InputError("--out", None, f"expected a folder, found the file {str(out)!r}")
+    existing = next(p for p in (out, *out.parents) if p.exists())
+    if not existing.is_dir():
+        raise InputError("--out", None, f"expected a folder for {str(out)!r}, found the file {str(existing)!r}")
+    if not os.access(existing, os.W_OK) or not existing.stat().st_mode & 0o222:
+        raise InputError("--out", None, f"expected a writable folder, {str(existing)!r} is read-only")
+    for name, given in inputs.items():
+        if Path(given).exists() and Path(given).resolve().is_relative_to(out.resolve()):
+            raise InputError(
+                name,
+                None,
+                f"{str(given)!r} lies inside the output folder {str(out)!r}, whose files an analyze run "
+                "replaces; move it or choose another --out",
+            )
+    return out
+
+
+def _tables(res, power: pd.DataFrame | None) -> dict[str, pd.DataFrame]:
+    """The result tables by file stem, the analysis id first."""
     tables = {
         "anova": pd.concat([o.result.table.assign(analysis=o.spec.id) for o in res.anovas]),
         "cell_means": pd.concat([o.summary.assign(analysis=o.spec.id) for o in res.anovas]),
@@ -45,13 +156,18 @@ def analyze(plan_path, data_path, out_dir, coding=None, metrics=None, power_sims
         tables |= {"metrics_correlations": res.metrics.correlations, "metrics_stimulus_means": res.metrics.means}
     if power is not None:
         tables["power"] = power
-    for name, table in tables.items():
-        table = table[["analysis", *table.columns.drop("analysis")]] if "analysis" in table.columns else table
-        table.to_csv(out / f"{name}.csv", index=False)
-    (out / "tables.txt").write_text(report.text_report(res, power), encoding="utf-8")
-    figs = report.figures(res)
-    for name, png in figs.items():
-        (out / "figures" / f"{name}.png").write_bytes(png)
-    path = out / "report.html"
-    path.write_text(report.html_report(res, power, figs), encoding="utf-8")
-    return path
+    if res.dropped:
+        tables["left_out"] = pd.DataFrame([vars(d) for d in res.dropped])
+    return {
+        name: table[["analysis", *table.columns.drop("analysis")]] if "analysis" in table.columns else table
+        for name, table in tables.items()
+    }
+
+
+def _spreadsheet_safe(table: pd.DataFrame) -> pd.DataFrame:
+    """Text cells and column names that a spreadsheet shows but never runs as a formula."""
+    out = table.rename(columns=lambda c: spreadsheet_safe(str(c)))
+    for col in out.columns:
+        if not pd.api.types.is_numeric_dtype(out[col]):
+            out[col] = out[col].map(spreadsheet_safe)
+    return out

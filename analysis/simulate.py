@@ -28,6 +28,7 @@ simulated = yes, so reports of these data are labelled SIMULATED DATA.
 from __future__ import annotations
 
 import itertools
+import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +38,8 @@ import numpy as np
 import pandas as pd
 
 from morphlab.analysis import responses as rsp
+from morphlab.errors import InputError
+from morphlab.output import RunFolder, write_text
 
 METHODS = ("hstmm-constant", "hstmm-constant-notw", "hstmm-continuous", "hstmm-continuous-notw", "pca")
 PARTS = ("beginning", "end")
@@ -205,11 +208,18 @@ PHRASES = {
 NOTHING = {"en": "nothing noticed", "de": "nichts aufgefallen"}
 
 
+def check_seed(seed, where: str = "seed") -> int:
+    """A random seed: a whole number >= 0 (InputError naming `where` otherwise)."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise InputError(where, None, f"expected a whole number >= 0, found {seed!r}")
+    return int(seed)
+
+
 def paper_participants(
     n_naive: int = 8, n_expert: int = 11, martial_arts: tuple[int, int] = (3, 5), seed: int = 0
 ) -> pd.DataFrame:
     """Participants of the paper's design (section 5.1): ids, group, age, sex, martial_arts, simulated."""
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_seed(seed))
     rows = []
     for group, n, n_ma, females, ages in (
         ("naive", n_naive, martial_arts[0], round(5 / 8 * n_naive), (25, 33)),
@@ -285,7 +295,7 @@ def simulate_study(
     reports: ReportModel = PAPER_REPORTS,
 ) -> SimulatedStudy:
     """One simulated study in the paper's design (or the given participants), seeded."""
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_seed(seed))
     people = paper_participants(seed=seed) if participants is None else participants
     movies = paper_stimuli()
     frames = []
@@ -346,7 +356,8 @@ def _free_reports(people, movies, model: ReportModel, rng) -> tuple[pd.DataFrame
 
 
 def _metrics(movies: pd.DataFrame, rng) -> pd.DataFrame:
-    """Simulated artifact metrics per stimulus, larger where the report model makes artifacts visible."""
+    """Simulated artifact metrics per stimulus under the names `morphlab stimuli validate` writes, larger (LDLJ:
+    more negative) where the report model makes the artifact visible."""
     vis = {
         c: movies["method"].map(lambda m, c=c: PAPER_REPORTS.visibility[c].get(m, 0.05)).to_numpy()
         for c in PAPER_REPORTS.visibility
@@ -355,25 +366,32 @@ def _metrics(movies: pd.DataFrame, rng) -> pd.DataFrame:
     return pd.DataFrame(
         {
             "stimulus": movies["stimulus"],
-            "foot_sliding_speed_m_s": np.round(0.15 * vis["foot_sliding"] + rng.gamma(2, 0.005, n), 4),
-            "self_collision_depth_m": np.round(0.03 * vis["self_collision"] * rng.uniform(0.5, 1.5, n), 4),
-            "joint_limit_violation_deg": np.round(20 * vis["kinematic_violation"] * rng.uniform(0.5, 1.5, n), 2),
-            "log_dimensionless_jerk": np.round(-8 + 3 * vis["jerky_slow"] + rng.normal(0, 0.3, n), 3),
-            "posture_distance_rad": np.round(0.5 * vis["posture_error"] + rng.gamma(2, 0.02, n), 4),
+            "sliding_speed_mean": np.round(0.15 * vis["foot_sliding"] + rng.gamma(2, 0.005, n), 4),
+            "collision_share": np.round(np.clip(0.4 * vis["self_collision"] * rng.uniform(0.5, 1.5, n), 0, 1), 4),
+            "joint_limit_share": np.round(
+                np.clip(0.5 * vis["kinematic_violation"] * rng.uniform(0.5, 1.5, n), 0, 1), 4
+            ),
+            "ldlj_mean": np.round(-8 - 3 * vis["jerky_slow"] + rng.normal(0, 0.3, n), 3),
+            "posture_distance_mean": np.round(0.1 * vis["posture_error"] + rng.gamma(2, 0.005, n), 4),
+            "zmp_distance_mean": np.round(0.03 * vis["posture_error"] + rng.gamma(2, 0.002, n), 4),
         }
     )
 
 
-def write_study(study: SimulatedStudy, out_dir: str | Path) -> dict[str, Path]:
-    """Write responses.csv, coding.csv and metrics.csv of a simulated study; returns their paths."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {
-        "responses": out / "simulated_responses.csv",
-        "coding": out / "simulated_coding.csv",
-        "metrics": out / "simulated_metrics.csv",
+def write_study(study: SimulatedStudy, out: str | Path | RunFolder) -> dict[str, Path]:
+    """Write simulated_responses.csv, simulated_coding.csv and simulated_metrics.csv (each atomically) into a
+    folder, or into data/ of a run folder (files registered as the run's own); returns their paths."""
+    files = {
+        "responses": "simulated_responses.csv",
+        "coding": "simulated_coding.csv",
+        "metrics": "simulated_metrics.csv",
     }
+    if isinstance(out, RunFolder):
+        paths = {k: out.path(f"data/{name}") for k, name in files.items()}
+    else:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        paths = {k: Path(out) / name for k, name in files.items()}
     rsp.write_responses(study.responses, paths["responses"])
-    study.coding.to_csv(paths["coding"], index=False)
-    study.metrics.to_csv(paths["metrics"], index=False)
+    write_text(paths["coding"], study.coding.to_csv(index=False))
+    write_text(paths["metrics"], study.metrics.to_csv(index=False))
     return paths

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from morphlab.analysis.run import analyze
-from morphlab.analysis.simulate import simulate_study, write_study
+from morphlab.analysis.simulate import simulate_study
 from morphlab.resources import protocol_file
 from morphlab.stimuli.core.motion import Motion, forward_kinematics
 from morphlab.stimuli.example import builtin_prototypes, gait_cycles
@@ -46,13 +46,11 @@ def demo_analysis(out_dir: str | Path, seed: int = 0, power_sims: int = 10_000, 
     power of every test from `power_sims` simulated studies. metrics: a per-stimulus metrics table (e.g. from
     `morphlab stimuli validate`) to use instead of the simulated one.
     """
-    paths = write_study(simulate_study(seed), Path(out_dir) / "data")
     return analyze(
         protocol_file("paper_analysis.toml"),
-        paths["responses"],
+        simulate_study(seed),
         Path(out_dir),
-        coding=paths["coding"],
-        metrics=paths["metrics"] if metrics is None else metrics,
+        metrics=metrics,
         power_sims=power_sims,
         seed=seed,
     )

@@ -90,11 +90,11 @@ def test_bad_rating_and_bad_metrics_are_reported_with_line(files, tmp_path, caps
     assert _analyze("--data", path, "--out", tmp_path / "r") == 2
     assert f"{path}, line 5, column 'value': expected an integer rating 1..5, found 'often'" in capsys.readouterr().err
     metrics = pd.read_csv(files["metrics"])
-    metrics["foot_sliding_speed_m_s"] = metrics["foot_sliding_speed_m_s"].astype(object)
-    metrics.loc[2, "foot_sliding_speed_m_s"] = "n/a"
+    metrics["sliding_speed_mean"] = metrics["sliding_speed_mean"].astype(object)
+    metrics.loc[2, "sliding_speed_mean"] = "n/a"
     metrics.to_csv(tmp_path / "m.csv", index=False)
     assert _analyze("--data", files["responses"], "--metrics", tmp_path / "m.csv", "--out", tmp_path / "r") == 2
-    assert "m.csv, line 4, column 'foot_sliding_speed_m_s': expected a number, found 'n/a'" in capsys.readouterr().err
+    assert "m.csv, line 4, column 'sliding_speed_mean': expected a number, found 'n/a'" in capsys.readouterr().err
 
 
 def test_simulate_with_power(tmp_path):

@@ -138,7 +138,7 @@ def test_manual_coding_import_and_agreement(spec, tmp_path):
         (["P0,kata,s0,1,0,0,0,0", "P0,kata,s0,0,0,0,0,0"], None, "line 3", "found P0/kata/s0 again"),
         ([",kata,s0,1,0,0,0,0"], None, "line 2, column 'participant'", "expected a non-empty value"),
         (["P0,kata,s0,1,0,0,0,0,1"], None, 2, "expected 8 fields (as in the header), found 9"),
-        (["P0,kata,s0,1,0,0,0,0"], "P9,kata,s9,0,0,0,0,0", 1, "(is the header line missing?)"),
+        (["P0,kata,s0,1,0,0,0,0"], "P9,kata,s9,0,0,0,0,0", 1, "does it start with its header line?"),
     ],
 )
 def test_bad_manual_coding(spec, tmp_path, rows, header, where, message):

@@ -1,5 +1,6 @@
 """Analysis plans: the paper's plan as typed specs, field-level errors, and running a plan on tidy data."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,9 @@ PAPER_PLAN = protocol_file("paper_analysis.toml")
 MINIMAL = """
 [plan]
 name = "t"
+[levels]  # known, not analysed
+block = ["locomotion"]
+scale = ["skill", "speed", "quality", "walk_limp"]
 [[anova]]
 id = "a"
 block = "kata"
@@ -130,7 +134,7 @@ def test_duplicate_ids_and_toml_syntax_errors(tmp_path):
     twice = MINIMAL.replace("[[posthoc]]", MINIMAL.split("[[anova]]")[1].join(["[[anova]]", "[[posthoc]]"]))
     with pytest.raises(InputError, match=r"\[\[anova\]\]: expected unique ids, found 'a' more than once"):
         read_plan(_plan_file(tmp_path, twice))
-    with pytest.raises(InputError, match=r"plan.toml, line 5: not valid TOML"):
+    with pytest.raises(InputError, match=r"plan.toml, line 8: not valid TOML"):
         read_plan(_plan_file(tmp_path, MINIMAL.replace('id = "a"', 'id = "a')))
 
 
@@ -160,12 +164,14 @@ def test_incomplete_subject_is_dropped_and_reported(plan, data):
     walk = next(o for o in res.anovas if o.spec.id == "locomotion_walk_limp")
     row = walk.result.table.set_index("effect").loc["stimulus"]
     assert (row.df1, row.df2) == (6, 96) and walk.result.dropped_subjects == ("SIM04",)
-    assert any("locomotion_walk_limp: 1 subject(s)" in n and "SIM04" in n for n in res.notes)
+    assert res.dropped_lines() == [
+        "participant SIM04 left out of locomotion_walk_limp: no answer for stimulus='loco_pca'"
+    ]
 
 
-def test_level_names_the_plan_does_not_know_are_noted(plan, data):
+def test_level_names_the_plan_does_not_know_are_noted_when_kept(plan, data):
     renamed = data.replace({"method": {"pca": "eigen"}, "stimulus": {"kata_pca": "kata_eigen"}})
-    res = run_plan(plan, renamed, "resp.csv")
+    res = run_plan(replace(plan, unknown_levels="keep"), renamed, "resp.csv")
     assert "kata_naturalness: the plan lists method level(s) pca that the data lack" in res.notes
     assert "kata_naturalness: the data have method level(s) eigen that the plan does not list" in res.notes
     assert list(res.anovas[0].cells["method"].cat.categories)[-1] == "eigen"  # unknown levels go last

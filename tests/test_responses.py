@@ -206,8 +206,8 @@ def test_excel_trailing_empty_columns_blank_rows_and_padded_numbers_are_accepted
             GOOD,
             1,
             "expected a header line with the columns participant, group, block, trial, stimulus, method, part, "
-            "scale, value, rt_s, text; found 'P1', 'naive', 'kata', '1', 'kata_pca', 'pca', ... (is the header "
-            "line missing?)",
+            "scale, value, rt_s, text; the first line names none of them (10 field(s)): is this a response file, "
+            "and does it start with its header line?",
         ),
         (
             HEADER.replace("participant", "Participant") + GOOD,

@@ -24,7 +24,12 @@ def _register_demo(jobs) -> None:
         "(HTML report).",
         epilog="example: morphlab demo --out demo_out",
     )
-    p.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
+    p.add_argument(
+        "--out",
+        default="demo_out",
+        help="output folder: new, empty, or an earlier demo's, whose files it replaces (default: demo_out)",
+    )
+    p.add_argument("--force", action="store_true", help="replace whatever the output folder holds")
     p.set_defaults(run=_demo)
 
 

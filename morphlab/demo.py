@@ -7,6 +7,7 @@ validation metrics as the per-stimulus metrics table.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -15,6 +16,8 @@ import pandas as pd
 
 from morphlab.analysis.run import analyze
 from morphlab.analysis.simulate import simulate_study
+from morphlab.errors import InputError
+from morphlab.output import RunFolder
 from morphlab.resources import protocol_file
 from morphlab.stimuli.core.motion import Motion, forward_kinematics
 from morphlab.stimuli.example import builtin_prototypes, gait_cycles
@@ -57,8 +60,21 @@ def demo_analysis(out_dir: str | Path, seed: int = 0, power_sims: int = 10_000, 
 
 
 def run(args) -> int:
-    out = Path(args.out)
-    (out / "motions").mkdir(parents=True, exist_ok=True)
+    """The demo into a "demo" run folder (morphlab.output.RunFolder): new, empty or an earlier demo's, whose files
+    it replaces; other content needs --force. Exit code 2 (one line on stderr) if the folder cannot be used."""
+    try:
+        folder = RunFolder(args.out, "demo", args.force)
+    except InputError as exc:
+        print(f"morphlab demo: {exc}", file=sys.stderr)
+        return 2
+    code = _chain(folder)
+    if code == 0:
+        folder.finish()
+    return code
+
+
+def _chain(folder: RunFolder) -> int:
+    out = folder.folder
     prototypes = builtin_prototypes()
     walks = [replace(m, name=f"loco_{name}") for name, m in prototypes.items()]  # stimulus ids of the plan
     print("1. built-in prototypes (procedural, made by morphlab):")
@@ -78,7 +94,7 @@ def run(args) -> int:
 
     print(f"3. BVH files (open in Blender) in {out / 'motions'}:")
     for m in walks + morphs:
-        err = _export(m, out / "motions" / f"{m.name}.bvh")
+        err = _export(m, folder.path(f"motions/{m.name}.bvh"))
         print(f"   {m.name}.bvh  reads back within {err * 1e3:.2g} mm")
         if err > 1e-6:
             print(f"error: {m.name}.bvh does not load back identically")
@@ -86,12 +102,12 @@ def run(args) -> int:
 
     results = [validate(m, walks) for m in walks + morphs]
     table = pd.DataFrame(table_rows(results)).set_index("stimulus")
-    metrics_csv = out / "validation.csv"
-    table.to_csv(metrics_csv)
+    metrics_csv = folder.write_text("validation.csv", table.to_csv())
     print(f"4. physical and artifact validation (all metrics: {metrics_csv}):")
     print(table[list(_SHOWN)].rename(columns=_SHOWN).to_string(float_format=lambda v: f"{v:.3f}"))
 
     report = demo_analysis(out / "analysis", metrics=metrics_csv)
+    folder.adopt("analysis")  # analyze's own run folder inside the demo's: replaced with it next time
     print(
         "5. the paper's analysis plan on SIMULATED observers (8 naive, 11 experts; not real data), "
         f"ratings held against the metrics above: {report}"

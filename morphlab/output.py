@@ -124,16 +124,21 @@ class RunFolder:
     Use as a context manager: files are registered by ``path(name)`` (or written by ``write_text`` /
     ``write_bytes``); leaving the block normally marks the run complete in the index, an exception leaves it
     marked incomplete. ``run_id`` and ``started`` identify the run in the reports it writes.
+
+    Construct it before the computation: the folder is checked (and created) at once, but the earlier run's
+    files are removed, and the index is rewritten, only when the first file is registered, so a run that
+    fails on bad input before writing anything leaves the earlier results as they were.
     """
 
-    def __init__(self, folder: str | Path, kind: str, force: bool = False, where: str = "--out"):
+    def __init__(self, folder: str | Path, kind: str, force: bool = False, where: str = "--out", inputs: Iterable = ()):
         if folder is None or str(folder).strip() == "":
             raise InputError(where, None, "expected an output folder, found an empty path")
         self.folder, self.kind, self.where = Path(folder), kind, where
         self.run_id = uuid.uuid4().hex[:12]
         self.started = datetime.now(UTC).replace(microsecond=0).isoformat()
         self.files: list[str] = []
-        self._claim(force)
+        self._stale: list[str] | None = None  # the earlier files to remove when the run starts writing
+        self._claim(force, inputs)
 
     # -- the index ------------------------------------------------------------------------------------------
     def _index(self) -> dict | None:
@@ -154,7 +159,7 @@ class RunFolder:
             doc["finished"] = datetime.now(UTC).replace(microsecond=0).isoformat()
         write_text(self.folder / INDEX, json.dumps(doc, indent=1) + "\n")
 
-    def _claim(self, force: bool) -> None:
+    def _claim(self, force: bool, inputs: Iterable) -> None:
         if self.folder.exists() and not self.folder.is_dir():
             raise InputError(self.where, None, f"expected a folder, found the file {str(self.folder)!r}")
         try:
@@ -185,18 +190,35 @@ class RunFolder:
                 f"{self.kind!r} run), found other files in {str(self.folder)!r}: "
                 f"{shown}; choose another folder or pass --force to replace them",
             )
-        for name in sorted(present if force else owned):
+        self._stale = sorted(present if force else owned)
+        stale = {(self.folder / name).resolve() for name in self._stale}
+        for given in inputs:  # an input among the files to remove would be lost
+            if Path(given).resolve() in stale:
+                raise InputError(
+                    self.where,
+                    None,
+                    f"the input {str(given)!r} lies in the output folder {str(self.folder)!r} and would be "
+                    "removed; choose another folder",
+                )
+
+    def _start(self) -> None:
+        """Remove the earlier run's files (once, before this run's first file) and mark the run incomplete."""
+        if self._stale is None:
+            return
+        for name in self._stale:
             with contextlib.suppress(FileNotFoundError):
                 (self.folder / name).unlink()
         for d in sorted((p for p in self.folder.rglob("*") if p.is_dir()), key=lambda p: -len(p.parts)):
             with contextlib.suppress(OSError):
                 d.rmdir()  # only empty folders
+        self._stale = None
         self._write_index(complete=False)
 
     # -- writing ---------------------------------------------------------------------------------------------
     def path(self, name: str) -> Path:
         """The path of an output file of this run (folders created), registered in the index."""
         target = inside(self.folder, name, self.where)
+        self._start()
         target.parent.mkdir(parents=True, exist_ok=True)
         self.files.append(target.relative_to(self.folder.resolve()).as_posix())
         self._write_index(complete=False)
@@ -216,6 +238,7 @@ class RunFolder:
         """Register every file under the subfolder ``name`` (written by a nested run, e.g. ``analyze`` inside the
         demo's folder) as this run's, so that the next run of this kind replaces them too."""
         sub = inside(self.folder, name, self.where)
+        self._start()
         found = sorted(p.relative_to(self.folder.resolve()).as_posix() for p in sub.rglob("*") if p.is_file())
         self.files += found
         self._write_index(complete=False)
@@ -224,9 +247,14 @@ class RunFolder:
     def __enter__(self) -> RunFolder:
         return self
 
+    def finish(self) -> None:
+        """Mark the run complete in the index (what leaving the ``with`` block normally does)."""
+        self._start()
+        self._write_index(complete=True)
+
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None:
-            self._write_index(complete=True)
+            self.finish()
 
 
 SPREADSHEET_TRIGGERS = ("=", "+", "-", "@", "\t", "\r", "\n")

@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 
 HELP = argparse.RawDescriptionHelpFormatter
+# argparse takes a value such as "-0.5,1.5" for an option name (only "-0.5" passes as a negative number), so
+# "--weights -0.5,1.5" failed; these parsers have no options that start with a digit, so anything that does is
+# a value. (argparse reads this attribute of each parser; Python 3.13 uses the same pattern.)
+NEGATIVE_VALUE = re.compile(r"^-\.?\d")
 # The commands import the numeric modules when they run, so that `morphlab --help` stays fast.
 
 
@@ -53,6 +58,7 @@ def _add_morph(sub) -> None:
         "--out kata.bvh",
         formatter_class=HELP,
     )
+    p._negative_number_matcher = NEGATIVE_VALUE
     p.add_argument("protocol", nargs="?", help="morph protocol (.toml)")
     p.add_argument(
         "--prototype",
@@ -86,20 +92,22 @@ def _add_morph(sub) -> None:
     )
     p.add_argument("--reference", help="correspondence reference: average (default) or a prototype index")
     p.add_argument("--pca-components", type=int, help="PCA components (default: 99%% of the variance)")
-    p.add_argument("--out", help="output BVH file")
+    p.add_argument("--out", help="output BVH file (not one of the inputs; written atomically)")
     p.set_defaults(run=_morph)
 
 
 def _morph(args) -> int:
     """Build the morph job from a protocol and/or options, run it, write BVH; exit code 2 on bad input."""
     from dataclasses import replace
-    from pathlib import Path
 
     from morphlab.errors import InputError
+    from morphlab.output import check_output_file
     from morphlab.stimuli.morph.methods import METHODS
     from morphlab.stimuli.morph.protocol import (
         NUMBERS,
         MorphJob,
+        extrapolate_hint,
+        memory_note,
         parse_weights,
         read_morph_protocol,
         resolve_path,
@@ -118,16 +126,16 @@ def _morph(args) -> int:
             job = replace(job, prototypes=tuple(resolve_path(f) for f in args.prototype))
         if args.segmentation:
             job = replace(job, segmentations=tuple(resolve_path(f) for f in args.segmentation))
-        if args.method:
+        if args.method is not None:
             if args.method not in METHODS:
                 raise InputError("--method", None, f"expected one of {', '.join(METHODS)}, found {args.method!r}")
             job = replace(job, method=args.method)
-        if args.weights and args.ramp:
+        if args.weights is not None and args.ramp is not None:
             raise InputError("command line", None, "expected --weights or --ramp, not both")
         try:
-            if args.weights:
+            if args.weights is not None:
                 job = replace(job, schedule=constant(parse_weights(args.weights), args.extrapolate))
-            if args.ramp:
+            if args.ramp is not None:
                 start, sep, end = args.ramp.partition(":")
                 if not sep:
                     raise InputError("--ramp", None, f"expected START:END such as 1,0:0,1, found {args.ramp!r}")
@@ -137,15 +145,17 @@ def _morph(args) -> int:
         except InputError:
             raise
         except ValueError as exc:
-            raise InputError("--weights" if args.weights else "--ramp", None, str(exc)) from None
+            option = "--weights" if args.weights is not None else "--ramp"
+            raise InputError(option, None, extrapolate_hint(str(exc), command_line=True)) from None
         for key, attr, what, ok in NUMBERS:
             value = getattr(args, attr)
             if value is not None:
                 if not ok(value):
-                    raise InputError(f"--{key.replace('_', '-')}", None, f"expected {what}, found {value!r}")
+                    option = f"--{key.replace('_', '-')}"
+                    raise InputError(option, None, f"expected {what}, found {value!r}{memory_note(key, value)}")
                 job = replace(job, **{attr: value})
         if args.reference is not None:
-            ref = int(args.reference) if args.reference.isdigit() else args.reference
+            ref = int(args.reference) if args.reference.isascii() and args.reference.isdecimal() else args.reference
             if ref != "average" and not (isinstance(ref, int) and ref < len(job.prototypes)):
                 raise InputError(
                     "--reference",
@@ -153,8 +163,9 @@ def _morph(args) -> int:
                     f"expected average or a prototype index 0 .. {len(job.prototypes) - 1}, found {args.reference!r}",
                 )
             job = replace(job, reference=ref)
-        if args.out:
-            job = replace(job, out=Path(args.out))
+        if args.out is not None:
+            inputs = (*job.prototypes, *job.segmentations, *([args.protocol] if args.protocol else []))
+            job = replace(job, out=check_output_file(args.out, "--out", inputs, (".bvh",)))
         if job.out is None:
             raise InputError(args.protocol or "command line", "out", "expected an output file (--out)")
         motion = run_job(job)
@@ -183,14 +194,19 @@ def _add_validate(sub) -> None:
         "--out checks/",
         formatter_class=HELP,
     )
-    p.add_argument("motions", nargs="+", metavar="MOTION", help="motion files (.bvh, .amc, .c3d)")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("motions", nargs="+", metavar="MOTION", help="motion files (.bvh, .amc, .c3d; mocap:<path> allowed)")
+    p.add_argument(
+        "--out",
+        required=True,
+        help="output folder: new, empty, or written by an earlier validate run (whose files it replaces)",
+    )
+    p.add_argument("--force", action="store_true", help="replace whatever the output folder holds")
     p.add_argument(
         "--prototype",
         action="append",
         default=[],
         metavar="FILE",
-        help="prototype motion for the posture distance (repeat for several)",
+        help="prototype motion for the posture distance (repeat for several; mocap:<path> allowed)",
     )
     p.add_argument("--height", type=float, default=1.75, help="body height of the mass model, m (default 1.75)")
     p.add_argument("--mass", type=float, default=79.0, help="body mass of the mass model, kg (default 79)")
@@ -210,15 +226,21 @@ def _validate(args) -> int:
     from dataclasses import replace
     from pathlib import Path
 
-    from morphlab.errors import InputError
+    from morphlab.errors import ArgumentError, InputError
+    from morphlab.output import RunFolder
+    from morphlab.resources import resolve_input
     from morphlab.stimuli.io.load import load_motion
     from morphlab.stimuli.physics.validate import validate
     from morphlab.stimuli.physics.validate_io import format_table, write_results
 
+    options = {"height": "--height", "mass": "--mass", "sex": "--sex", "cutoff_hz": "--cutoff"}
     try:
-        protos = [load_motion(f) for f in args.prototype]
+        motions = [resolve_input(f) for f in args.motions]
+        prototypes = [resolve_input(f) for f in args.prototype]
+        run = RunFolder(args.out, "validate", args.force, inputs=motions + prototypes)  # checked before the work
+        protos = [load_motion(f) for f in prototypes]
         results, names = [], set()
-        for path in args.motions:
+        for path in motions:
             motion = load_motion(path)
             name = motion.name or Path(path).stem
             if name in names:  # one row per stimulus: disambiguate equal file names by their folder
@@ -235,11 +257,14 @@ def _validate(args) -> int:
                 )
             )
     except InputError as exc:
+        if isinstance(exc, ArgumentError) and exc.source == "validate" and exc.where in options:
+            exc = InputError(options[exc.where], None, exc.detail)
         print(f"morphlab stimuli validate: {exc}", file=sys.stderr)
         return 2
     for r in results:
         print("\n" + format_table(r))
-    paths = write_results(results, args.out)
+    with run:
+        paths = write_results(results, run)
     print(f"\nwrote {', '.join(str(p) for p in paths)}")
     return 0
 

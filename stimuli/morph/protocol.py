@@ -15,7 +15,8 @@ line as well:
                                               # per_primitive = [[1, 0], ...], ramp = {start, end},
                                               # piecewise = {knots = [...], values = [[...], ...]};
                                               # absent: equal weights
-    out = "kata_morph.bvh"           # optional (the command line's --out wins)
+    out = "kata_morph.bvh"           # optional (the command line's --out wins): a .bvh file in the protocol's
+                                     # folder (or below it), never one of the inputs
     # optional: steps = 200 (correspondence samples per primitive), fps = 100 (output, Hz; default the first
     # prototype's), lambda = 1.0 (time-shift penalty, [x]² per primitive duration²), reference = "average" or
     # a prototype index, pca_components = 10 (default: 99 % of the variance), extrapolate = false
@@ -23,15 +24,15 @@ line as well:
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from morphlab.errors import InputError, load_toml
-from morphlab.resources import mocap_dir
-from morphlab.stimuli.core.motion import Motion
+from morphlab.output import check_output_file, inside
+from morphlab.resources import resolve_input as resolve_path  # a job's path: mocap:<path> or relative to base
+from morphlab.stimuli.core.motion import MAX_FPS, Motion, rate_problem
 from morphlab.stimuli.morph.correspondence import DEFAULT_LAMBDA
 from morphlab.stimuli.morph.schedule import Schedule, constant, per_primitive, piecewise, ramp
 
@@ -61,14 +62,23 @@ OPTIONS = {
     "fps": "--fps",
     "reference": "--reference",
     "method": "--method",
+    "out": "--out",
+    "extrapolate": "--extrapolate",
 }
 
 
 # numeric protocol fields: (field, MorphJob attribute, what is expected, check)
+# Upper bounds keep a job within a workstation's memory: the correspondence DP holds about DP_BYTES_PER_STEP2 *
+# steps² bytes per prototype (0.8 GB at MAX_STEPS; the paper uses 200), and each output frame about
+# BYTES_PER_VALUE per channel until the BVH is written (measured). MAX_JOB_BYTES bounds the whole job.
+MAX_STEPS = 5000
+DP_BYTES_PER_STEP2 = 32
+BYTES_PER_VALUE = 120
+MAX_JOB_BYTES = 4 * 2**30
 NUMBERS = (
-    ("steps", "steps", "an integer >= 3", lambda v: isinstance(v, int) and v >= 3),
-    ("fps", "fps", "a positive number (Hz)", lambda v: isinstance(v, (int, float)) and v > 0),
-    ("lambda", "lam", "a number >= 0", lambda v: isinstance(v, (int, float)) and v >= 0),
+    ("steps", "steps", f"an integer >= 3 and <= {MAX_STEPS}", lambda v: isinstance(v, int) and 3 <= v <= MAX_STEPS),
+    ("fps", "fps", "a frame rate of 1 to 10000 Hz", lambda v: rate_problem(v) is None),
+    ("lambda", "lam", "a finite number >= 0", lambda v: isinstance(v, (int, float)) and 0 <= v < float("inf")),
     ("pca_components", "pca_components", "an integer >= 1", lambda v: isinstance(v, int) and v >= 1),
 )
 
@@ -92,12 +102,43 @@ class MorphJob:
         return OPTIONS.get(key, key) if self.source == "command line" else f"morph.{key}"
 
 
-def resolve_path(text: str, base: Path = Path()) -> Path:
-    """A job's path: "mocap:<path>" in the motion-capture folder, else relative to base (or absolute)."""
-    if text.startswith("mocap:"):
-        return mocap_dir() / text[len("mocap:") :]
-    p = Path(os.path.expanduser(text))
-    return p if p.is_absolute() else base / p
+def memory_note(key: str, value) -> str:
+    """What a refused steps or fps value would cost (said in its error message); "" for other fields."""
+    if key == "steps" and isinstance(value, int) and value > MAX_STEPS:
+        return f" (steps {value} would need about {_gb(DP_BYTES_PER_STEP2 * value**2)} per correspondence)"
+    if key == "fps" and isinstance(value, (int, float)) and MAX_FPS < value < float("inf"):
+        return f" ({value:g} Hz would need about {_gb(BYTES_PER_VALUE * 60 * value)} per second of a 20-joint motion)"
+    return ""
+
+
+def _gb(n: float) -> str:
+    return f"{n / 1e9:.3g} GB"
+
+
+def check_job_size(job: MorphJob, protos: list[Motion]) -> None:
+    """InputError naming --fps / --steps (or the protocol field) when the job would need more than
+    MAX_JOB_BYTES of memory, with the estimate; called once the prototypes are loaded, before the work."""
+    fps = job.fps or protos[0].fps
+    frames = max(m.duration for m in protos) * fps
+    channels = 3 + 3 * protos[0].skeleton.n_joints * (2 if protos[0].joint_translations is not None else 1)
+    output = frames * channels * BYTES_PER_VALUE
+    dp = DP_BYTES_PER_STEP2 * job.steps**2
+    if output + dp > MAX_JOB_BYTES:
+        key = "fps" if output > dp else "steps"
+        raise InputError(
+            job.source,
+            job.where(key),
+            f"expected a job that fits in {_gb(MAX_JOB_BYTES)} of memory, found one that needs about "
+            f"{_gb(output + dp)}: {frames:.0f} output frames of {channels} channels at {fps:g} Hz "
+            f"({_gb(output)}) and {job.steps} correspondence steps ({_gb(dp)}); lower the {key}",
+        )
+
+
+def extrapolate_hint(message: str, command_line: bool) -> str:
+    """An engine message with its Python hint ("pass extrapolate=True") said as the user can act on it."""
+    return message.replace(
+        "pass extrapolate=True", "pass --extrapolate" if command_line else "set extrapolate = true in [morph]"
+    )
 
 
 def schedule_from_table(table: dict, source, prefix: str = "morph") -> Schedule | None:
@@ -111,6 +152,14 @@ def schedule_from_table(table: dict, source, prefix: str = "morph") -> Schedule 
     if not given:
         return None
     key, value = given[0], table[given[0]]
+    if key in _TABLE_KEYS and isinstance(value, dict):
+        unknown = sorted(set(value) - _TABLE_KEYS[key])
+        if unknown:
+            raise InputError(
+                source,
+                f"{prefix}.{key}.{unknown[0]}",
+                f"unknown field; expected {_FORMS[key]} (fields: {', '.join(sorted(_TABLE_KEYS[key]))})",
+            )
     try:
         if key == "weights":
             return constant(_numbers(value), extrapolate)
@@ -122,9 +171,10 @@ def schedule_from_table(table: dict, source, prefix: str = "morph") -> Schedule 
     except (KeyError, TypeError) as exc:
         raise InputError(source, f"{prefix}.{key}", f"expected {_FORMS[key]}, found {value!r} ({exc})") from None
     except ValueError as exc:
-        raise InputError(source, f"{prefix}.{key}", str(exc)) from None
+        raise InputError(source, f"{prefix}.{key}", extrapolate_hint(str(exc), False)) from None
 
 
+_TABLE_KEYS = {"ramp": {"start", "end"}, "piecewise": {"knots", "values"}}
 _FORMS = {
     "weights": "a list of weights, one per prototype",
     "per_primitive": "a list of weight lists",
@@ -144,9 +194,12 @@ def _numbers(value) -> list[float]:
 def parse_weights(text: str, source: str = "--weights") -> list[float]:
     """'0.3,0.7' -> [0.3, 0.7]."""
     try:
-        return [float(v) for v in text.split(",")]
+        values = [float(v) for v in text.split(",")]
     except ValueError:
-        raise InputError(source, None, f"expected comma-separated numbers such as 0.5,0.5, found {text!r}") from None
+        values = None
+    if values is None or not all(np.isfinite(values)):
+        raise InputError(source, None, f"expected comma-separated finite numbers such as 0.5,0.5, found {text!r}")
+    return values
 
 
 def read_morph_protocol(path: str | Path) -> MorphJob:
@@ -175,22 +228,24 @@ def read_morph_protocol(path: str | Path) -> MorphJob:
     if method not in METHODS:
         raise InputError(path, "morph.method", f"expected one of {', '.join(METHODS)}, found {method!r}")
     out = table.get("out")
-    if out is not None and not isinstance(out, str):
-        raise InputError(path, "morph.out", f"expected an output file name, found {out!r}")
     base = path.parent
+    if out is not None:  # confined: a protocol must not write anywhere on the disk
+        if not isinstance(out, str) or out.startswith("mocap:") or not out.lower().endswith(".bvh"):
+            raise InputError(path, "morph.out", f"expected a .bvh file name in the protocol's folder, found {out!r}")
+        out = inside(base, out, "morph.out", path)
     job = MorphJob(
-        tuple(resolve_path(p, base) for p in protos),
-        tuple(resolve_path(s, base) for s in segs),
+        tuple(resolve_path(p, base, str(path)) for p in protos),
+        tuple(resolve_path(s, base, str(path)) for s in segs),
         method,
         schedule_from_table(table, path),
-        None if out is None else resolve_path(out, base),
+        out,
         source=str(path),
     )
     for key, attr, what, ok in NUMBERS:
         if key in table:
             value = table[key]
             if isinstance(value, bool) or not ok(value):
-                raise InputError(path, f"morph.{key}", f"expected {what}, found {value!r}")
+                raise InputError(path, f"morph.{key}", f"expected {what}, found {value!r}{memory_note(key, value)}")
             job = replace(job, **{attr: value})
     if "reference" in table:
         ref = table["reference"]
@@ -214,10 +269,14 @@ def run_job(job: MorphJob) -> Motion:
     from morphlab.stimuli.morph.segmentation import KATA_JOINTS, segment_like
     from morphlab.stimuli.morph.segmentation_file import read_segmentation
 
+    if job.out is not None:
+        inputs = (*job.prototypes, *job.segmentations) + ((job.source,) if job.source != "command line" else ())
+        check_output_file(job.out, job.where("out"), inputs, (".bvh",))
     protos = [load_motion(p) for p in job.prototypes]
     for p, m in zip(job.prototypes, protos, strict=True):
         if not isinstance(m, Motion):
             raise InputError(p, None, "expected a skeletal motion (.bvh or .amc); marker files cannot be morphed")
+    check_job_size(job, protos)
     files = [read_segmentation(s) for s in job.segmentations]
     # one file may be the template of the first prototype only; a count mismatch is reported below
     for f, m in zip(files, protos, strict=False):
@@ -268,8 +327,7 @@ def run_job(job: MorphJob) -> Motion:
             name=f"{job.method} morph of {', '.join(p.stem for p in job.prototypes)}",
         )
     except ValueError as exc:  # what is left depends on the weights: a warp or a duration they break
-        raise InputError(job.source, job.where(key), str(exc)) from None
+        raise InputError(job.source, job.where(key), extrapolate_hint(str(exc), job.source == "command line")) from None
     if job.out is not None:
-        job.out.parent.mkdir(parents=True, exist_ok=True)
-        write_bvh(result, job.out)
+        write_bvh(result, job.out)  # atomic: a killed run leaves the old file or the new one
     return result

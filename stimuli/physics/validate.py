@@ -16,13 +16,15 @@ Example:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from numbers import Real
 
 import numpy as np
 
-from morphlab.errors import InputError
+from morphlab.errors import ArgumentError, InputError
 from morphlab.stimuli.core.derivatives import savgol_window, smooth_derivatives
-from morphlab.stimuli.core.motion import MarkerMotion, Motion, forward_kinematics
+from morphlab.stimuli.core.motion import MarkerMotion, Motion, check_rate, check_samples, forward_kinematics
 from morphlab.stimuli.physics import artifacts as art
 from morphlab.stimuli.physics.body_model import GENERIC, SEGMENTS, body_model, body_state
 from morphlab.stimuli.physics.contacts import detect_contacts, floor_height, moving_average, support_distance
@@ -30,6 +32,9 @@ from morphlab.stimuli.physics.zmp import MIN_SUPPORT, zero_moment_point
 
 MOVING_AVERAGE_S = 0.5  # Fig. 5 of the paper: 60 frames at 120 Hz
 ZMP_OUTSIDE = 0.02  # m: a ZMP further than this outside the support polygon violates the criterion
+# m/s: a root faster than this between two frames is no human movement (sprinters reach 12 m/s); such a jump
+# is a corrupt sample or a cut between takes, and the metrics around it are not meaningful: a note says so
+MAX_ROOT_SPEED = 50.0
 
 # name: (unit, threshold, meaning); every metric is a float (NaN where it does not apply). Shares are of the
 # motion's frames unless said otherwise; "support frames" have a foot point in contact and a ZMP.
@@ -133,7 +138,9 @@ def table_rows(results) -> list[dict]:
 
 
 def _check(motion, source: str) -> None:
-    """InputError for what the numeric code cannot take: < 2 frames, non-finite frames, zero quaternions."""
+    """InputError for what the numeric code cannot take: < 2 frames, a rate outside 1 Hz - 10 kHz, non-finite
+    frames, zero quaternions, samples farther than 1 km from the origin (morphlab.stimuli.core.motion)."""
+    check_rate(motion.fps, source, "fps", InputError)
     if motion.n_frames < 2:
         raise InputError(source, "frames", f"expected a motion of at least 2 frames, found {motion.n_frames}")
     if isinstance(motion, MarkerMotion):  # unseen markers are NaN by design; a frame must see one
@@ -157,6 +164,40 @@ def _check(motion, source: str) -> None:
             f"frames {first}{' ...' if len(bad) > 5 else ''}",
             f"expected finite values in every frame, found {len(bad)} {what}",
         )
+    check_samples(motion, source)
+
+
+def _arguments(motion, prototypes, height, mass, sex, cutoff_hz) -> tuple:
+    """The prototypes as a tuple; ArgumentError naming the first argument of validate() that is of no use."""
+    if not isinstance(motion, (Motion, MarkerMotion)):
+        raise ArgumentError(
+            "validate", "motion", f"expected a Motion or MarkerMotion (load_motion), found {type(motion).__name__}"
+        )
+    if isinstance(prototypes, (str, bytes, Motion, MarkerMotion)) or not hasattr(prototypes, "__iter__"):
+        raise ArgumentError("validate", "prototypes", f"expected a list of Motions, found {type(prototypes).__name__}")
+    prototypes = tuple(prototypes)
+    for k, p in enumerate(prototypes):
+        if not isinstance(p, (Motion, MarkerMotion)):
+            raise ArgumentError("validate", f"prototypes[{k}]", f"expected a Motion, found {type(p).__name__}")
+    for name, value in (("height", height), ("mass", mass), ("cutoff_hz", cutoff_hz)):
+        if isinstance(value, bool) or not isinstance(value, Real) or not (math.isfinite(value) and value > 0):
+            raise ArgumentError("validate", name, f"expected a positive finite number, found {value!r}")
+    if sex not in ("male", "female"):
+        raise ArgumentError("validate", "sex", f"expected 'male' or 'female', found {sex!r}")
+    return prototypes
+
+
+def _jump_note(motion: Motion) -> list[str]:
+    """A note on the fastest root jump between two frames if it exceeds MAX_ROOT_SPEED (see there)."""
+    speed = np.linalg.norm(np.diff(motion.root_positions, axis=0), axis=1) * motion.fps
+    f = int(np.argmax(speed))
+    if speed[f] <= MAX_ROOT_SPEED:
+        return []
+    return [
+        f"WARNING: the root moves {speed[f] / motion.fps:.3g} m between frames {f} and {f + 1} "
+        f"({speed[f]:.3g} m/s; no human exceeds {MAX_ROOT_SPEED:g} m/s): a corrupt sample or a cut? "
+        f"{int(np.sum(speed > MAX_ROOT_SPEED))} such jumps; the metrics around them are not meaningful"
+    ]
 
 
 def _model(motion: Motion, source: str, height: float, mass: float, sex: str):
@@ -205,9 +246,8 @@ def validate(
     ZMP (Hz). Bad input (fewer than 2 frames, NaN frames, a skeleton without feet, marker prototypes) raises
     InputError naming the motion.
     """
+    prototypes = _arguments(motion, prototypes, height, mass, sex, cutoff_hz)
     source = motion.name or "motion"
-    if not (np.isfinite(cutoff_hz) and cutoff_hz > 0):
-        raise InputError(source, "cutoff_hz", f"expected a positive cut-off frequency in Hz, got {cutoff_hz!r}")
     _check(motion, source)
     for p in prototypes:
         _check(p, p.name or "prototype")
@@ -256,7 +296,7 @@ def validate(
         "ldlj_mean": _summary(np.array(list(ldlj.values()))),
         "effector_speed_mean": _mean_speed(effectors.values(), fps),
     }
-    notes = list(motion.notes)
+    notes = list(motion.notes) + _jump_note(motion)
     window = max(savgol_window(fps, cutoff_hz, k) for k in (0, 1, 2))
     if motion.n_frames < window:
         notes.append(

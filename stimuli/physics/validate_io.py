@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from morphlab.output import RunFolder, spreadsheet_safe
 from morphlab.stimuli.physics.artifacts import JOINT_LIMITS
 from morphlab.stimuli.physics.validate import METRICS, MOVING_AVERAGE_S, Validation, table_rows
 
@@ -40,14 +41,22 @@ def _plain(x):
     return None if isinstance(x, float) and not math.isfinite(x) else x
 
 
-def write_results(results: list[Validation], out: str | Path) -> list[Path]:
+def write_results(results: list[Validation], out: str | Path | RunFolder, force: bool = False) -> list[Path]:
     """validation.csv (one row per motion: stimulus and every metric), validation.json (units, thresholds and
     meanings of the metrics, the joint ranges, then per motion metrics, details and notes) and
-    zmp_distance.png (Fig. 5)."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = [out / "validation.csv", out / "validation.json", out / "zmp_distance.png"]
-    pd.DataFrame(table_rows(results)).to_csv(paths[0], index=False)
+    zmp_distance.png (Fig. 5), each written atomically.
+
+    out: a RunFolder (the command line claims it before the work), or a folder path, claimed here as a
+    "validate" run folder (new, empty, or an earlier validate run's; other content needs force). The CSV is
+    for spreadsheets, so its stimulus names are made safe from formula injection (morphlab.output.spreadsheet_safe);
+    the JSON keeps them verbatim.
+    """
+    if not isinstance(out, RunFolder):
+        with RunFolder(out, "validate", force) as run:
+            return write_results(results, run)
+    table = pd.DataFrame(table_rows(results))
+    table["stimulus"] = table["stimulus"].map(spreadsheet_safe)
+    paths = [out.write_text("validation.csv", table.to_csv(index=False))]
     units = {k: {"unit": u, "threshold": t, "meaning": m} for k, (u, t, m) in METRICS.items()}
     limits = {
         lim.name: {"low_deg": lim.low, "high_deg": lim.high, "definition": lim.definition} for lim in JOINT_LIMITS
@@ -56,10 +65,16 @@ def write_results(results: list[Validation], out: str | Path) -> list[Path]:
         {"stimulus": r.name, "fps": r.fps, "metrics": r.metrics, "details": r.details, "notes": list(r.notes)}
         for r in results
     ]
-    doc = {"metrics": units, "joint_limits": limits, "motions": motions}
-    paths[1].write_text(json.dumps(_plain(doc), indent=1))
-    zmp_figure({"motions": results}).savefig(paths[2], dpi=120)
-    return paths
+    doc = {
+        "run": {"id": out.run_id, "started": out.started},
+        "metrics": units,
+        "joint_limits": limits,
+        "motions": motions,
+    }
+    paths.append(out.write_text("validation.json", json.dumps(_plain(doc), indent=1)))
+    with out.open("zmp_distance.png", "wb") as fh:
+        zmp_figure({"motions": results}).savefig(fh, format="png", dpi=120)
+    return paths + [out.folder / "zmp_distance.png"]
 
 
 def zmp_figure(groups: dict[str, list[Validation]], title: str = ""):

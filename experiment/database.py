@@ -1,0 +1,244 @@
+"""The session database (SQLite): participants, sessions, trials, events and the tidy `responses` table.
+
+Every answer is written the moment it is given, in its own transaction, with WAL journaling and
+``synchronous=FULL``: a crash or SIGKILL loses nothing that was committed, and the database stays
+intact. All SQL is parameterised. `responses` has the tidy columns of analysis/README.md
+(`analysis.responses.sqlite_schema()`) plus the protocol's participant columns, ``session`` and
+``answered_at``, so ``morphlab analyze`` reads the database directly. A rating changed on the same page
+updates its row (one rating per participant, block, stimulus, part and scale); a free report is
+updated as it is typed, so not even half a report is lost. Practice answers go to
+`practice_responses` (same columns) so they never enter an analysis.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+from morphlab.analysis.responses import ANSWER_KEY, COLUMNS, REQUIRED, TABLE, sqlite_schema
+
+SCHEMA_VERSION = "1"
+PRACTICE_TABLE = "practice_responses"
+EXTRA_COLUMNS = ("session", "answered_at")
+
+_TABLES = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS participants (
+    participant TEXT PRIMARY KEY, info TEXT NOT NULL, simulated TEXT NOT NULL, created TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS sessions (
+    session INTEGER PRIMARY KEY, participant TEXT NOT NULL UNIQUE REFERENCES participants(participant),
+    protocol_name TEXT NOT NULL, protocol_file TEXT NOT NULL, protocol_sha256 TEXT NOT NULL,
+    protocol_text TEXT NOT NULL, stimuli_dir TEXT NOT NULL, manifest_hash TEXT NOT NULL,
+    order_mode TEXT NOT NULL, block_order TEXT NOT NULL, seed INTEGER NOT NULL, order_index INTEGER NOT NULL,
+    trial_order TEXT NOT NULL, status TEXT NOT NULL, started TEXT NOT NULL, ended TEXT, runs INTEGER NOT NULL,
+    software TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS trials (
+    session INTEGER NOT NULL REFERENCES sessions(session), seq INTEGER NOT NULL, trial INTEGER,
+    practice INTEGER NOT NULL, block TEXT NOT NULL, stimulus TEXT NOT NULL, method TEXT NOT NULL,
+    file TEXT NOT NULL, sha256 TEXT NOT NULL, content_hash TEXT NOT NULL, manifest_hash TEXT NOT NULL,
+    showings INTEGER NOT NULL DEFAULT 0, movie_start TEXT, movie_end TEXT, rating_start TEXT, done TEXT,
+    refresh_hz REAL, paced INTEGER, movie_fps REAL, movie_frames INTEGER, frames_shown INTEGER, flips INTEGER,
+    dropped INTEGER, on_time_share REAL, duration_s REAL, flip_intervals TEXT,
+    PRIMARY KEY (session, seq));
+CREATE TABLE IF NOT EXISTS events (
+    id INTEGER PRIMARY KEY, session INTEGER NOT NULL, time TEXT NOT NULL, seq INTEGER, kind TEXT NOT NULL,
+    detail TEXT NOT NULL DEFAULT '');
+"""
+
+
+def now() -> str:
+    """UTC time as ISO 8601 with microseconds (the database's timestamps)."""
+    return datetime.now(UTC).isoformat(timespec="microseconds")
+
+
+@dataclass(frozen=True)
+class TrialRow:
+    """What the session needs of a stored trial to show or resume it."""
+
+    seq: int
+    trial: int | None
+    practice: bool
+    block: str
+    stimulus: str
+    method: str
+    sha256: str
+    content_hash: str
+    movie_end: str | None
+    done: str | None
+
+
+class SessionDB:
+    """One open session database (created on first use).
+
+    Parameters
+    ----------
+    path : str or Path
+        The SQLite file; its folder must exist.
+    participant_columns : sequence of str
+        The protocol's participant columns (``group``, ``age``, ...) that every response row carries.
+    """
+
+    def __init__(self, path: str | Path, participant_columns: tuple[str, ...] = ()):
+        self.path = Path(path)
+        self.con = sqlite3.connect(self.path, timeout=30)
+        self.con.execute("PRAGMA journal_mode=WAL")
+        self.con.execute("PRAGMA synchronous=FULL")
+        self.con.execute("PRAGMA foreign_keys=ON")
+        known = [c.name for c in COLUMNS]
+        extra = [c for c in participant_columns if c not in known]
+        self.columns = tuple(dict.fromkeys([*REQUIRED, *known[len(REQUIRED) :], *extra, *EXTRA_COLUMNS]))
+        with self.con:
+            self.con.executescript(_TABLES)
+            self.con.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (SCHEMA_VERSION,))
+            for table in (TABLE, PRACTICE_TABLE):
+                self.con.execute(sqlite_schema(self.columns).replace(f"EXISTS {TABLE} ", f"EXISTS {table} ", 1))
+                have = {r[1] for r in self.con.execute(f"PRAGMA table_info({table})")}
+                for col in self.columns:
+                    if col not in have:  # a protocol with more participant fields than earlier ones
+                        self.con.execute(f'ALTER TABLE {table} ADD COLUMN "{col}"')
+                key = ", ".join(f'"{c}"' for c in ANSWER_KEY)
+                self.con.execute(f"CREATE UNIQUE INDEX IF NOT EXISTS {table}_answer ON {table} ({key})")
+
+    def close(self) -> None:
+        self.con.close()
+
+    # --- participants and sessions ------------------------------------------------------------------------
+    def session_of(self, participant: str) -> dict | None:
+        """The stored session of a participant id, or None."""
+        self.con.row_factory = sqlite3.Row
+        try:
+            row = self.con.execute("SELECT * FROM sessions WHERE participant = ?", (participant,)).fetchone()
+        finally:
+            self.con.row_factory = None
+        return dict(row) if row else None
+
+    def participant_info(self, participant: str) -> dict[str, str]:
+        row = self.con.execute("SELECT info FROM participants WHERE participant = ?", (participant,)).fetchone()
+        return json.loads(row[0])
+
+    def is_simulated(self, participant: str) -> bool:
+        row = self.con.execute("SELECT simulated FROM participants WHERE participant = ?", (participant,)).fetchone()
+        return row[0] == "yes"
+
+    def count_sessions(self) -> int:
+        return self.con.execute("SELECT COUNT(*) FROM sessions").fetchone()[0]
+
+    def create_session(self, participant: str, info: dict[str, str], simulated: bool, session: dict, trials) -> int:
+        """Store the participant, the session and its whole trial list in one transaction; the session id."""
+        with self.con:
+            self.con.execute(
+                "INSERT INTO participants VALUES (?, ?, ?, ?)",
+                (participant, json.dumps(info, ensure_ascii=False), "yes" if simulated else "no", now()),
+            )
+            cols = ", ".join(session)
+            cur = self.con.execute(
+                f"INSERT INTO sessions ({cols}, participant, status, started, runs) "
+                f"VALUES ({', '.join('?' * len(session))}, ?, 'running', ?, 1)",
+                (*session.values(), participant, now()),
+            )
+            sid = cur.lastrowid
+            self.con.executemany(
+                "INSERT INTO trials (session, seq, trial, practice, block, stimulus, method, file, sha256, "
+                "content_hash, manifest_hash) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                [
+                    (
+                        sid,
+                        t.seq,
+                        t.trial,
+                        int(t.practice),
+                        t.block,
+                        t.stimulus.id,
+                        t.stimulus.method,
+                        str(t.stimulus.file),
+                        t.stimulus.sha256,
+                        t.stimulus.content_hash,
+                        session["manifest_hash"],
+                    )
+                    for t in trials
+                ],
+            )
+        return sid
+
+    def resume_session(self, session: int) -> None:
+        with self.con:
+            self.con.execute("UPDATE sessions SET runs = runs + 1, status = 'running' WHERE session = ?", (session,))
+
+    def end_session(self, session: int, status: str) -> None:
+        with self.con:
+            self.con.execute("UPDATE sessions SET status = ?, ended = ? WHERE session = ?", (status, now(), session))
+
+    def event(self, session: int, kind: str, detail: str = "", seq: int | None = None) -> None:
+        """Log what the participant was shown or did (screens, escape, warnings): the session's audit trail."""
+        with self.con:
+            self.con.execute(
+                "INSERT INTO events (session, time, seq, kind, detail) VALUES (?, ?, ?, ?, ?)",
+                (session, now(), seq, kind, detail),
+            )
+
+    # --- trials --------------------------------------------------------------------------------------------
+    def trials(self, session: int) -> list[TrialRow]:
+        rows = self.con.execute(
+            "SELECT seq, trial, practice, block, stimulus, method, sha256, content_hash, movie_end, done "
+            "FROM trials WHERE session = ? ORDER BY seq",
+            (session,),
+        )
+        return [TrialRow(r[0], r[1], bool(r[2]), *r[3:]) for r in rows]
+
+    def movie_started(self, session: int, seq: int) -> None:
+        with self.con:
+            self.con.execute(
+                "UPDATE trials SET showings = showings + 1, movie_start = ? WHERE session = ? AND seq = ?",
+                (now(), session, seq),
+            )
+
+    def movie_done(self, session: int, seq: int, stats: dict) -> None:
+        """Record the end of the movie and its frame statistics (`timing.FrameStats.as_row()`)."""
+        sets = ", ".join(f"{k} = ?" for k in stats)
+        with self.con:
+            self.con.execute(
+                f"UPDATE trials SET movie_end = ?, {sets} WHERE session = ? AND seq = ?",
+                (now(), *stats.values(), session, seq),
+            )
+
+    def rating_shown(self, session: int, seq: int) -> None:
+        with self.con:
+            self.con.execute(
+                "UPDATE trials SET rating_start = COALESCE(rating_start, ?) WHERE session = ? AND seq = ?",
+                (now(), session, seq),
+            )
+
+    def trial_done(self, session: int, seq: int) -> None:
+        with self.con:
+            self.con.execute("UPDATE trials SET done = ? WHERE session = ? AND seq = ?", (now(), session, seq))
+
+    # --- answers -------------------------------------------------------------------------------------------
+    def answer(self, base: dict, part: str, scale: str, value: int | None, rt_s: float | None, text: str | None):
+        """Insert or update one answer (a rating, or the free report typed so far) in one transaction.
+
+        base: the row's participant, participant columns, block, trial, stimulus, method, session and
+        ``practice`` (True sends it to the practice table).
+        """
+        row = {k: v for k, v in base.items() if k != "practice"}
+        row.update(part=part, scale=scale, value=value, rt_s=rt_s, text=text, answered_at=now())
+        table = PRACTICE_TABLE if base["practice"] else TABLE
+        cols = ", ".join(f'"{c}"' for c in row)
+        key = ", ".join(f'"{c}"' for c in ANSWER_KEY)
+        updates = ", ".join(f'"{c}" = excluded."{c}"' for c in ("trial", "value", "rt_s", "text", "answered_at"))
+        with self.con:
+            self.con.execute(
+                f"INSERT INTO {table} ({cols}) VALUES ({', '.join('?' * len(row))}) "
+                f"ON CONFLICT ({key}) DO UPDATE SET {updates}",
+                tuple(row.values()),
+            )
+
+    def answers(self, session: int, block: str, stimulus: str, practice: bool) -> dict[tuple[str, str], tuple]:
+        """The stored answers of one movie: (scale, part) -> (value, text)."""
+        table = PRACTICE_TABLE if practice else TABLE
+        rows = self.con.execute(
+            f"SELECT scale, part, value, text FROM {table} WHERE session = ? AND block = ? AND stimulus = ?",
+            (session, block, stimulus),
+        )
+        return {(r[0], r[1]): (r[2], r[3]) for r in rows}

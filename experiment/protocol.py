@@ -1,0 +1,354 @@
+"""Session protocol: a TOML file (protocols/session_*.toml) -> typed, checked objects.
+
+The protocol holds everything a participant sees or is asked: display, participant fields and their
+allowed values, every text, the blocks with their movies, scales (labelled ends) and free-report prompt,
+and the order of presentation. Every bad field is an InputError naming the file and the field
+(``blocks[1].scales[0].low``) before any window opens.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from morphlab.analysis.responses import FREE_REPORT, SCALE_POINTS
+from morphlab.errors import InputError, load_toml
+
+ORDERS = ("fixed", "random", "counterbalanced")
+PARTS = ("whole", "beginning", "end")
+MOVIE_SIZES = ("native", "fullscreen")
+FIELD_KINDS = ("choice", "int", "text")
+# tidy columns a participant field may fill; others become extra participant columns
+RESERVED_COLUMNS = ("participant", "block", "trial", "stimulus", "method", "part", "scale", "value", "rt_s", "text")
+
+
+@dataclass(frozen=True)
+class Scale:
+    scale: str  # tidy `scale` column, e.g. "skill"
+    part: str  # tidy `part` column: whole, beginning, end
+    question: str
+    low: str  # label of 1
+    high: str  # label of SCALE_POINTS
+    required: bool = True
+
+
+@dataclass(frozen=True)
+class FreeReport:
+    prompt: str
+    required: bool = False
+
+
+@dataclass(frozen=True)
+class Block:
+    id: str  # tidy `block` column; must equal the manifest's block of every stimulus
+    intro: str
+    stimuli: tuple[str, ...]
+    scales: tuple[Scale, ...]
+    free_report: FreeReport
+    practice: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Field:
+    name: str  # command-line name (--info NAME=VALUE) and, unless `column` says otherwise, the tidy column
+    label: str
+    kind: str  # choice, int, text
+    choices: tuple[str, ...] = ()
+    low: int = 0
+    high: int = 0
+    required: bool = True
+    column: str = ""
+
+    def check(self, value: str, source: str) -> str:
+        """The value as stored (stripped), or InputError naming `source` and the field."""
+        value = str(value).strip()
+        if value == "":
+            if self.required:
+                raise InputError(source, self.name, f"expected a value ({self.label})")
+            return ""
+        if self.kind == "choice" and value not in self.choices:
+            raise InputError(source, self.name, f"expected one of {', '.join(self.choices)}, found {value!r}")
+        if self.kind == "int" and not (re.fullmatch(r"\d+", value) and self.low <= int(value) <= self.high):
+            raise InputError(source, self.name, f"expected a whole number {self.low}..{self.high}, found {value!r}")
+        return value
+
+
+@dataclass(frozen=True)
+class Display:
+    fullscreen: bool
+    size: tuple[int, int]  # window size in pixels when not full screen
+    movie_size: str  # native or fullscreen
+    refresh_hz: float  # the lab display's nominal refresh rate (frames are paced at it without vsync)
+    background: str
+    foreground: str
+    font: str
+
+
+@dataclass(frozen=True)
+class Texts:
+    instructions: str
+    practice_intro: str
+    practice_end: str
+    resume: str
+    block_break: str
+    end: str
+    escape_confirm: str
+    continue_label: str
+    missing: str  # shown when Continue is pressed with required scales unanswered
+    advance_key: str
+    confirm_yes_key: str
+    confirm_no_key: str
+
+
+@dataclass(frozen=True)
+class Protocol:
+    path: Path
+    sha256: str  # of the file as read: a resumed session must run the same protocol
+    name: str
+    order: str  # order of the movies within a block
+    block_order: str  # fixed or counterbalanced
+    seed: int
+    id_pattern: str  # pseudonymous ids only: no names
+    fields: tuple[Field, ...]
+    display: Display
+    texts: Texts
+    blocks: tuple[Block, ...]
+
+    def block(self, block_id: str) -> Block:
+        return next(b for b in self.blocks if b.id == block_id)
+
+
+class _Table:
+    """One TOML table with its place in the file, for field-level messages."""
+
+    def __init__(self, path: Path, data, where: str):
+        if not isinstance(data, dict):
+            raise InputError(path, where or "top level", f"expected a table, found {type(data).__name__}")
+        self.path, self.data, self.where = path, data, where
+
+    def name(self, key: str) -> str:
+        return f"{self.where}.{key}" if self.where else key
+
+    def fail(self, key: str, message: str):
+        raise InputError(self.path, self.name(key), message)
+
+    def only(self, *allowed: str) -> None:
+        for key in self.data:
+            if key not in allowed:
+                near = difflib.get_close_matches(key, allowed, n=1)
+                hint = f" (did you mean {near[0]!r}?)" if near else f"; known fields: {', '.join(allowed)}"
+                self.fail(key, f"unknown field{hint}")
+
+    def get(self, key: str, kind: type | tuple, default=...):
+        if key not in self.data:
+            if default is ...:
+                self.fail(key, "missing field")
+            return default
+        value = self.data[key]
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            names = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
+            self.fail(key, f"expected {names}, found {value!r}")
+        return value
+
+    def text(self, key: str, default=...) -> str:
+        value = self.get(key, str, default)
+        if default is ... and not value.strip():
+            self.fail(key, "expected a non-empty text")
+        return value
+
+    def choice(self, key: str, allowed: tuple[str, ...], default=...) -> str:
+        value = self.get(key, str, default)
+        if value not in allowed:
+            self.fail(key, f"expected one of {', '.join(allowed)}, found {value!r}")
+        return value
+
+    def sub(self, key: str, default=...) -> _Table:
+        return _Table(self.path, self.get(key, dict, {} if default is ... else default), self.name(key))
+
+    def subs(self, key: str) -> list[_Table]:
+        items = self.get(key, list, [])
+        return [_Table(self.path, item, f"{self.name(key)}[{i}]") for i, item in enumerate(items)]
+
+    def ids(self, key: str, default=...) -> tuple[str, ...]:
+        items = self.get(key, list, default)
+        for i, item in enumerate(items):
+            if not isinstance(item, str) or not item.strip():
+                raise InputError(self.path, f"{self.name(key)}[{i}]", f"expected a stimulus id, found {item!r}")
+        return tuple(items)
+
+
+def load_protocol(path: str | Path) -> Protocol:
+    """Read and check a session protocol.
+
+    Parameters
+    ----------
+    path : str or Path
+        The protocol TOML file.
+
+    Returns
+    -------
+    Protocol
+        Typed protocol; every text and scale comes from the file.
+
+    Raises
+    ------
+    InputError
+        Naming the file and the field, for any missing, unknown or bad field.
+    """
+    path = Path(path)
+    top = _Table(path, load_toml(path), "")
+    top.only("session", "display", "participant", "texts", "blocks")
+    session = top.sub("session")
+    session.only("name", "order", "block_order", "seed")
+    participant = top.sub("participant")
+    participant.only("id_pattern", "fields")
+    id_pattern = participant.get("id_pattern", str, r"^[A-Za-z]{0,4}[0-9]{1,6}$")
+    try:
+        re.compile(id_pattern)
+    except re.error as exc:
+        participant.fail("id_pattern", f"expected a regular expression, found {id_pattern!r} ({exc})")
+    blocks = tuple(_block(t) for t in top.subs("blocks"))
+    if not blocks:
+        top.fail("blocks", "expected at least one [[blocks]] table")
+    seen = [b.id for b in blocks]
+    for i, b in enumerate(blocks):
+        if seen.index(b.id) != i:
+            raise InputError(path, f"blocks[{i}].id", f"block {b.id!r} appears twice")
+    return Protocol(
+        path=path,
+        sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
+        name=session.text("name"),
+        order=session.choice("order", ORDERS, "fixed"),
+        block_order=session.choice("block_order", ("fixed", "counterbalanced"), "fixed"),
+        seed=session.get("seed", int, 0),
+        id_pattern=id_pattern,
+        fields=_fields(participant),
+        display=_display(top.sub("display")),
+        texts=_texts(top.sub("texts")),
+        blocks=blocks,
+    )
+
+
+def _fields(participant: _Table) -> tuple[Field, ...]:
+    fields = []
+    for t in participant.subs("fields"):
+        t.only("name", "label", "kind", "choices", "min", "max", "required", "column")
+        name = t.text("name")
+        if not re.fullmatch(r"[a-z][a-z0-9_]*", name):
+            t.fail("name", f"expected a lower-case identifier, found {name!r}")
+        kind = t.choice("kind", FIELD_KINDS)
+        choices = tuple(t.get("choices", list, []))
+        if kind == "choice" and (not choices or not all(isinstance(c, str) and c for c in choices)):
+            t.fail("choices", "expected a list of non-empty texts for a choice field")
+        column = t.get("column", str, name)
+        if column in RESERVED_COLUMNS or column == "participant":
+            t.fail("column", f"expected a participant column, found the response column {column!r}")
+        low, high = t.get("min", int, 0), t.get("max", int, 150)
+        if kind == "int" and low > high:
+            t.fail("max", f"expected max >= min ({low}), found {high}")
+        fields.append(Field(name, t.text("label"), kind, choices, low, high, t.get("required", bool, True), column))
+    names = [f.name for f in fields]
+    for i, f in enumerate(fields):
+        if names.index(f.name) != i:
+            raise InputError(participant.path, f"participant.fields[{i}].name", f"field {f.name!r} appears twice")
+    if "group" not in [f.column for f in fields]:
+        participant.fail("fields", "expected a field for the tidy column 'group' (e.g. naive / expert)")
+    return tuple(fields)
+
+
+def _display(t: _Table) -> Display:
+    t.only("fullscreen", "size", "movie_size", "refresh_hz", "background", "foreground", "font")
+    size = t.get("size", list, [1280, 1024])
+    if len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size):
+        t.fail("size", f"expected [width, height] in pixels, found {size!r}")
+    refresh = float(t.get("refresh_hz", (int, float), 60))
+    if not 20 <= refresh <= 500:
+        t.fail("refresh_hz", f"expected a refresh rate 20..500 Hz, found {refresh:g}")
+    return Display(
+        fullscreen=t.get("fullscreen", bool, True),
+        size=(size[0], size[1]),
+        movie_size=t.choice("movie_size", MOVIE_SIZES, "native"),
+        refresh_hz=refresh,
+        background=t.get("background", str, "black"),
+        foreground=t.get("foreground", str, "white"),
+        font=t.get("font", str, "DejaVu Sans"),
+    )
+
+
+def _texts(t: _Table) -> Texts:
+    t.only(
+        "instructions",
+        "practice_intro",
+        "practice_end",
+        "resume",
+        "break",
+        "end",
+        "escape_confirm",
+        "continue_label",
+        "missing",
+        "advance_key",
+        "confirm_yes_key",
+        "confirm_no_key",
+    )
+    return Texts(
+        instructions=t.text("instructions"),
+        practice_intro=t.text("practice_intro", "Practice"),
+        practice_end=t.text("practice_end", "End of practice."),
+        resume=t.text("resume", "The session continues where it stopped."),
+        block_break=t.text("break"),
+        end=t.text("end"),
+        escape_confirm=t.text("escape_confirm"),
+        continue_label=t.text("continue_label"),
+        missing=t.text("missing"),
+        advance_key=t.get("advance_key", str, "space"),
+        confirm_yes_key=t.get("confirm_yes_key", str, "y"),
+        confirm_no_key=t.get("confirm_no_key", str, "n"),
+    )
+
+
+def _block(t: _Table) -> Block:
+    t.only("id", "intro", "stimuli", "practice", "scales", "free_report")
+    stimuli = t.ids("stimuli", ())
+    if not stimuli:
+        t.fail("stimuli", "expected at least one stimulus id (a block without trials)")
+    for i, s in enumerate(stimuli):
+        if stimuli.index(s) != i:
+            raise InputError(t.path, f"{t.name('stimuli')}[{i}]", f"stimulus {s!r} appears twice (each movie once)")
+    scales = tuple(_scale(s) for s in t.subs("scales"))
+    if not scales:
+        t.fail("scales", "expected at least one [[blocks.scales]] table")
+    keys = [(s.scale, s.part) for s in scales]
+    for i, k in enumerate(keys):
+        if keys.index(k) != i:
+            raise InputError(t.path, f"{t.name('scales')}[{i}]", f"scale {k[0]!r} with part {k[1]!r} appears twice")
+    report = t.sub("free_report")
+    report.only("prompt", "required")
+    return Block(
+        id=t.text("id"),
+        intro=t.get("intro", str, ""),
+        stimuli=stimuli,
+        scales=scales,
+        free_report=FreeReport(report.text("prompt"), report.get("required", bool, False)),
+        practice=t.ids("practice", ()),
+    )
+
+
+def _scale(t: _Table) -> Scale:
+    t.only("scale", "part", "question", "low", "high", "required")
+    scale = t.text("scale")
+    if scale == FREE_REPORT or not re.fullmatch(r"[a-z][a-z0-9_]*", scale):
+        t.fail("scale", f"expected a lower-case scale name other than {FREE_REPORT!r}, found {scale!r}")
+    for end in ("low", "high"):
+        if end not in t.data:
+            t.fail(end, f"missing field: every scale labels both ends (1 and {SCALE_POINTS})")
+    return Scale(
+        scale=scale,
+        part=t.choice("part", PARTS, "whole"),
+        question=t.text("question"),
+        low=t.text("low"),
+        high=t.text("high"),
+        required=t.get("required", bool, True),
+    )

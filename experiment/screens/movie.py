@@ -1,0 +1,113 @@
+"""Movie playback locked to the display: every movie frame shown for the same number of refreshes.
+
+Frames are decoded ahead by ffmpeg (imageio-ffmpeg) in a background thread and uploaded into one texture;
+frame k is shown on refreshes k*n .. k*n+n-1 (n = refresh rate / movie rate), so no frame is skipped and
+the timing of each flip is recorded. Without vsync (Xvfb, some drivers) flips return at once; the player
+then paces them itself at the protocol's refresh rate and says so in the statistics.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import queue
+import threading
+
+import imageio_ffmpeg
+import numpy as np
+from psychopy import core, visual
+from pyglet import gl
+
+from morphlab.experiment.screens.ui import Screen, wait_until
+from morphlab.experiment.stimset import Stimulus
+from morphlab.experiment.timing import FrameStats
+
+_AHEAD = 30  # decoded frames buffered ahead of the display
+
+
+class _Decoder(threading.Thread):
+    """Reads RGB frames of one movie into a bounded queue; None marks the end (or an error, kept in .error)."""
+
+    def __init__(self, path):
+        super().__init__(daemon=True)
+        self.path, self.frames, self.stop, self.error = path, queue.Queue(_AHEAD), threading.Event(), None
+        self.start()
+
+    def run(self):
+        reader = imageio_ffmpeg.read_frames(str(self.path), pix_fmt="rgb24")
+        try:
+            next(reader)  # metadata
+            for frame in reader:
+                while not self.stop.is_set():
+                    try:
+                        self.frames.put(frame, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if self.stop.is_set():
+                    break
+        except Exception as exc:  # noqa: BLE001  (reported by play())
+            self.error = exc
+        finally:
+            reader.close()
+            if not self.stop.is_set():  # a stopped player reads no more
+                self.frames.put(None)
+
+
+def play(screen: Screen, stim: Stimulus, refresh_hz: float, paced: bool, size_mode: str) -> FrameStats | None:
+    """Show one movie once; its frame statistics, or None when Escape interrupted it.
+
+    Parameters
+    ----------
+    screen : Screen
+    stim : Stimulus
+        The movie (width, height and fps from the manifest).
+    refresh_hz : float
+        Refresh rate frames are counted against (measured, or the protocol's when paced).
+    paced : bool
+        Pace flips by the clock (no vsync).
+    size_mode : str
+        ``native`` (movie pixels 1:1) or ``fullscreen`` (scaled to fit, aspect kept).
+    """
+    win = screen.win
+    w, h = stim.width, stim.height
+    if size_mode == "fullscreen":
+        scale = min(win.size[0] / w, win.size[1] / h)
+        size = (w * scale, h * scale)
+    else:
+        size = (w, h)
+    image = visual.ImageStim(
+        win, image=np.zeros((h, w, 3)), size=size, units="pix", flipVert=True, interpolate=size_mode != "native"
+    )
+    repeats = max(1, round(refresh_hz / stim.fps))
+    period = 1.0 / refresh_hz
+    decoder = _Decoder(stim.file)
+    times: list[float] = []
+    shown = 0
+    screen.clear_input()
+    try:
+        while (frame := decoder.frames.get()) is not None:
+            _upload(image, frame, w, h)
+            shown += 1
+            for _ in range(repeats):
+                image.draw()
+                if paced and times:  # the next refresh slot after now, as a display with vsync would
+                    slot = max(len(times), int(np.ceil((core.getTime() - times[0]) / period)))
+                    wait_until(times[0] + slot * period)
+                times.append(screen.flip())
+                if any(k.name == "escape" for k in screen.keys()):
+                    return None
+        if decoder.error is not None:
+            raise RuntimeError(f"cannot decode {stim.file}: {decoder.error}")
+    finally:
+        decoder.stop.set()
+        win.flip()  # blank screen after the last frame
+    return FrameStats(refresh_hz, paced, stim.fps, stim.frames, shown, np.diff(np.asarray(times)))
+
+
+def _upload(image: visual.ImageStim, frame: bytes, w: int, h: int) -> None:
+    """Replace the texture's pixels with one RGB frame (no re-allocation, no float conversion)."""
+    gl.glBindTexture(gl.GL_TEXTURE_2D, image._texID)
+    gl.glPixelStorei(gl.GL_UNPACK_ALIGNMENT, 1)
+    buf = (ctypes.c_ubyte * len(frame)).from_buffer_copy(frame)
+    gl.glTexSubImage2D(gl.GL_TEXTURE_2D, 0, 0, 0, w, h, gl.GL_RGB, gl.GL_UNSIGNED_BYTE, buf)
+    gl.glBindTexture(gl.GL_TEXTURE_2D, 0)

@@ -1,0 +1,210 @@
+"""The rating page: the block's 5-point scales with labelled ends, a free-text box, a Continue button.
+
+Mouse: click a box, click into the text box, click Continue. Keyboard: 1-5 (or Left/Right) rate the
+highlighted scale, Up/Down/Tab/Enter move the highlight, Tab leaves the text box (Enter there is a new
+line), Enter or Space on Continue goes on. Continue works only when every required scale (and a
+required report) is answered; otherwise the page says so and highlights the first gap. Every answer is
+handed to the callbacks the moment it is given, with its response time from the page's first frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from psychopy import core, visual
+
+from morphlab.analysis.responses import SCALE_POINTS
+from morphlab.experiment.protocol import Block
+from morphlab.experiment.screens.layout import BOX, layout
+from morphlab.experiment.screens.ui import Screen
+
+HIGHLIGHT = "gold"
+
+
+class RatingPage:
+    """One movie's questionnaire.
+
+    Parameters
+    ----------
+    screen : Screen
+    block : Block
+        Its scales (order, question, end labels) and free-report prompt.
+    values : dict
+        Ratings given earlier (scale index -> value), e.g. before a crash.
+    text : str
+        The free report typed earlier.
+    """
+
+    def __init__(self, screen: Screen, block: Block, values: dict[int, int] | None = None, text: str = ""):
+        self.screen, self.block = screen, block
+        self.values: dict[int, int] = dict(values or {})
+        win = screen.win
+        self.layout = lay = layout(len(block.scales), win.size[0] / win.size[1])
+        fg = screen.display.foreground
+        self.questions = [
+            screen.text(s.question, (lay.question_x, y), 0.024, wrap=lay.question_wrap, anchor="left")
+            for s, y in zip(block.scales, lay.rows, strict=True)
+        ]
+        left, right = lay.boxes_x[0] - BOX / 2, lay.boxes_x[-1] + BOX / 2
+        self.ends = [
+            stim
+            for s, y in zip(block.scales, lay.rows, strict=True)
+            for stim in (
+                screen.text(s.low, (left, y - 0.042), 0.017, anchor="left"),
+                screen.text(s.high, (right, y - 0.042), 0.017, anchor="right"),
+            )
+        ]
+        self.box = visual.Rect(win, width=BOX, height=BOX, lineColor=fg, lineWidth=2)
+        self.digit = screen.text("", height=0.026)
+        self.frame = visual.Rect(win, lineColor=HIGHLIGHT, lineWidth=2, fillColor=None)
+        self.prompt = screen.text(
+            block.free_report.prompt, (lay.question_x, lay.prompt_y), 0.022, wrap=1.2, anchor="left"
+        )
+        self.textbox = visual.TextBox2(
+            win,
+            text=text,
+            font=screen.display.font,
+            pos=lay.text_pos,
+            size=lay.text_size,
+            letterHeight=0.022,
+            color=fg,
+            borderColor=fg,
+            fillColor=None,
+            editable=False,
+            padding=0.01,
+            alignment="top-left",
+        )
+        self.button = visual.Rect(win, width=lay.button_size[0], height=lay.button_size[1], pos=lay.button_pos)
+        self.button_label = screen.text(screen.texts.continue_label, lay.button_pos, 0.026)
+        self.missing = screen.text(screen.texts.missing, (0, lay.button_pos[1] + 0.055), 0.02, color="tomato")
+        self.show_missing = False
+        self.focus = 0  # 0..n-1 scales, n text box, n+1 Continue
+
+    # --- drawing -------------------------------------------------------------------------------------------
+    def draw(self) -> None:
+        lay, n = self.layout, len(self.block.scales)
+        fg, bg = self.screen.display.foreground, self.screen.display.background
+        for stim in self.questions + self.ends:
+            stim.draw()
+        for r in range(n):
+            for v in range(1, SCALE_POINTS + 1):
+                chosen = self.values.get(r) == v
+                self.box.pos = lay.box(r, v)
+                self.box.fillColor = fg if chosen else None
+                self.box.draw()
+                self.digit.text, self.digit.pos, self.digit.color = str(v), lay.box(r, v), bg if chosen else fg
+                self.digit.draw()
+        if self.focus < n:
+            y = lay.rows[self.focus]
+            self.frame.pos = ((lay.question_x + lay.boxes_x[-1] + BOX) / 2, y - 0.012)
+            self.frame.size = (lay.boxes_x[-1] + BOX - lay.question_x + 0.01, 0.085)
+            self.frame.draw()
+        self.prompt.draw()
+        self.textbox.borderColor = HIGHLIGHT if self.focus == n else fg
+        self.textbox.draw()
+        ready = self.complete()
+        self.button.fillColor = fg if ready else None
+        self.button.lineColor = HIGHLIGHT if self.focus == n + 1 else fg
+        self.button_label.color = bg if ready else fg
+        self.button.draw()
+        self.button_label.draw()
+        if self.show_missing:
+            self.missing.draw()
+
+    # --- state ---------------------------------------------------------------------------------------------
+    def gaps(self) -> list[int]:
+        """Indices of required items still open (a scale index, or n for a required report)."""
+        n = len(self.block.scales)
+        out = [i for i, s in enumerate(self.block.scales) if s.required and i not in self.values]
+        if self.block.free_report.required and not self.textbox.text.strip():
+            out.append(n)
+        return out
+
+    def complete(self) -> bool:
+        return not self.gaps()
+
+    def _set_focus(self, focus: int) -> None:
+        n = len(self.block.scales)
+        self.focus = focus % (n + 2)
+        self.textbox.editable = self.focus == n  # typed keys reach the text box only while it is highlighted
+        if self.focus == n:
+            self.textbox.hasFocus = True
+
+    def _try_continue(self) -> bool:
+        gaps = self.gaps()
+        if gaps:
+            self.show_missing = True
+            self._set_focus(gaps[0])
+        return not gaps
+
+    # --- the loop ------------------------------------------------------------------------------------------
+    def run(self, on_rate: Callable[[int, int, float], None], on_text: Callable[[str, float], None]) -> None:
+        """Show the page until Continue; on_rate(scale index, value, rt_s) and on_text(text, rt_s) at once.
+
+        Raises
+        ------
+        Escaped
+            When the participant ends the session with Escape (after confirming).
+        """
+        screen, n = self.screen, len(self.block.scales)
+        open_scales = [g for g in self.gaps() if g < n]
+        self._set_focus(open_scales[0] if open_scales else 0)
+        last_text = self.textbox.text
+        screen.clear_input()
+        self.draw()
+        onset = screen.flip()
+        plan = screen.observer.plan(self.block, self.values, last_text) if screen.observer else []
+
+        def rate(row: int, value: int, t: float) -> None:
+            self.values[row] = value
+            on_rate(row, value, max(t - onset, 0.0))
+
+        while True:
+            now = core.getTime()
+            while plan and now - onset >= plan[0][0]:
+                _, kind, arg = plan.pop(0)
+                if kind == "rate":
+                    rate(*arg, now)
+                elif kind == "text":
+                    self.textbox.text = arg
+                elif self._try_continue():
+                    return
+            for t, x, y in screen.take_presses():
+                hit = self.layout.hit(x, y)
+                if hit is not None:
+                    rate(hit[0], hit[1], t)
+                    self._set_focus(hit[0])
+                elif self._inside(self.textbox.pos, self.textbox.size, x, y):
+                    self._set_focus(n)
+                elif self._inside(self.button.pos, self.button.size, x, y):
+                    self._set_focus(n + 1)
+                    if self._try_continue():
+                        return
+            for k in screen.keys():
+                if k.name == "escape":
+                    screen.confirm_escape()
+                    screen.clear_input()
+                elif self.focus == n:
+                    if k.name == "tab":
+                        self._set_focus(n + 1)
+                elif k.name in [str(v) for v in range(1, SCALE_POINTS + 1)] and self.focus < n:
+                    rate(self.focus, int(k.name), core.getTime())
+                elif k.name in ("left", "right") and self.focus < n:
+                    old = self.values.get(self.focus, (SCALE_POINTS + 1) // 2 + (1 if k.name == "left" else -1))
+                    new = min(max(old + (1 if k.name == "right" else -1), 1), SCALE_POINTS)
+                    rate(self.focus, new, core.getTime())
+                elif k.name == "up":
+                    self._set_focus(self.focus - 1)
+                elif k.name in ("down", "tab") or (k.name == "return" and self.focus < n):
+                    self._set_focus(self.focus + 1)
+                elif k.name in ("return", "space") and self.focus == n + 1 and self._try_continue():
+                    return
+            if self.textbox.text != last_text:  # saved as typed: a crash loses no part of a report
+                last_text = self.textbox.text
+                on_text(last_text, max(core.getTime() - onset, 0.0))
+            self.draw()
+            screen.flip()
+
+    @staticmethod
+    def _inside(pos, size, x: float, y: float) -> bool:
+        return abs(x - pos[0]) <= size[0] / 2 and abs(y - pos[1]) <= size[1] / 2

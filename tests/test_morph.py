@@ -141,15 +141,14 @@ def test_no_jumps_at_primitive_boundaries_of_the_kata_morph(kata, kata_model, me
         schedules.append(per_primitive(np.tile([[1.0, 0.0], [0.0, 1.0]], (11, 1))))
     for schedule in schedules:
         out = synthesize(kata_model, method, schedule)
-        _, _, times = combine(kata_model, method, schedule)
-        frames = np.rint(times[kata_model.knots] * out.fps).astype(int)[1:-1]
+        frames = np.rint(combine(kata_model, method, schedule).boundaries * out.fps).astype(int)[1:-1]
         v, a = boundary_kinematics(out, frames)
         # the performers pause at boundaries: the morph must not move faster or jerk harder there than they do
         assert v < 2.0 * max(ref_v), (schedule.kind, v, ref_v)
         assert a < 2.5 * max(ref_a), (schedule.kind, a, ref_a)
 
 
-def test_continuous_weights_do_not_add_the_weight_derivative_velocity(walks):
+def test_continuous_weights_integrate_only_the_path_and_the_paper_literal_form_integrates_everything(walks):
     walk, seg = walks[0][0], walks[1][0]
     x, layout = to_trajectory(walk)
     x[:, 1] += 0.2  # same walk, pelvis 20 cm higher
@@ -157,15 +156,25 @@ def test_continuous_weights_do_not_add_the_weight_derivative_velocity(walks):
     raised = from_trajectory(x, layout, walk.fps)
     model = build_model([walk, raised], [seg, seg], registration=False)
     fast = piecewise([1.45, 1.55], [[1.0, 0.0], [0.0, 1.0]])  # the whole switch in 10 % of primitive 2
+    height, spine = 1, 4 + 3
     for warping in (False, True):
-        values, w_steps, dt = continuous_combination(model, fast, warping)
-        naive, _, _ = continuous_combination(model, fast, warping, naive=True)
-        # velocity the prototypes themselves have at these steps (identical here), m/s and rad/s
-        own = np.einsum("kp,pkd->kd", w_steps, np.diff(model.samples, axis=1)) / dt[:, None]
-        added = np.abs(np.diff(values, axis=0) / dt[:, None] - own)[:, [1, 4 + 3]]
-        added_naive = np.abs(np.diff(naive, axis=0) / dt[:, None] - own)[:, [1, 4 + 3]]
-        assert added.max() < 0.01, added.max()  # continuous: no w'·X term
-        assert added_naive.max() > 0.5, added_naive.max()  # eq. 6: 0.2 m in ~0.1 s of switching
+        grid = model.aligned.samples if warping else model.samples
+
+        def added(**options):
+            """largest velocity beyond the prototypes' own (identical here) in the height and spine columns"""
+            _, values, w_steps, dt = continuous_combination(model, fast, warping, **options)
+            own = np.einsum("kp,pkd->kd", w_steps, np.diff(grid, axis=1)) / dt[:, None]
+            return np.abs(np.diff(values, axis=0) / dt[:, None] - own)[:, [height, spine]].max(axis=0)
+
+        default, literal, eq6 = added(), added(integrate="paper-literal"), added(integrate=())
+        assert np.all(default > 0.5), default  # not integrated by default: the style follows the weights
+        assert np.all(literal < 0.01), literal  # eq. 8: no w'·X term anywhere
+        assert np.all(eq6 > 0.5), eq6  # eq. 6: 0.2-0.3 in ~0.1 s of switching
+        _, end, _, _ = continuous_combination(model, fast, warping)
+        _, end_literal, _, _ = continuous_combination(model, fast, warping, integrate="paper-literal")
+        # after the switch the default shows the second prototype's posture; the literal form keeps the first's
+        assert end[-1, spine] - grid[0, -1, spine] == pytest.approx(0.3, abs=1e-3)
+        assert end_literal[-1, spine] - grid[0, -1, spine] == pytest.approx(0.0, abs=1e-3)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -204,7 +213,8 @@ def test_all_methods_run_on_the_bandai_walk_styles(mocap_dir, method):
         *(gait(original_span(m, s), "Foot_L", "Foot_R", "Hips") for m, s in zip(walks, segs, strict=True)), strict=True
     )
     length, cadence = gait(out, "Foot_L", "Foot_R", "Hips")
-    assert min(lengths) < length < max(lengths) and min(cadences) < cadence < max(cadences)
+    # at 30 fps the swing-peak cadence is quantised to a few values: between, or equal to one of them
+    assert min(lengths) < length < max(lengths) and min(cadences) <= cadence <= max(cadences)
 
 
 def test_kata_morph_blends_bone_lengths_into_one_valid_skeleton(kata, kata_model):
@@ -231,19 +241,19 @@ def test_registration_aligns_planar_frames_and_keeps_the_inverse_exact(walks):
 
 def test_pca_with_all_components_is_the_plain_combination_and_default_keeps_99_percent(kata_model):
     schedule = ramp([1, 0], [0, 1])
-    full, _, _ = combine(kata_model, "pca", schedule, pca_components=len(kata_model.posture_pca[1]))
-    naive, _, dt = continuous_combination(kata_model, schedule, warping=False, naive=True)
+    full = combine(kata_model, "pca", schedule, pca_components=len(kata_model.posture_pca[1])).x
+    _, eq6, _, dt = continuous_combination(kata_model, schedule, warping=False, integrate=())
     times = np.concatenate([[0.0], np.cumsum(dt)])
     from morphlab.stimuli.morph.methods import _interpolate
 
-    expected = _interpolate(times, naive, np.arange(len(full)) / kata_model.fps, "cubic")
+    expected = _interpolate(times, eq6, np.arange(len(full)) / kata_model.fps, "cubic")
     np.testing.assert_allclose(full, expected, atol=1e-9)
     _, s, _ = kata_model.posture_pca
     share = np.cumsum(s**2) / np.sum(s**2)
     k = int(np.searchsorted(share, 0.99) + 1)
     assert k < len(s)
-    reduced, _, _ = combine(kata_model, "pca", schedule)
-    few, _, _ = combine(kata_model, "pca", schedule, pca_components=k - 1)
+    reduced = combine(kata_model, "pca", schedule).x
+    few = combine(kata_model, "pca", schedule, pca_components=k - 1).x
     assert np.sqrt(np.mean((reduced - full) ** 2)) < np.sqrt(np.mean((few - full) ** 2))
 
 
@@ -367,11 +377,11 @@ def test_registration_turns_motions_on_the_spot_by_their_heading():
     assert angle == pytest.approx(0.7, abs=0.02)
 
 
-def test_warped_continuous_morph_refuses_weights_that_outpace_the_timing(kata_model):
-    # the performers' timing differs by ~19 % in the first technique: a switch within 10 % of it would play
-    # the reference backwards (T' < -1); without warping, or with constant weights, the schedule is fine
+def test_eq4_refuses_weights_that_outpace_the_timing_and_corresponding_times_do_not(kata_model):
+    # the performers' timing differs by ~20 % in the first technique: with eq. 4 a switch within 10 % of it
+    # would play the reference backwards (T' < -1); at corresponding times each prototype keeps its own clock
     fast = piecewise([0.45, 0.55], [[1.0, 0.0], [0.0, 1.0]])
-    with pytest.raises(ValueError, match="runs backwards in primitive 1.*differs by up to 1[0-9]%"):
-        synthesize(kata_model, "hstmm-continuous", fast)
-    assert synthesize(kata_model, "hstmm-continuous-notw", fast).n_frames > 0
-    assert synthesize(kata_model, "hstmm-constant", fast).n_frames > 0
+    with pytest.raises(ValueError, match="runs backwards in primitive 1.*differs by up to [12][0-9]%"):
+        synthesize(kata_model, "hstmm-continuous", fast, combination="eq4")
+    for method in ("hstmm-continuous", "hstmm-continuous-notw", "hstmm-constant"):
+        assert synthesize(kata_model, method, fast).n_frames > 0

@@ -14,20 +14,28 @@ in [1/substeps, max_slope] and T' > -1 always holds. The DP warp is then smoothe
 point-symmetric extension at both ends: this keeps the end points pinned (T = 0 at the segment
 boundaries) and keeps the warp monotone, because a non-negative kernel preserves monotonicity. X_p is the
 residual against the smoothed warp, so x_r(t + T_p(t)) + X_p(t) gives x_p back exactly.
+
+Anchors (pairs of a prototype sample and a reference position, e.g. matched foot-contact events, see
+morph.contacts) restrict the DP to paths through them: the band of reachable cells is cut at each anchor,
+so the optimum among those paths is still exact. Smoothing then moves an anchor by at most a fraction of a
+sample where the warp bends there.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numba
 import numpy as np
 
-DEFAULT_LAMBDA = 1.0  # [x]² per (segment duration)²
-DEFAULT_SUBSTEPS = 2  # reference grid refinement of the DP: warp resolution 1/2 sample, slope >= 1/2
-DEFAULT_MAX_SLOPE = 2.0  # largest local tempo ratio the warp can express
-DEFAULT_SMOOTH = 0.025  # Gaussian sigma of the warp smoothing, fraction of the segment (5 of 200 samples)
+from morphlab.stimuli.morph.defaults import (
+    DEFAULT_ITERATIONS,
+    DEFAULT_LAMBDA,
+    DEFAULT_MAX_SLOPE,
+    DEFAULT_SMOOTH,
+    DEFAULT_SUBSTEPS,
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,17 +77,49 @@ def _sample(x, pos):
 def correspond(
     x_p: np.ndarray,
     x_r: np.ndarray,
+    *,
     lam: float = DEFAULT_LAMBDA,
     weights: np.ndarray | None = None,
     substeps: int = DEFAULT_SUBSTEPS,
     max_slope: float = DEFAULT_MAX_SLOPE,
     smooth: float = DEFAULT_SMOOTH,
+    anchors: np.ndarray | None = None,
 ) -> Correspondence:
-    """Correspondence of prototype x_p (N, d) to reference x_r (N, d) minimising eq. 2 (see module docstring).
+    """Correspondence of prototype x_p to reference x_r minimising eq. 2 (see the module docstring).
 
-    weights: (d,) non-negative per-dimension weights of |X|² (default 1); lam >= 0 in [x]² per duration²;
-    smooth: warp smoothing sigma as a fraction of the segment, so the warp does not depend on N (0 = the raw
-    DP warp).
+    Parameters
+    ----------
+    x_p, x_r : ndarray, shape (N, d)
+        Prototype and reference on one grid of N samples.
+    lam : float
+        Time-shift penalty λ >= 0, in [x]² per segment duration².
+    weights : ndarray, shape (d,), optional
+        Non-negative per-dimension weights of |X|² (default 1).
+    substeps, max_slope : int, float
+        DP reference-grid refinement and largest local slope of the warp.
+    smooth : float
+        Gaussian smoothing sigma of the warp as a fraction of the segment (0 = the raw DP warp), so the warp
+        does not depend on N.
+    anchors : ndarray, shape (K, 2), optional
+        Pairs (prototype sample, reference sample position) the warp must pass through; pairs that no
+        monotone warp within the slope limits can join are dropped (later ones first).
+
+    Returns
+    -------
+    Correspondence
+        warp (N,) and residual X (N, d).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0.0, 1.0, 101)
+    >>> ref = np.sin(2 * np.pi * t)[:, None]
+    >>> late = np.sin(2 * np.pi * (t - 0.05 * np.sin(np.pi * t)))[:, None]  # the same shape, shifted in time
+    >>> c = correspond(late, ref, lam=0.0, smooth=0.0)
+    >>> bool(c.T[50] < -3)  # sample 50 of the late copy corresponds to about sample 45 of the reference
+    True
+    >>> bool(np.abs(c.X).max() < 0.05)
+    True
     """
     x_p = np.ascontiguousarray(x_p, dtype=float)
     x_r = np.ascontiguousarray(x_r, dtype=float)
@@ -99,10 +139,34 @@ def correspond(
     if k < 1 or steps < k or steps > 127:
         raise ValueError(f"need substeps >= 1 and 1 <= max_slope <= 127 / substeps, got {substeps}, {max_slope}")
     a, b, norms = _centred(x_p, x_r, np.sqrt(w))
-    warp = _dp_path(a @ b.T, norms, float(lam), k, steps) / k
+    lo, hi = band(len(x_p), k, steps, anchors)
+    warp = _dp_path(a @ b.T, norms, float(lam), k, steps, lo, hi) / k
     if smooth > 0:
         warp = smooth_warp(warp, smooth * (len(warp) - 1))
     return Correspondence(warp, x_p - _sample(x_r, warp))
+
+
+def band(n: int, k: int, steps: int, anchors: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and highest refined-grid cell (n,) each DP row may use: reachable from the previous anchor and
+    able to reach the next (start and end are anchors), with increments of 1 .. steps cells per row."""
+    last = k * (n - 1)
+    pts = [(0, 0)]
+    if anchors is not None and len(anchors):
+        a = np.asarray(anchors, dtype=float).reshape(-1, 2)
+        for i, m in a[np.argsort(a[:, 0])]:
+            i, m = int(round(i)), int(round(m * k))
+            pi, pm = pts[-1]
+            if 0 < i < n - 1 and i > pi and i - pi <= m - pm <= steps * (i - pi):
+                if (n - 1 - i) <= last - m <= steps * (n - 1 - i):  # the end stays reachable
+                    pts.append((i, m))
+    pts.append((n - 1, last))
+    ia, ma = np.array(pts).T
+    rows = np.arange(n)
+    nxt = np.searchsorted(ia, rows)  # first anchor at or after each row
+    prv = np.searchsorted(ia, rows, side="right") - 1  # last anchor at or before
+    lo = np.maximum(ma[prv] + (rows - ia[prv]), ma[nxt] - (ia[nxt] - rows) * steps)
+    hi = np.minimum(ma[prv] + (rows - ia[prv]) * steps, ma[nxt] - (ia[nxt] - rows))
+    return lo.astype(np.int64), hi.astype(np.int64)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -140,8 +204,9 @@ def _centred(x_p, x_r, sw):
 
 
 @numba.njit(cache=True, nogil=True)
-def _dp_path(g, norms, lam, k, steps):
-    """Minimal-cost path m(0) = 0 .. m(N-1) = M-1 on the k-times refined reference grid, increments 1..steps.
+def _dp_path(g, norms, lam, k, steps, lo_rows, hi_rows):
+    """Minimal-cost path m(0) = 0 .. m(N-1) = M-1 on the k-times refined reference grid, increments 1..steps,
+    within the band lo_rows .. hi_rows of each row (band()).
 
     The cost |X|² + lam T² of cell (i, m) comes from the BLAS product g = a b^T: the reference between samples
     is linear, b(j + u) = (1-u) b_j + u b_(j+1), so its dot products are the same blend of g's columns and its
@@ -172,9 +237,8 @@ def _dp_path(g, norms, lam, k, steps):
     pair = np.full(m + off, np.inf)
     half = steps // 2
     for i in range(1, n):
-        rest = n - 1 - i
-        lo = max(i, last - rest * steps) + off  # reachable from the start and able to reach the end
-        hi = min(i * steps, last - rest) + off
+        lo = lo_rows[i] + off
+        hi = hi_rows[i] + off
         gi, prev, cur = g[i], acc[i - 1], acc[i]
         for j in range(max(lo - 2 * (half - 1), 2), hi + 1):
             x, y = prev[j - 1], prev[j - 2]
@@ -283,7 +347,11 @@ def combine(x_r: np.ndarray, corrs: Sequence[Correspondence], w: np.ndarray, ext
 
 
 def average_reference(
-    segments: Sequence[np.ndarray], iterations: int = 3, **options
+    segments: Sequence[np.ndarray],
+    *,
+    iterations: int = DEFAULT_ITERATIONS,
+    anchors: Callable[[int, np.ndarray], np.ndarray | None] | None = None,
+    **options,
 ) -> tuple[np.ndarray, list[Correspondence]]:
     """Reference as the space-time average of all segments (each (N, d)), refined iteratively.
 
@@ -292,13 +360,19 @@ def average_reference(
     that average at the mean of the segments' times. The average is built from the segments afresh each
     time; re-warping the previous reference instead (eq. 4 with equal weights) would copy its sample-scale
     detail, such as single-frame capture glitches, to several times at once and amplify it from one iteration
-    to the next. options go to correspond(). Returns the reference and the correspondences to it.
+    to the next. anchors(k, reference) gives segment k's anchors against a reference (correspond()), so that
+    matched events stay matched in every iteration and the average keeps them at their mean time; options
+    are correspond()'s keywords. Returns the reference and the correspondences to it.
     """
     segs = [np.ascontiguousarray(s, dtype=float) for s in segments]
     grid = np.arange(len(segs[0]), dtype=float)
+
+    def corr(k, ref):
+        return correspond(segs[k], ref, anchors=None if anchors is None else anchors(k, ref), **options)
+
     ref = np.mean(segs, axis=0)
     for _ in range(iterations):
-        inverse = [np.interp(grid, correspond(s, ref, **options).warp, grid) for s in segs]
+        inverse = [np.interp(grid, corr(k, ref).warp, grid) for k in range(len(segs))]
         aligned = np.mean([_sample(s, t) for s, t in zip(segs, inverse, strict=True)], axis=0)
         ref = _sample(aligned, np.interp(grid, np.mean(inverse, axis=0), grid))
-    return ref, [correspond(s, ref, **options) for s in segs]
+    return ref, [corr(k, ref) for k in range(len(segs))]

@@ -79,16 +79,30 @@ def apply_alignment(
 
 
 def register(
-    trajectories: Sequence[np.ndarray], layouts: Sequence[TrajectoryLayout], boundaries: Sequence[np.ndarray]
+    trajectories: Sequence[np.ndarray],
+    layouts: Sequence[TrajectoryLayout],
+    boundaries: Sequence[np.ndarray],
+    paths: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[list[np.ndarray], list[TrajectoryLayout]]:
-    """Align every prototype to prototype 0 at corresponding boundary frames (planar_alignment with headings)."""
+    """Align every prototype to prototype 0 at corresponding boundary frames (planar_alignment with headings).
+
+    paths: per prototype the body's path in the trajectory's frame, (positions (F, 3), headings (F,) rad),
+    where the root joint does not carry it (a static root: morph.methods finds the pelvis); default the root
+    columns. The alignment turns and shifts the root, which carries the whole body."""
+
+    def path(k):
+        if paths is not None:
+            return paths[k]
+        return trajectories[k][:, layouts[k].root_position], trajectories[k][:, layouts[k].heading][:, 0]
+
     xs, outs = [np.asarray(trajectories[0], float)], [layouts[0]]
     b0 = np.asarray(boundaries[0])
-    target, target_heading = xs[0][b0, layouts[0].root_position], xs[0][b0, layouts[0].heading][:, 0]
-    for x, lay, b in zip(trajectories[1:], layouts[1:], boundaries[1:], strict=True):
-        x, b = np.asarray(x), np.asarray(b)
-        angle, shift = planar_alignment(x[b, lay.root_position], target, x[b, lay.heading][:, 0], target_heading)
-        x2, lay2 = apply_alignment(x, lay, angle, shift)
+    target, target_heading = (a[b0] for a in path(0))
+    for k in range(1, len(trajectories)):
+        b = np.asarray(boundaries[k])
+        points, heading = path(k)
+        angle, shift = planar_alignment(points[b], target, heading[b], target_heading)
+        x2, lay2 = apply_alignment(np.asarray(trajectories[k]), layouts[k], angle, shift)
         xs.append(x2)
         outs.append(lay2)
     return xs, outs
@@ -109,7 +123,8 @@ def blend_layout(layouts: Sequence[TrajectoryLayout], w: np.ndarray, skeleton: S
 
 def check_topology(skeletons: Sequence[Skeleton], labels: Sequence[str] | None = None) -> None:
     """Raise ValueError, naming the joints, unless all skeletons share one topology: the same joint names in
-    the same order, the same parents and the same end sites (bone lengths may differ)."""
+    the same order, the same parents and the same end sites (bone lengths may differ; common_end_sites
+    reduces skeletons that differ only in end sites to the ones they share)."""
     labels = list(labels) if labels is not None else [f"skeleton {k}" for k in range(len(skeletons))]
     first = skeletons[0]
     for sk, label in zip(skeletons[1:], labels[1:], strict=True):
@@ -139,6 +154,37 @@ def check_topology(skeletons: Sequence[Skeleton], labels: Sequence[str] | None =
             f"{labels[0]} and {label} differ in skeleton topology ({why}); morphing needs one "
             "topology, only bone lengths may differ"
         )
+
+
+def common_end_sites(skeletons: Sequence[Skeleton]) -> tuple[list[Skeleton], str]:
+    """Skeletons of one joint structure reduced to the end sites all of them have (the k-th end site of a
+    joint is kept where every skeleton has one), and a note naming what was dropped ('' when nothing was).
+
+    One BVH exporter writes end sites on the hands and another none: the joints, which are what morphs, are
+    the same, and the output skeleton keeps the end sites every prototype can give a length."""
+
+    def keys(sk):
+        seen: dict[int, int] = {}
+        out = []
+        for j in sk.end_parents:
+            out.append((sk.names[j], seen.get(j, 0)))
+            seen[j] = seen.get(j, 0) + 1
+        return out
+
+    all_keys = [keys(sk) for sk in skeletons]
+    shared = set(all_keys[0]).intersection(*all_keys[1:])
+    if all(len(k) == len(shared) for k in all_keys):
+        return list(skeletons), ""
+    dropped = sorted({name for ks in all_keys for name, i in ks if (name, i) not in shared})
+    out = []
+    for sk, ks in zip(skeletons, all_keys, strict=True):
+        keep = np.array([key in shared for key in ks], dtype=bool)
+        out.append(replace(sk, end_parents=sk.end_parents[keep], end_offsets=sk.end_offsets[keep]))
+    note = (
+        f"the prototypes differ in end sites (on {', '.join(dropped)}); the morph uses the end sites they all "
+        f"have ({', '.join(sorted({n for n, _ in shared})) or 'none'})"
+    )
+    return out, note
 
 
 def blend_skeleton(skeletons: Sequence[Skeleton], w: np.ndarray) -> Skeleton:

@@ -1,0 +1,172 @@
+"""Foot-skate cleanup: a post-process for any morph that pins planted feet (off by default).
+
+Contacts come from morphlab.stimuli.physics.contacts as the validation sees them: a foot is planted where
+two or more of its points (heel, ball, toe tip) rest on the floor (physics.artifacts.foot_sliding). Within
+each planted interval the foot's horizontal drift is the integral of its slowest resting point's horizontal
+velocity (the point it rolls over: heel after strike, ball before toe-off, so rolling is kept and only
+sliding removed); the ankle's target is its position minus that drift, centred on the interval so that the
+correction is as small as possible. A two-bone IK of hip, knee and ankle (analytic: the knee stays in the
+leg's plane, the hip joint stays where it is) moves the ankle there, and the ankle's local rotation is
+recomputed so that the foot keeps its world orientation. The correction is held beyond the interval and
+fades out over blend_s seconds (quintic smoothstep) on both sides, so the leg joins the untouched swing
+smoothly. Targets beyond the leg's reach are pulled in to REACH of the leg's length (the knee keeps some
+flexion). Where two fades of one foot overlap, their corrections add.
+
+The result's notes say how many intervals and frames were pinned and the largest correction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from morphlab.stimuli.core.joint_roles import find_roles
+from morphlab.stimuli.core.motion import UP_AXIS, Motion, forward_kinematics
+from morphlab.stimuli.morph.defaults import CLEANUP_BLEND_S
+
+REACH = 0.995  # largest hip-ankle distance as a share of thigh + shank
+HORIZONTAL = [k for k in range(3) if k != UP_AXIS]
+
+
+@dataclass(frozen=True)
+class CleanupReport:
+    """What foot_skate_cleanup changed."""
+
+    intervals: int  # planted intervals pinned (both feet)
+    frames: int  # frames with a correction (either foot)
+    max_correction: float  # m: largest horizontal shift of an ankle
+    unreached: int  # foot-frames whose target was beyond the leg's reach
+
+    def note(self) -> str:
+        return (
+            f"foot-skate cleanup: {self.intervals} planted intervals pinned, {self.frames} frames corrected, "
+            f"largest ankle shift {self.max_correction * 100:.1f} cm"
+            + (f", {self.unreached} foot-frames out of reach" if self.unreached else "")
+        )
+
+
+def foot_skate_cleanup(motion: Motion, *, blend_s: float = CLEANUP_BLEND_S) -> tuple[Motion, CleanupReport]:
+    """Pin the planted feet of a motion (module docstring).
+
+    Parameters
+    ----------
+    motion : Motion
+        A skeletal motion whose legs find_roles can name (hip, knee, ankle per side).
+    blend_s : float
+        Seconds over which each correction fades in and out.
+
+    Returns
+    -------
+    (Motion, CleanupReport)
+        The motion with new hip, knee and ankle rotations (root and everything else unchanged) and the report.
+
+    Examples
+    --------
+    >>> from morphlab.stimuli.example import walk
+    >>> clean, report = foot_skate_cleanup(walk("normal"))  # the procedural walk does not slide
+    >>> report.max_correction < 0.005
+    True
+    """
+    from morphlab.stimuli.physics.artifacts import SLIDE_VERTICAL
+    from morphlab.stimuli.physics.body_model import body_model, body_state
+    from morphlab.stimuli.physics.contacts import detect_contacts
+
+    sk = motion.skeleton
+    legs = find_roles(sk).legs
+    pose = forward_kinematics(motion)
+    state = body_state(body_model(sk), motion, pose)
+    contacts = detect_contacts(state.feet, motion.fps)
+    vertical = np.sqrt(np.maximum(contacts.speed**2 - contacts.horizontal_speed**2, 0.0))
+    resting = contacts.in_contact & (vertical < SLIDE_VERTICAL)  # as physics.artifacts.foot_sliding
+    planted = resting.sum(axis=2) >= 2  # (F, 2)
+    blend = max(1, int(round(blend_s * motion.fps)))
+    rotations = motion.rotations.copy()
+    intervals, unreached, corrected = 0, 0, np.zeros(motion.n_frames, bool)
+    largest = 0.0
+    for side, leg in zip(("l", "r"), (0, 1), strict=True):
+        roles = legs[side]
+        shift = np.zeros((motion.n_frames, 3))
+        for a, b in _runs(planted[:, leg]):
+            intervals += 1
+            drift = _drift(state.feet[a:b, leg], resting[a:b, leg], contacts.horizontal_speed[a:b, leg])
+            corr = -(drift - np.median(drift, axis=0))
+            shift[a:b] += corr
+            fade = _smoothstep(np.arange(1, blend + 1) / (blend + 1))[::-1]  # 1 -> 0 away from the interval
+            before = np.arange(a - blend, a)
+            after = np.arange(b, b + blend)
+            ok_b, ok_a = before >= 0, after < motion.n_frames
+            shift[before[ok_b]] += fade[::-1][ok_b, None] * corr[0]
+            shift[after[ok_a]] += fade[ok_a, None] * corr[-1]
+        moved = np.linalg.norm(shift, axis=1) > 1e-9
+        if not moved.any():
+            continue
+        corrected |= moved
+        largest = max(largest, float(np.linalg.norm(shift, axis=1).max()))
+        unreached += _leg_ik(rotations, pose, sk, roles.hip, roles.knee, roles.ankle, shift, moved)
+    out = replace(motion, rotations=rotations)
+    return out, CleanupReport(intervals, int(corrected.sum()), largest, unreached)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) of the True runs of a boolean array."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    return list(zip(edges[::2], edges[1::2], strict=True))
+
+
+def _drift(points: np.ndarray, resting: np.ndarray, hspeed: np.ndarray) -> np.ndarray:
+    """(L, 3) horizontal drift of a planted foot: the summed frame-to-frame motion of its slowest resting point
+    (points (L, 3, 3), resting (L, 3), horizontal speeds (L, 3)), 0 at the first frame."""
+    slowest = np.argmin(np.where(resting, hspeed, np.inf), axis=1)[:-1]
+    rows = np.arange(len(slowest))
+    step = points[rows + 1, slowest] - points[rows, slowest]
+    step[:, UP_AXIS] = 0.0
+    return np.concatenate([np.zeros((1, 3)), np.cumsum(step, axis=0)])
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    return x**3 * (10 - 15 * x + 6 * x**2)
+
+
+def _leg_ik(rotations, pose, sk, hip: int, knee: int, ankle: int, shift: np.ndarray, frames: np.ndarray) -> int:
+    """Move the ankle by shift (F, 3) in the frames given (bool, F): new local rotations of hip, knee and
+    ankle in `rotations` (F, J, 4), in place; returns the number of frames whose target was out of reach."""
+    f = np.flatnonzero(frames)
+    P, Q = pose.positions[f], pose.orientations[f]
+    h, k, a = P[:, hip], P[:, knee], P[:, ankle]
+    target = a + shift[f]
+    l1, l2 = np.linalg.norm(k - h, axis=1), np.linalg.norm(a - k, axis=1)
+    v = target - h
+    dist = np.linalg.norm(v, axis=1)
+    far = dist > REACH * (l1 + l2)
+    near = dist < np.abs(l1 - l2) + 1e-6
+    dist_c = np.clip(dist, np.abs(l1 - l2) + 1e-6, REACH * (l1 + l2))
+    u = v / dist[:, None]
+    target = h + u * dist_c[:, None]
+    # the knee stays in the plane of hip, knee and ankle: bend toward the current knee's side of the new axis
+    pole = (k - h) - np.sum((k - h) * u, axis=1, keepdims=True) * u
+    pole /= np.maximum(np.linalg.norm(pole, axis=1, keepdims=True), 1e-12)
+    along = (l1**2 - l2**2 + dist_c**2) / (2 * dist_c)
+    new_knee = h + along[:, None] * u + np.sqrt(np.maximum(l1**2 - along**2, 0.0))[:, None] * pole
+    turn_thigh = _between(k - h, new_knee - h)
+    turn_shank = _between(turn_thigh.apply(a - k), target - new_knee) * turn_thigh
+    world = lambda j: Rotation.from_quat(Q[:, j])  # noqa: E731
+    # joints between hip and knee (twist helpers) turn with the thigh, those between knee and ankle with the shank
+    thigh_parent, knee_parent, ankle_parent = (world(sk.parents[j]) for j in (hip, knee, ankle))
+    rotations[f, hip] = (thigh_parent.inv() * turn_thigh * world(hip)).as_quat()
+    shank = turn_shank * world(knee)
+    rotations[f, knee] = ((turn_thigh * knee_parent).inv() * shank).as_quat()
+    rotations[f, ankle] = ((turn_shank * ankle_parent).inv() * world(ankle)).as_quat()  # foot keeps its world turn
+    return int(np.sum(far | near))
+
+
+def _between(a: np.ndarray, b: np.ndarray) -> Rotation:
+    """The smallest rotations taking directions a (N, 3) to b (N, 3)."""
+    a = a / np.linalg.norm(a, axis=1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=1, keepdims=True)
+    axis = np.cross(a, b)
+    s = np.linalg.norm(axis, axis=1)
+    angle = np.arctan2(s, np.sum(a * b, axis=1))
+    axis = np.where(s[:, None] > 1e-12, axis / np.maximum(s, 1e-12)[:, None], 0.0)
+    return Rotation.from_rotvec(axis * angle[:, None])

@@ -39,8 +39,16 @@ def _demo(args) -> int:
     return run(args)
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line (exit code 2), like every other bad-input error of morphlab;
+    the usage itself is one --help away. Subcommand parsers are of this class too (argparse copies it)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="morphlab",
         description="Psychophysics platform for synthesized human motion: regenerate stimuli, "
         "run lab sessions, analyse the results.",

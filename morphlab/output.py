@@ -93,10 +93,10 @@ def check_output_file(
     if path is None or str(path).strip() == "":
         raise InputError(where, None, "expected an output file path, found an empty one")
     out = Path(path)
-    if suffixes and out.suffix.lower() not in suffixes:
-        raise InputError(where, None, f"expected a {' or '.join(suffixes)} file, found {str(out)!r}")
     if out.is_dir():
         raise InputError(where, None, f"expected a file path, found the folder {str(out)!r}")
+    if suffixes and out.suffix.lower() not in suffixes:
+        raise InputError(where, None, f"expected a {' or '.join(suffixes)} file, found {str(out)!r}")
     parent = out.parent
     if not parent.is_dir():
         found = "a file" if parent.exists() else "nothing"

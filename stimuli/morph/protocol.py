@@ -73,7 +73,7 @@ OPTIONS = {
 # BYTES_PER_VALUE per channel until the BVH is written (measured). MAX_JOB_BYTES bounds the whole job.
 MAX_STEPS = 5000
 DP_BYTES_PER_STEP2 = 32
-BYTES_PER_VALUE = 120
+BYTES_PER_VALUE = 100  # measured: 92 bytes per value (kata pair, 100 vs 2000 Hz)
 MAX_JOB_BYTES = 4 * 2**30
 NUMBERS = (
     ("steps", "steps", f"an integer >= 3 and <= {MAX_STEPS}", lambda v: isinstance(v, int) and 3 <= v <= MAX_STEPS),

@@ -1,0 +1,157 @@
+"""morphlab.output: atomic writes, output checks before the work, run folders that never mix, spreadsheet-safe text."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from morphlab.errors import InputError
+from morphlab.output import (
+    INDEX,
+    RunFolder,
+    atomic_open,
+    check_output_file,
+    from_spreadsheet,
+    inside,
+    is_complete,
+    spreadsheet_safe,
+    write_text,
+)
+
+
+def test_atomic_write_keeps_the_old_file_when_the_writer_fails(tmp_path):
+    target = tmp_path / "a.csv"
+    target.write_text("old\n")
+    with pytest.raises(RuntimeError), atomic_open(target) as fh:
+        fh.write("half of the new")
+        raise RuntimeError("killed")
+    assert target.read_text() == "old\n"
+    assert os.listdir(tmp_path) == ["a.csv"]  # no temporary file left behind
+    write_text(target, "new\n")
+    assert target.read_text() == "new\n" and os.listdir(tmp_path) == ["a.csv"]
+
+
+def test_output_file_checks_name_the_option_and_the_problem(tmp_path):
+    prototype = tmp_path / "a.bvh"
+    prototype.write_text("x")
+    (tmp_path / "folder.bvh").mkdir()
+    cases = {
+        "": "empty",
+        str(tmp_path / "folder.bvh"): "found the folder",
+        str(prototype / "out.bvh"): "found a file at",
+        str(tmp_path / "missing" / "out.bvh"): "found nothing at",
+        str(tmp_path / "out.txt"): "expected a .bvh file",
+        str(tmp_path / "." / "a.bvh"): "is the input",
+    }
+    for path, words in cases.items():
+        with pytest.raises(InputError, match=words) as info:
+            check_output_file(path, "--out", [prototype], (".bvh",))
+        assert str(info.value).startswith("--out: ")
+    with pytest.raises(InputError, match="empty"):
+        check_output_file(None)
+    os.link(prototype, tmp_path / "hard.bvh")  # the same file under another name
+    os.symlink(prototype, tmp_path / "soft.bvh")
+    for alias in ("hard.bvh", "soft.bvh"):
+        with pytest.raises(InputError, match="is the input"):
+            check_output_file(tmp_path / alias, "--out", [prototype], (".bvh",))
+    assert check_output_file(tmp_path / "new.bvh", "--out", [prototype], (".bvh",)) == tmp_path / "new.bvh"
+
+
+def test_read_only_outputs_are_refused_even_for_root(tmp_path):
+    kept = tmp_path / "kept.bvh"
+    kept.write_text("x")
+    kept.chmod(0o444)
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        with pytest.raises(InputError, match="read-only"):
+            check_output_file(kept)
+        with pytest.raises(InputError, match="read-only"):
+            check_output_file(locked / "new.bvh")
+        with pytest.raises(InputError, match="writable folder"):
+            RunFolder(locked, "validate")
+    finally:
+        locked.chmod(0o755)
+
+
+def test_inside_confines_paths(tmp_path):
+    assert inside(tmp_path, "a/b.bvh", "morph.out") == (tmp_path / "a" / "b.bvh").resolve()
+    for bad in ("../x.bvh", "/etc/passwd", "a/../../x"):
+        with pytest.raises(InputError, match="expected a path inside"):
+            inside(tmp_path, bad, "morph.out", "p.toml")
+
+
+def test_run_folder_replaces_its_own_files_and_refuses_foreign_ones(tmp_path):
+    out = tmp_path / "run"
+    with RunFolder(out, "validate") as run:
+        run.write_text("a.csv", "1")
+        run.write_text("sub/b.csv", "2")
+        assert not is_complete(out)
+    assert is_complete(out)
+    index = json.loads((out / INDEX).read_text())
+    assert index["kind"] == "validate" and index["files"] == ["a.csv", "sub/b.csv"]
+    with RunFolder(out, "validate") as run:  # a second run of the same kind: the earlier files go
+        run.write_text("c.csv", "3")
+    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == [INDEX, "c.csv"]
+    (out / "notes.txt").write_text("the lab's own notes")
+    with pytest.raises(InputError, match="notes.txt.*--force"):
+        RunFolder(out, "validate")
+    with pytest.raises(InputError, match="'validate' run, not 'demo'"):
+        RunFolder(out, "demo")
+    assert (out / "notes.txt").exists() and (out / "c.csv").exists()  # a refusal changes nothing
+    with RunFolder(out, "demo", force=True) as run:
+        run.write_text("d.csv", "4")
+    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == [INDEX, "d.csv"]
+    (tmp_path / "file").write_text("x")
+    for bad, words in (
+        (tmp_path / "file", "found the file"),
+        ("", "empty"),
+        (tmp_path / "file" / "x", "cannot create"),
+    ):
+        with pytest.raises(InputError, match=words):
+            RunFolder(bad, "validate")
+
+
+def test_a_run_that_fails_before_writing_leaves_the_earlier_results(tmp_path):
+    with RunFolder(tmp_path, "validate") as run:
+        run.write_text("validation.csv", "earlier")
+    with pytest.raises(ValueError), RunFolder(tmp_path, "validate"):
+        raise ValueError("bad input found after the folder was checked")
+    assert (tmp_path / "validation.csv").read_text() == "earlier" and is_complete(tmp_path)
+    with pytest.raises(ValueError), RunFolder(tmp_path, "validate") as run:
+        run.write_text("validation.csv", "half")
+        raise ValueError("killed midway")
+    assert not is_complete(tmp_path)  # a half-finished run never passes for a finished one
+
+
+def test_inputs_in_the_folder_are_never_removed(tmp_path):
+    motion = tmp_path / "walk.bvh"
+    motion.write_text("x")
+    with pytest.raises(InputError, match="walk.bvh' lies in the output folder"):
+        RunFolder(tmp_path, "validate", force=True, inputs=[motion])
+    assert motion.read_text() == "x"
+
+
+def test_adopted_nested_runs_are_replaced_with_the_outer_one(tmp_path):
+    with RunFolder(tmp_path, "demo") as run:
+        run.write_text("validation.csv", "1")
+        with RunFolder(tmp_path / "analysis", "analyze") as inner:
+            inner.write_text("report.html", "r")
+        assert "analysis/report.html" in run.adopt("analysis")
+    with RunFolder(tmp_path, "demo") as run:  # the analysis folder of the earlier demo is the demo's own
+        run.write_text("validation.csv", "2")
+    assert not (tmp_path / "analysis").exists()
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text())
+def test_spreadsheet_safe_never_starts_a_formula_and_round_trips(text):
+    safe = spreadsheet_safe(text)
+    assert not safe.startswith(("=", "+", "-", "@", "\t", "\r", "\n"))
+    assert from_spreadsheet(safe) == text
+    assert spreadsheet_safe(1.5) == 1.5 and spreadsheet_safe("walk") == "walk"

@@ -9,8 +9,8 @@ correction is as small as possible. A two-bone IK of hip, knee and ankle (analyt
 leg's plane, the hip joint stays where it is) moves the ankle there, and the ankle's local rotation is
 recomputed so that the foot keeps its world orientation. The correction is held beyond the interval and
 fades out over blend_s seconds (quintic smoothstep) on both sides, so the leg joins the untouched swing
-smoothly. Targets beyond the leg's reach are pulled in to REACH of the leg's length (the knee keeps some
-flexion). Where two fades of one foot overlap, their corrections add.
+smoothly. Targets beyond the leg's reach are pulled in to REACH of the leg's length, or to the motion's own
+hip-ankle distance where that is longer (the knee keeps some flexion). Where two fades of one foot overlap, their corrections add.
 
 The result's notes say how many intervals and frames were pinned and the largest correction.
 """
@@ -24,9 +24,9 @@ from scipy.spatial.transform import Rotation
 
 from morphlab.stimuli.core.joint_roles import find_roles
 from morphlab.stimuli.core.motion import UP_AXIS, Motion, forward_kinematics
-from morphlab.stimuli.morph.defaults import CLEANUP_BLEND_S
+from morphlab.stimuli.morph.defaults import CLEANUP_BLEND_S, CLEANUP_PASSES
 
-REACH = 0.995  # largest hip-ankle distance as a share of thigh + shank
+REACH = 0.999  # largest hip-ankle distance as a share of thigh + shank (or the motion's own, if longer)
 HORIZONTAL = [k for k in range(3) if k != UP_AXIS]
 
 
@@ -34,9 +34,9 @@ HORIZONTAL = [k for k in range(3) if k != UP_AXIS]
 class CleanupReport:
     """What foot_skate_cleanup changed."""
 
-    intervals: int  # planted intervals pinned (both feet)
+    intervals: int  # planted intervals pinned (both feet; the most of any pass)
     frames: int  # frames with a correction (either foot)
-    max_correction: float  # m: largest horizontal shift of an ankle
+    max_correction: float  # m: largest horizontal shift of an ankle (summed over the passes)
     unreached: int  # foot-frames whose target was beyond the leg's reach
 
     def note(self) -> str:
@@ -47,7 +47,9 @@ class CleanupReport:
         )
 
 
-def foot_skate_cleanup(motion: Motion, *, blend_s: float = CLEANUP_BLEND_S) -> tuple[Motion, CleanupReport]:
+def foot_skate_cleanup(
+    motion: Motion, *, blend_s: float = CLEANUP_BLEND_S, passes: int = CLEANUP_PASSES
+) -> tuple[Motion, CleanupReport]:
     """Pin the planted feet of a motion (module docstring).
 
     Parameters
@@ -55,7 +57,10 @@ def foot_skate_cleanup(motion: Motion, *, blend_s: float = CLEANUP_BLEND_S) -> t
     motion : Motion
         A skeletal motion whose legs find_roles can name (hip, knee, ankle per side).
     blend_s : float
-        Seconds over which each correction fades in and out.
+        Seconds over which each correction fades in and out; planted intervals closer than this are one.
+    passes : int
+        How often the whole cleanup runs: a pinned foot can make the contact detection find planted frames
+        that it did not find before (or join two intervals), so a second pass catches what the first left.
 
     Returns
     -------
@@ -69,6 +74,19 @@ def foot_skate_cleanup(motion: Motion, *, blend_s: float = CLEANUP_BLEND_S) -> t
     >>> report.max_correction < 0.005
     True
     """
+    reports = []
+    for _ in range(passes):
+        motion, report = _pass(motion, blend_s)
+        reports.append(report)
+    return motion, CleanupReport(
+        max(r.intervals for r in reports),
+        max(r.frames for r in reports),
+        sum(r.max_correction for r in reports),
+        max(r.unreached for r in reports),
+    )
+
+
+def _pass(motion: Motion, blend_s: float) -> tuple[Motion, CleanupReport]:
     from morphlab.stimuli.physics.artifacts import SLIDE_VERTICAL
     from morphlab.stimuli.physics.body_model import body_model, body_state
     from morphlab.stimuli.physics.contacts import detect_contacts
@@ -88,7 +106,7 @@ def foot_skate_cleanup(motion: Motion, *, blend_s: float = CLEANUP_BLEND_S) -> t
     for side, leg in zip(("l", "r"), (0, 1), strict=True):
         roles = legs[side]
         shift = np.zeros((motion.n_frames, 3))
-        for a, b in _runs(planted[:, leg]):
+        for a, b in _runs(planted[:, leg], blend):
             intervals += 1
             drift = _drift(state.feet[a:b, leg], resting[a:b, leg], contacts.horizontal_speed[a:b, leg])
             corr = -(drift - np.median(drift, axis=0))
@@ -105,14 +123,20 @@ def foot_skate_cleanup(motion: Motion, *, blend_s: float = CLEANUP_BLEND_S) -> t
         corrected |= moved
         largest = max(largest, float(np.linalg.norm(shift, axis=1).max()))
         unreached += _leg_ik(rotations, pose, sk, roles.hip, roles.knee, roles.ankle, shift, moved)
-    out = replace(motion, rotations=rotations)
-    return out, CleanupReport(intervals, int(corrected.sum()), largest, unreached)
+    return replace(motion, rotations=rotations), CleanupReport(intervals, int(corrected.sum()), largest, unreached)
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """[start, stop) of the True runs of a boolean array."""
+def _runs(mask: np.ndarray, gap: int) -> list[tuple[int, int]]:
+    """[start, stop) of the True runs of a boolean array, runs less than `gap` apart joined."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
-    return list(zip(edges[::2], edges[1::2], strict=True))
+    runs = [[a, b] for a, b in zip(edges[::2], edges[1::2], strict=True)]
+    joined = runs[:1]
+    for a, b in runs[1:]:
+        if a - joined[-1][1] < gap:
+            joined[-1][1] = b
+        else:
+            joined.append([a, b])
+    return [(a, b) for a, b in joined]
 
 
 def _drift(points: np.ndarray, resting: np.ndarray, hspeed: np.ndarray) -> np.ndarray:
@@ -139,9 +163,10 @@ def _leg_ik(rotations, pose, sk, hip: int, knee: int, ankle: int, shift: np.ndar
     l1, l2 = np.linalg.norm(k - h, axis=1), np.linalg.norm(a - k, axis=1)
     v = target - h
     dist = np.linalg.norm(v, axis=1)
-    far = dist > REACH * (l1 + l2)
+    reach = np.minimum(np.maximum(REACH * (l1 + l2), np.linalg.norm(a - h, axis=1)), (1 - 1e-9) * (l1 + l2))
+    far = dist > reach
     near = dist < np.abs(l1 - l2) + 1e-6
-    dist_c = np.clip(dist, np.abs(l1 - l2) + 1e-6, REACH * (l1 + l2))
+    dist_c = np.clip(dist, np.abs(l1 - l2) + 1e-6, reach)
     u = v / dist[:, None]
     target = h + u * dist_c[:, None]
     # the knee stays in the plane of hip, knee and ankle: bend toward the current knee's side of the new axis

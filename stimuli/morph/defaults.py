@@ -31,3 +31,4 @@ DEFAULT_INTEGRATE = ("root_horizontal", "heading")
 # foot-skate cleanup (off by default so that the study's methods stay comparable)
 DEFAULT_CLEANUP = False
 CLEANUP_BLEND_S = 0.08  # s over which a pinned foot's correction fades in and out
+CLEANUP_PASSES = 2  # runs of the cleanup (contacts are detected again after each)

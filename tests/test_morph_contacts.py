@@ -1,0 +1,218 @@
+"""Issue 9's measured goals as properties: style that follows the weights, warping that slides less than its
+unwarped twin, static roots, end sites, explicit options, the foot-skate cleanup."""
+
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from morphlab.errors import InputError
+from morphlab.stimuli.core.motion import forward_kinematics
+from morphlab.stimuli.core.trajectory import from_trajectory
+from morphlab.stimuli.example import builtin_prototypes, gait_cycles
+from morphlab.stimuli.morph.methods import METHODS, build_model, combine, morph, synthesize
+from morphlab.stimuli.morph.schedule import ramp
+from morphlab.stimuli.morph.segmentation import Segmentation
+from morphlab.stimuli.physics.validate import validate
+
+CYCLES = 8
+TWINS = (("hstmm-constant", "hstmm-constant-notw"), ("hstmm-continuous", "hstmm-continuous-notw"))
+
+
+@pytest.fixture(scope="module")
+def walks():
+    p = builtin_prototypes(cycles=CYCLES)
+    protos = [p["walk"], p["limp"]]
+    return protos, [gait_cycles(m, CYCLES) for m in protos]
+
+
+@pytest.fixture(scope="module")
+def walk_model(walks):
+    return build_model(*walks)
+
+
+def sliding(motion):
+    m = validate(motion).metrics
+    return m["sliding_speed_mean"], m["skating_ratio"]
+
+
+@pytest.mark.parametrize("schedule", [[0.5, 0.5], ramp([1, 0], [0, 1])], ids=["equal", "ramp"])
+def test_warped_methods_slide_less_than_their_unwarped_twins_and_continuous_least(walk_model, schedule):
+    got = {m: sliding(synthesize(walk_model, m, schedule)) for pair in TWINS for m in pair}
+    for warped, plain in TWINS:
+        assert got[warped][0] < got[plain][0], (warped, got)
+        # eq. 5's boundary lines make both constant-weight ramps drift alike (0.10-0.13 of the frames): the
+        # ratio is compared where that drift is absent
+        if warped == "hstmm-continuous" or not isinstance(schedule, type(ramp([1, 0], [0, 1]))):
+            assert got[warped][1] <= got[plain][1], (warped, got)
+    assert got["hstmm-continuous"][0] <= min(v[0] for v in got.values()) + 1e-12
+    assert got["hstmm-continuous"][0] < 0.016
+
+
+def test_pure_eq2_misaligns_foot_events_and_warns_while_the_default_aligns_them(walks):
+    with pytest.warns(UserWarning, match="foot-contact events .* lie .* of primitive"):
+        pure = build_model(*walks, contact_weight=0.0, contact_events=False)
+        pure.correspondences
+    default = build_model(*walks)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        default.correspondences
+    assert np.nanmax(pure.correspondences.misalignment) > 0.1
+    assert np.nanmax(default.correspondences.misalignment) < 0.075
+    # in frames: the share times the primitive's frames
+    frames = np.diff(walks[1][0].boundaries)
+    np.testing.assert_allclose(
+        default.correspondences.misalignment_frames[0], default.correspondences.misalignment[0] * frames
+    )
+    # and the pure eq. 2 morph slides more than the contact-aware one
+    assert (
+        sliding(synthesize(pure, "hstmm-constant", [0.5, 0.5]))[0]
+        > sliding(synthesize(default, "hstmm-constant", [0.5, 0.5]))[0]
+    )
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_cleanup_pins_planted_feet_within_joint_limits(walk_model, method):
+    schedule = ramp([1, 0], [0, 1])
+    raw = synthesize(walk_model, method, schedule)
+    clean = synthesize(walk_model, method, schedule, cleanup=True)
+    before, after = validate(raw).metrics, validate(clean).metrics
+    assert after["sliding_speed_mean"] < 0.7 * before["sliding_speed_mean"]
+    assert after["skating_ratio"] < before["skating_ratio"]
+    if method.startswith("hstmm-continuous"):
+        assert after["skating_ratio"] <= 0.01
+    assert after["joint_limit_share"] == 0.0 and after["bone_length_change_max"] < 1e-6
+    assert any(n.startswith("foot-skate cleanup:") for n in clean.notes)
+    assert not any(n.startswith("foot-skate cleanup:") for n in raw.notes)  # off by default
+    np.testing.assert_allclose(clean.root_positions, raw.root_positions)  # only the legs change
+
+
+def test_cleanup_leaves_a_motion_without_sliding_alone(walks):
+    from morphlab.stimuli.morph.cleanup import foot_skate_cleanup
+
+    walk = walks[0][0]
+    clean, report = foot_skate_cleanup(walk)
+    assert report.max_correction < 0.005
+    assert np.abs(forward_kinematics(clean).positions - forward_kinematics(walk).positions).max() < 0.005
+
+
+def alpha_per_primitive(model, combined):
+    """Projection of each primitive's mean joint-angle posture onto the prototypes' difference (0 = first, 1 = second)."""
+    rot = model.layouts[0].rotations
+    means = [
+        np.stack([x[s.boundaries[i] : s.boundaries[i + 1] + 1, rot].mean(0) for i in range(model.n_primitives)])
+        for x, s in zip(model.trajectories, model.segmentations, strict=True)
+    ]
+    frames = np.rint(combined.boundaries * model.fps).astype(int)
+    out = []
+    for i in range(model.n_primitives):
+        d = means[1][i] - means[0][i]
+        out.append((combined.x[frames[i] : frames[i + 1] + 1, rot].mean(0) - means[0][i]) @ d / (d @ d))
+    return np.array(out)
+
+
+@pytest.fixture(scope="module")
+def kata_model(mocap_dir):
+    from morphlab.stimuli.io.load import load_motion
+    from morphlab.stimuli.morph.segmentation_file import read_segmentation
+
+    from .test_morph import MANUAL, TEMPLATE
+
+    folder = mocap_dir / "hachaj_kata_pairs"
+    protos = [load_motion(folder / "pinian_nidan.bvh"), load_motion(folder / "2-pinian_nidan.bvh")]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # primitive 5's contact events: see the study script
+        model = build_model(protos, [read_segmentation(TEMPLATE).segmentation, read_segmentation(MANUAL).segmentation])
+        model.correspondences
+    return model
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_kata_ramp_style_follows_the_weights(kata_model, method):
+    a = alpha_per_primitive(kata_model, combine(kata_model, method, ramp([1, 0], [0, 1])))
+    assert a[0] <= 0.1 and a[-1] >= 0.9, a
+    assert np.all(np.diff(a) > -0.05), a  # monotone up to the posture noise of single techniques
+
+
+def test_paper_literal_integration_drifts_back_toward_the_first_performer(kata_model):
+    a = alpha_per_primitive(
+        kata_model, combine(kata_model, "hstmm-continuous", ramp([1, 0], [0, 1]), integrate="paper-literal")
+    )
+    assert a[-1] < 0.5, a  # eq. 8 with a ramp cancels the mean posture difference (module docstring: 0.20)
+
+
+@pytest.fixture(scope="module")
+def bandai(mocap_dir):
+    from morphlab.stimuli.io.load import load_motion
+
+    from .test_morph import heel_strikes
+
+    walks = [load_motion(mocap_dir / "bandai_namco" / f"dataset-1_walk_{s}_001.bvh") for s in ("normal", "old")]
+    return walks, [heel_strikes(m, "Foot_L", base="Hips") for m in walks]
+
+
+def test_static_root_is_registered_and_integrated_on_the_pelvis(bandai):
+    walks, segs = bandai
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = build_model(walks, segs)
+    assert any("stands still" in n and "Hips" in n for n in model.notes)
+    hips = walks[0].skeleton.index("Hips")
+    t = model.layouts[0].translations.start + 3 * (hips - 1)
+    assert t in model.columns["root_horizontal"] and t + 2 in model.columns["root_horizontal"]
+    for p, (m, s) in enumerate(zip(walks, segs, strict=True)):  # unit weights: each take exactly
+        own = synthesize(model, "hstmm-constant-notw", np.eye(2)[p])
+        span = forward_kinematics(m).positions[s.boundaries[0] : s.boundaries[-1] + 1]
+        np.testing.assert_allclose(forward_kinematics(own).positions, span, atol=1e-6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plain = build_model(walks, segs, registration=False)
+
+    def pelvis_gap(model):
+        """distance of the two takes' mean pelvis position at matched boundaries, in the registered frame (the
+        least-squares alignment makes them coincide; a static root's own positions could not move it)"""
+        at = []
+        for x, lay, s in zip(model.trajectories, model.layouts, model.segmentations, strict=True):
+            frame = from_trajectory(x, replace(lay, origin=np.zeros(3), heading0=0.0), 30.0)
+            at.append(forward_kinematics(frame).positions[s.boundaries, hips][:, [0, 2]])
+        return np.linalg.norm(at[0].mean(axis=0) - at[1].mean(axis=0))
+
+    assert pelvis_gap(model) < 1e-6 and pelvis_gap(plain) > 0.1, (pelvis_gap(model), pelvis_gap(plain))
+
+
+def test_prototypes_with_different_end_sites_morph_over_the_common_structure(walks):
+    (walk, limp), segs = walks
+    sk = limp.skeleton
+    keep = np.array([sk.names[j] != "Head" for j in sk.end_parents])
+    bare = replace(limp, skeleton=replace(sk, end_parents=sk.end_parents[keep], end_offsets=sk.end_offsets[keep]))
+    out = morph("hstmm-continuous", [walk, bare], segs, [0.5, 0.5])
+    assert len(out.skeleton.end_parents) == len(sk.end_parents) - 1
+    assert any("end sites" in n and "Head" in n for n in out.notes)
+
+
+def test_unknown_options_are_named_with_the_valid_ones(walks, walk_model):
+    with pytest.raises(InputError, match="build_model, lamda: unknown option; did you mean 'lam'\\?.*contact_weight"):
+        build_model(*walks, lamda=2.0)
+    with pytest.raises(InputError, match="morph, pca_component: unknown option; did you mean 'pca_components'"):
+        morph("pca", *walks, [0.5, 0.5], pca_component=3)
+    with pytest.raises(InputError, match="synthesize, clean_up: .*'cleanup'"):
+        synthesize(walk_model, "pca", [0.5, 0.5], clean_up=True)
+    with pytest.raises(InputError, match='synthesize, integrate: expected "paper-literal" or a tuple'):
+        synthesize(walk_model, "hstmm-continuous", [0.5, 0.5], integrate=("knees",))
+    with pytest.raises(InputError, match="combination: expected one of corresponding, eq4"):
+        synthesize(walk_model, "hstmm-constant", [0.5, 0.5], combination="eq5")
+    # options reach their function through morph()
+    a = morph("pca", *walks, [0.5, 0.5], pca_components=1, steps=20)
+    b = morph("pca", *walks, [0.5, 0.5], steps=20)
+    assert np.abs(a.rotations - b.rotations).max() > 1e-3
+
+
+def test_model_repr_names_prototypes_primitives_steps_and_rate(walk_model):
+    assert repr(walk_model) == "MorphModel(walk, limp; 8 primitives, 200 steps, 120 fps, reference 'average')"
+
+
+def test_whole_motions_without_segmentation_morph_as_one_primitive(walks):
+    (walk, limp), _ = walks
+    out = morph("hstmm-constant", [walk, limp], None, [0.5, 0.5], steps=50)
+    assert out.n_frames > 0 and isinstance(Segmentation.whole(walk.n_frames), Segmentation)

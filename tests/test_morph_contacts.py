@@ -53,11 +53,11 @@ def test_warped_methods_slide_less_than_their_unwarped_twins_and_continuous_leas
 def test_pure_eq2_misaligns_foot_events_and_warns_while_the_default_aligns_them(walks):
     with pytest.warns(UserWarning, match="foot-contact events .* lie .* of primitive"):
         pure = build_model(*walks, contact_weight=0.0, contact_events=False)
-        pure.correspondences
+        _ = pure.correspondences
     default = build_model(*walks)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        default.correspondences
+        _ = default.correspondences
     assert np.nanmax(pure.correspondences.misalignment) > 0.1
     assert np.nanmax(default.correspondences.misalignment) < 0.075
     # in frames: the share times the primitive's frames
@@ -98,7 +98,8 @@ def test_cleanup_leaves_a_motion_without_sliding_alone(walks):
 
 
 def alpha_per_primitive(model, combined):
-    """Projection of each primitive's mean joint-angle posture onto the prototypes' difference (0 = first, 1 = second)."""
+    """Projection of each primitive's mean joint-angle posture onto the prototypes' difference (0 = first,
+    1 = second)."""
     rot = model.layouts[0].rotations
     means = [
         np.stack([x[s.boundaries[i] : s.boundaries[i + 1] + 1, rot].mean(0) for i in range(model.n_primitives)])
@@ -124,7 +125,7 @@ def kata_model(mocap_dir):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # primitive 5's contact events: see the study script
         model = build_model(protos, [read_segmentation(TEMPLATE).segmentation, read_segmentation(MANUAL).segmentation])
-        model.correspondences
+        _ = model.correspondences
     return model
 
 

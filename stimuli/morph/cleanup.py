@@ -9,8 +9,9 @@ correction is as small as possible. A two-bone IK of hip, knee and ankle (analyt
 leg's plane, the hip joint stays where it is) moves the ankle there, and the ankle's local rotation is
 recomputed so that the foot keeps its world orientation. The correction is held beyond the interval and
 fades out over blend_s seconds (quintic smoothstep) on both sides, so the leg joins the untouched swing
-smoothly. Targets beyond the leg's reach are pulled in to REACH of the leg's length, or to the motion's own
-hip-ankle distance where that is longer (the knee keeps some flexion). Where two fades of one foot overlap, their corrections add.
+smoothly. Targets beyond the leg's reach are pulled in to REACH of the leg's length, or to the motion's
+own hip-ankle distance where that is longer (the knee keeps some flexion). Planted intervals closer than
+blend_s are one; where two fades of one foot overlap, their corrections add. The whole runs `passes` times.
 
 The result's notes say how many intervals and frames were pinned and the largest correction.
 """

@@ -37,6 +37,8 @@ def _not_implemented(what: str):
 
 
 def _add_morph(sub) -> None:
+    from morphlab.stimuli.morph import defaults  # constants only: keeps --help fast
+
     p = sub.add_parser(
         "morph",
         help="write a morph of prototype motions as BVH",
@@ -74,7 +76,7 @@ def _add_morph(sub) -> None:
         metavar="TOML",
         help="segmentation file: one (template for the first prototype) or one per prototype",
     )
-    p.add_argument("--method", help="morph method (default hstmm-continuous)")
+    p.add_argument("--method", help=f"morph method (default {defaults.DEFAULT_METHOD})")
     p.add_argument("--weights", metavar="W,W,..", help="constant weights, one per prototype, summing to 1")
     p.add_argument("--ramp", metavar="START:END", help="linear ramp over the sequence, e.g. 1,0:0,1")
     p.add_argument(
@@ -82,13 +84,14 @@ def _add_morph(sub) -> None:
         action="store_true",
         help="with --weights or --ramp: allow weights outside [0, 1] (still summing to 1)",
     )
-    p.add_argument("--steps", type=int, help="correspondence samples per primitive (default 200)")
+    p.add_argument("--steps", type=int, help=f"correspondence samples per primitive (default {defaults.DEFAULT_STEPS})")
     p.add_argument("--fps", type=float, help="output frame rate, Hz (default: the first prototype's)")
     p.add_argument(
         "--lambda",
         dest="lam",
         type=float,
-        help="time-shift penalty of the correspondence, [x]² per primitive duration² (default 1)",
+        help="time-shift penalty of the correspondence, [x]² per primitive duration² "
+        f"(default {defaults.DEFAULT_LAMBDA:g})",
     )
     p.add_argument("--reference", help="correspondence reference: average (default) or a prototype index")
     p.add_argument("--pca-components", type=int, help="PCA components (default: 99%% of the variance)")

@@ -33,7 +33,7 @@ from morphlab.errors import InputError, load_toml
 from morphlab.output import check_output_file, inside
 from morphlab.resources import resolve_input as resolve_path  # a job's path: mocap:<path> or relative to base
 from morphlab.stimuli.core.motion import MAX_FPS, Motion, rate_problem
-from morphlab.stimuli.morph.correspondence import DEFAULT_LAMBDA
+from morphlab.stimuli.morph.defaults import DEFAULT_LAMBDA, DEFAULT_METHOD, DEFAULT_REFERENCE, DEFAULT_STEPS
 from morphlab.stimuli.morph.schedule import Schedule, constant, per_primitive, piecewise, ramp
 
 SCHEDULES = ("weights", "per_primitive", "ramp", "piecewise")
@@ -87,13 +87,13 @@ NUMBERS = (
 class MorphJob:
     prototypes: tuple[Path, ...]
     segmentations: tuple[Path, ...] = ()  # () whole motions; one: template for prototype 0; else one each
-    method: str = "hstmm-continuous"
+    method: str = DEFAULT_METHOD
     schedule: Schedule | None = None  # None: equal weights
     out: Path | None = None
-    steps: int = 200
+    steps: int = DEFAULT_STEPS
     fps: float | None = None
     lam: float = DEFAULT_LAMBDA
-    reference: str | int = "average"
+    reference: str | int = DEFAULT_REFERENCE
     pca_components: int | None = None
     source: str = "command line"  # where the job came from, for error messages
 
@@ -224,7 +224,7 @@ def read_morph_protocol(path: str | Path) -> MorphJob:
             "morph.segmentation",
             f"expected one segmentation file or one per prototype ({len(protos)}), found {table.get('segmentation')!r}",
         )
-    method = table.get("method", "hstmm-continuous")
+    method = table.get("method", DEFAULT_METHOD)
     if method not in METHODS:
         raise InputError(path, "morph.method", f"expected one of {', '.join(METHODS)}, found {method!r}")
     out = table.get("out")

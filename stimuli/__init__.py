@@ -57,6 +57,7 @@ _EXPORTS = {
     "build_model": ".morph.methods",
     "synthesize": ".morph.methods",
     "morph": ".morph.methods",
+    "foot_skate_cleanup": ".morph.cleanup",
     "MorphJob": ".morph.protocol",
     "read_morph_protocol": ".morph.protocol",
     "run_job": ".morph.protocol",

@@ -430,7 +430,7 @@ def build_model(
     >>> model = build_model([walk, limp], [gait_cycles(walk), gait_cycles(limp)])
     >>> model
     MorphModel(walk, limp; 4 primitives, 200 steps, 120 fps, reference 'average')
-    >>> build_model([walk, limp], lamda=2.0)
+    >>> build_model([walk, limp], lamda=2.0)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
     morphlab.errors.InputError: build_model, lamda: unknown option; did you mean 'lam'? expected one of ...
@@ -901,7 +901,7 @@ def morph(
     >>> out = morph("pca", [walk, limp], [gait_cycles(walk), gait_cycles(limp)], [0.5, 0.5], pca_components=3)
     >>> out.skeleton.n_joints
     21
-    >>> morph("pca", [walk, limp], None, [0.5, 0.5], pca_component=3)
+    >>> morph("pca", [walk, limp], None, [0.5, 0.5], pca_component=3)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
     morphlab.errors.InputError: morph, pca_component: unknown option; did you mean 'pca_components'? expected ...

@@ -75,7 +75,18 @@ class Schedule:
 
 
 def constant(w, extrapolate: bool = False) -> Schedule:
-    """The same weights (P,) throughout."""
+    """The same weights throughout.
+
+    Parameters
+    ----------
+    w : array_like, shape (P,)
+        One weight per prototype, summing to 1 (in [0, 1] unless extrapolate).
+
+    Examples
+    --------
+    >>> constant([0.25, 0.75]).at(np.array([0.0, 2.5]), 4).tolist()
+    [[0.25, 0.75], [0.25, 0.75]]
+    """
     w = np.asarray(w, dtype=float)
     if w.ndim != 1:
         raise ValueError(f"constant weights must be one vector (one weight per prototype), got shape {w.shape}")
@@ -83,12 +94,34 @@ def constant(w, extrapolate: bool = False) -> Schedule:
 
 
 def per_primitive(w, extrapolate: bool = False) -> Schedule:
-    """One weight vector per primitive, (n, P)."""
+    """One weight vector per primitive: steps at the boundaries.
+
+    Parameters
+    ----------
+    w : array_like, shape (n, P)
+        Row i: the weights of primitive i.
+
+    Examples
+    --------
+    >>> per_primitive([[1, 0], [0, 1]]).boundary_weights(2).tolist()  # boundaries take the mean of both sides
+    [[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]]
+    """
     return Schedule("per_primitive", w, extrapolate=extrapolate)
 
 
 def ramp(start, end, extrapolate: bool = False) -> Schedule:
-    """Linear from start (s = 0) to end (s = n): e.g. ramp([1, 0], [0, 1]) from prototype 0 to prototype 1."""
+    """Linear from start (s = 0) to end (s = n), the kata study's beginner -> master.
+
+    Parameters
+    ----------
+    start, end : array_like, shape (P,)
+        Weights at the first and the last frame.
+
+    Examples
+    --------
+    >>> ramp([1, 0], [0, 1]).per_primitive_weights(4)[:, 1].tolist()  # taken at the primitives' middles
+    [0.125, 0.375, 0.625, 0.875]
+    """
     start, end = np.asarray(start, float), np.asarray(end, float)
     if start.ndim != 1 or start.shape != end.shape:
         raise ValueError(
@@ -98,5 +131,18 @@ def ramp(start, end, extrapolate: bool = False) -> Schedule:
 
 
 def piecewise(knots, values, extrapolate: bool = False) -> Schedule:
-    """Linear between weight vectors values (K, P) at primitive-clock knots (K,)."""
+    """Linear between weight vectors at primitive-clock knots, constant beyond the first and the last.
+
+    Parameters
+    ----------
+    knots : array_like, shape (K,)
+        Increasing positions on the primitive clock (s = i + tau in primitive i).
+    values : array_like, shape (K, P)
+        The weights there.
+
+    Examples
+    --------
+    >>> piecewise([0.5, 1.5], [[1, 0], [0, 1]]).at(np.array([0.0, 1.0, 2.0]), 2).tolist()
+    [[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]]
+    """
     return Schedule("piecewise", values, np.asarray(knots, dtype=float), extrapolate=extrapolate)

@@ -122,11 +122,32 @@ def limb_signals(motion: Motion, joints: Sequence[str] = KATA_JOINTS, base: str 
 def key_events(
     signals: np.ndarray, fps: float, cutoff_hz: float = DEFAULT_CUTOFF_HZ, min_prominence: float = DEFAULT_PROMINENCE
 ) -> KeyEvents:
-    """Velocity zeros (local extrema) of each column of signals (F, k) after smoothing.
+    """Velocity zeros (local extrema) of each column of signals after smoothing.
 
-    cutoff_hz: Savitzky-Golay smoothing cut-off (core.derivatives); min_prominence: an extremum is kept when
-    its prominence is at least this fraction of the signal's spread (its 5-95 % percentile range), which
-    drops noise wiggles and small corrections.
+    Parameters
+    ----------
+    signals : ndarray, shape (F, k)
+        k signals over F >= 3 frames (e.g. limb_signals).
+    fps : float
+        Frame rate, Hz.
+    cutoff_hz : float
+        Savitzky-Golay smoothing cut-off (core.derivatives).
+    min_prominence : float
+        An extremum is kept when its prominence is at least this fraction of the signal's spread (its 5-95 %
+        percentile range), which drops noise wiggles and small corrections.
+
+    Returns
+    -------
+    KeyEvents
+        frames (E,), signals (E,), kinds (E,) (+1 maximum, -1 minimum), the standardised trace (F, k).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.arange(300) / 100.0
+    >>> ev = key_events(np.sin(2 * np.pi * t)[:, None], fps=100.0)  # 1 Hz: maxima at 0.25 s, 1.25 s, ...
+    >>> ev.frames.tolist(), ev.kinds.tolist()
+    ([25, 75, 125, 175, 225, 275], [1, -1, 1, -1, 1, -1])
     """
     x = np.asarray(signals, dtype=float)
     if x.ndim != 2 or len(x) < 3:
@@ -271,7 +292,34 @@ def segment_like(
     refine_s: float = DEFAULT_REFINE_S,
     **match_options,
 ) -> Segmentation:
-    """Segment target like the hand-segmented template (Motions of one skeleton topology; limb_signals)."""
+    """Segment target like the hand-segmented template (key events matched by transfer_boundaries).
+
+    Parameters
+    ----------
+    template, target : Motion
+        Two performances of one movement sequence, skeletons with the named joints.
+    segmentation : Segmentation
+        The template's primitive boundaries (n+1 frames).
+    joints, base : sequence of str, str
+        Joints whose key events are matched (limb_signals), relative to base (default the root).
+    cutoff_hz, min_prominence : float
+        key_events' options; refine_s: how far (s) a boundary may move to the nearest stop.
+    **match_options
+        match_events' gap, time_scale, feature_weight.
+
+    Returns
+    -------
+    Segmentation
+        n+1 increasing frames of target, the template's primitive names.
+
+    Examples
+    --------
+    >>> from morphlab.stimuli.example import builtin_prototypes, gait_cycles
+    >>> walk, limp = builtin_prototypes().values()
+    >>> seg = segment_like(walk, gait_cycles(walk), limp, joints=("LeftFoot", "RightFoot"))
+    >>> seg.n_primitives, seg.names[0]
+    (4, 'stride 1')
+    """
     if segmentation.boundaries[-1] >= template.n_frames:
         raise ValueError(
             f"segmentation ends at frame {segmentation.boundaries[-1]}, but the template has {template.n_frames} frames"

@@ -326,37 +326,35 @@ def unknown_levels(plan: Plan, data: pd.DataFrame, source: str | Path) -> tuple[
             for col in (*spec.within, *spec.between)
             if plan.levels.get(col)
         ]
-    leave_out = np.zeros(len(data), bool)
-    notes, reasons, seen = [], {}, set()
+    found: dict[tuple[str, str], tuple[np.ndarray, set[str], str]] = {}  # (column, level) -> rows, known, field
     for rows, col, levels, field_name in checks:
         values = data[col].astype(str).to_numpy()
         unknown = rows & ~np.isin(values, list(levels))
         for level in dict.fromkeys(values[unknown]):
-            if (col, level) in seen:
-                continue
-            seen.add((col, level))
-            hit = unknown & (values == level)
-            who = sorted(set(data.loc[hit, plan.subject].astype(str)))
-            first = data[hit].iloc[0]
-            rows_text = (
-                f"{int(hit.sum())} row(s) of participant(s) {', '.join(who[:5])}{', ...' if len(who) > 5 else ''}"
+            hit, known_levels, _ = found.get((col, level), (np.zeros(len(data), bool), set(), field_name))
+            found[(col, level)] = (hit | (unknown & (values == level)), known_levels | levels, field_name)
+    leave_out = np.zeros(len(data), bool)
+    notes, reasons = [], {}
+    for (col, level), (hit, levels, field_name) in found.items():
+        who = sorted(set(data.loc[hit, plan.subject].astype(str)))
+        first = data[hit].iloc[0]
+        rows_text = f"{int(hit.sum())} row(s) of participant(s) {', '.join(who[:5])}{', ...' if len(who) > 5 else ''}"
+        if plan.unknown_levels == "error":
+            raise InputError(
+                source,
+                f"column '{col}'",
+                f"unknown {col} level {level!r} in {rows_text} (first: trial {first['trial']}, stimulus "
+                f"{first['stimulus']!r}); the plan {Path(plan.source).name} knows {', '.join(sorted(levels))}. "
+                f"Correct the data, add the level to {field_name} of the plan, or set [plan].unknown_levels = "
+                '"drop" to leave such rows out',
             )
-            if plan.unknown_levels == "error":
-                raise InputError(
-                    source,
-                    f"column '{col}'",
-                    f"unknown {col} level {level!r} in {rows_text} (first: trial {first['trial']}, stimulus "
-                    f"{first['stimulus']!r}); the plan {Path(plan.source).name} knows {', '.join(sorted(levels))}. "
-                    f"Correct the data, add the level to {field_name} of the plan, or set [plan].unknown_levels = "
-                    '"drop" to leave such rows out',
-                )
-            for w in who:
-                reasons.setdefault(w, []).append(f"{col} {level!r}")
-            if plan.unknown_levels == "drop":
-                leave_out |= hit
-                notes.append(f"left out {rows_text} with the {col} level {level!r}, which the plan does not know")
-            elif col in ("block", "scale"):  # "keep": factor levels are noted per analysis (level_notes)
-                notes.append(f"not analysed: {rows_text} with the {col} level {level!r}, which the plan does not know")
+        for w in who:
+            reasons.setdefault(w, []).append(f"{col} {level!r}")
+        if plan.unknown_levels == "drop":
+            leave_out |= hit
+            notes.append(f"left out {rows_text} with the {col} level {level!r}, which the plan does not know")
+        elif col in ("block", "scale"):  # "keep": factor levels are noted per analysis (level_notes)
+            notes.append(f"not analysed: {rows_text} with the {col} level {level!r}, which the plan does not know")
     return (data[~leave_out] if leave_out.any() else data), notes, reasons
 
 

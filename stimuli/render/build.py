@@ -1,0 +1,385 @@
+"""Build a stimulus set: every movie of a protocol plus manifest.json (`morphlab stimuli build`).
+
+Each stimulus is one task: morph (a unit-weight morph for a prototype movie), validate against the
+prototypes (physics.validate), render and encode. Tasks run in this process, in ``jobs`` processes, or on a
+dask.distributed cluster (``scheduler``: the workers need morphlab and the input files at the same paths;
+the movies come back to this process, so the workers need not see the set folder). The manifest is the same
+whichever way ran it.
+
+manifest.json (format "morphlab.stimulus-set/1"), written atomically after every finished stimulus:
+    format, content_hash (SHA-256 over the stimuli's content hashes, in order), created, protocol (file
+    name), protocol_sha256, software (versions), complete (false while building), stimuli: one entry per
+    stimulus in protocol order: id, block, method, file, sha256 (of the mp4; of the PNG names and hashes for a
+    PNG folder), content_hash (of every input: the protocol's fields for it, the source and segmentation
+    files' SHA-256, the morph options, the render parameters, the software versions and morphlab's own
+    stimulus code), fps, frames, duration_s, width, height, schedule, sources [{path, sha256}],
+    segmentations [{path, sha256}], render, metrics, motion {frames, fps, duration_s, name}.
+
+A rebuild skips a stimulus whose content hash and movie are unchanged; ``force`` rebuilds all. Movies are
+renamed into place only when complete, so a build killed at any point and run again ends complete and
+correct.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, replace
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+
+from morphlab.errors import InputError
+from morphlab.output import write_bytes, write_text
+from morphlab.stimuli.render.protocol import Stimulus, StimulusSet, read_set_protocol
+
+FORMAT = "morphlab.stimulus-set/1"
+MANIFEST = "manifest.json"
+_PACKAGES = ("numpy", "scipy", "pyrender", "PyOpenGL", "trimesh", "imageio", "imageio-ffmpeg")
+
+
+def software() -> dict:
+    """Versions of morphlab, Python, the packages that shape a movie, and ffmpeg."""
+    import platform
+
+    import imageio_ffmpeg
+
+    out = {"morphlab": metadata.version("morphlab"), "python": platform.python_version()}
+    for name in _PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    out["ffmpeg"] = imageio_ffmpeg.get_ffmpeg_version()
+    return out
+
+
+def code_hash() -> str:
+    """SHA-256 over morphlab.stimuli's source files and shaders: a code change is an input change."""
+    root = Path(__file__).parents[1]
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*")):
+        if p.suffix in (".py", ".vert", ".frag") and "__pycache__" not in p.parts:
+            h.update(f"{p.relative_to(root).as_posix()}\n".encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def _sha(path: Path) -> str:
+    from morphlab.stimuli.render.movie import sha256_file
+
+    return sha256_file(path)
+
+
+def _canonical(doc) -> bytes:
+    return json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+
+
+@dataclass(frozen=True)
+class Task:
+    """What a worker needs for one stimulus (small and picklable)."""
+
+    stimulus: Stimulus
+    morph: object  # MorphJob
+    content_hash: str
+    inputs: dict  # sources, segmentations: [{path, sha256}]
+
+
+def _inputs(sset: StimulusSet) -> dict:
+    return {
+        "sources": [{"path": str(p), "sha256": _sha(p)} for p in sset.morph.prototypes],
+        "segmentations": [{"path": str(p), "sha256": _sha(p)} for p in sset.morph.segmentations],
+    }
+
+
+def _content_hash(s: Stimulus, sset: StimulusSet, inputs: dict, sw: dict, code: str) -> str:
+    m = sset.morph
+    doc = {
+        "format": FORMAT,
+        "stimulus": {
+            "id": s.id,
+            "block": s.block,
+            "method": s.method,
+            "prototype": s.prototype,
+            "schedule": s.schedule_table,
+            "duration": s.duration,
+            "file": s.file,
+        },  # fmt: skip
+        "morph": {
+            "steps": m.steps,
+            "fps": m.fps,
+            "lambda": m.lam,
+            "reference": m.reference,
+            "pca_components": m.pca_components,
+        },  # fmt: skip
+        "inputs": [[i["sha256"] for i in inputs[k]] for k in ("sources", "segmentations")],
+        "render": s.render.as_dict(),
+        "software": sw,
+        "code": code,
+    }
+    return hashlib.sha256(_canonical(doc)).hexdigest()
+
+
+def _plain(x):
+    """JSON-safe metrics: NaN and infinities become None."""
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if hasattr(x, "item"):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def run_task(task: Task, out: str | None, position: int | None = None) -> dict:
+    """Morph, validate, render one stimulus; its manifest entry.
+
+    out: the movie's path (written there, renamed when complete); None: rendered into a temporary folder and
+    returned as bytes under "_data" (distributed workers)."""
+    from morphlab.stimuli.core.ops import trim
+    from morphlab.stimuli.io.load import load_motion
+    from morphlab.stimuli.morph.protocol import run_job
+    from morphlab.stimuli.physics.validate import validate
+    from morphlab.stimuli.render.movie import render_movie
+
+    s = task.stimulus
+    motion = run_job(s.job(task.morph))
+    if s.duration is not None:
+        frames = int(round(s.duration * motion.fps))
+        if frames > motion.n_frames:
+            raise InputError(
+                task.morph.source,
+                f"{s.id}: duration",
+                f"expected at most the motion's {motion.duration:.3f} s, found {s.duration:g} s",
+            )
+        motion = trim(motion, 0, frames)
+    prototypes = [load_motion(p) for p in task.morph.prototypes]
+    metrics = validate(motion, prototypes).metrics
+    bar = None
+    if position is not None:
+        from tqdm import tqdm
+
+        bar = tqdm(total=None, desc=s.id, position=position, leave=False, unit="frame")
+
+    def progress(done, total):
+        if bar is not None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+    try:
+        if out is None:
+            with tempfile.TemporaryDirectory() as tmp:
+                target = Path(tmp) / Path(s.file).name
+                info = render_movie(motion, s.render, target, progress)
+                data = target.read_bytes() if target.is_file() else {p.name: p.read_bytes() for p in target.iterdir()}
+        else:
+            Path(out).parent.mkdir(parents=True, exist_ok=True)
+            info = render_movie(motion, s.render, out, progress)
+            data = None
+    finally:
+        if bar is not None:
+            bar.close()
+    entry = {
+        "id": s.id,
+        "block": s.block,
+        "method": s.method,
+        "file": s.file,
+        "sha256": info.sha256,
+        "content_hash": task.content_hash,
+        "fps": info.fps,
+        "frames": info.frames,
+        "duration_s": info.duration_s,
+        "width": info.width,
+        "height": info.height,
+        "schedule": s.schedule_table,
+        "sources": task.inputs["sources"],
+        "segmentations": task.inputs["segmentations"],
+        "render": s.render.as_dict(),
+        "metrics": _plain(metrics),
+        "motion": {"name": motion.name, "frames": motion.n_frames, "fps": motion.fps, "duration_s": motion.duration},
+    }
+    if data is not None:
+        entry["_data"] = data
+    return entry
+
+
+def _old_entries(folder: Path) -> dict:
+    try:
+        doc = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
+    except (FileNotFoundError, ValueError, UnicodeDecodeError):
+        return {}
+    if doc.get("format") != FORMAT:
+        return {}
+    return {e["id"]: e for e in doc.get("stimuli", []) if isinstance(e, dict) and "id" in e}
+
+
+def _check_folder(folder: Path, force: bool) -> None:
+    if folder.exists() and not folder.is_dir():
+        raise InputError("--out", None, f"expected a folder, found the file {str(folder)!r}")
+    if folder.is_dir() and any(folder.iterdir()) and not (folder / MANIFEST).exists() and not force:
+        raise InputError(
+            "--out",
+            None,
+            f"expected a new or empty folder or an earlier stimulus set, found other files in {str(folder)!r}; "
+            "choose another folder or pass --force",
+        )
+
+
+def _store(folder: Path, entry: dict) -> None:
+    """Write a movie a distributed worker returned (atomically; a PNG folder frame by frame, then renamed)."""
+    from morphlab.stimuli.render.movie import _part, _remove
+
+    data = entry.pop("_data")
+    target = folder / entry["file"]
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if isinstance(data, bytes):
+        write_bytes(target, data)
+        return
+    part = _part(target)
+    _remove(part)
+    part.mkdir()
+    for name, blob in data.items():
+        (part / name).write_bytes(blob)
+    _remove(target)
+    os.replace(part, target)
+
+
+def _manifest(sset: StimulusSet, sw: dict, entries: list[dict], complete: bool) -> dict:
+    h = hashlib.sha256("".join(e["content_hash"] for e in entries).encode()).hexdigest()
+    return {
+        "format": FORMAT,
+        "content_hash": h,
+        "created": datetime.now(UTC).replace(microsecond=0).isoformat(),
+        "protocol": sset.source.name,
+        "protocol_sha256": _sha(sset.source),
+        "software": sw,
+        "complete": complete,
+        "stimuli": entries,
+    }
+
+
+def build_set(
+    protocol: str | Path,
+    out: str | Path,
+    *,
+    force: bool = False,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    progress: bool = True,
+    overrides: dict | None = None,
+) -> dict:
+    """Build (or bring up to date) the stimulus set of a protocol in ``out``; returns the manifest.
+
+    Parameters
+    ----------
+    protocol : path
+        A stimulus-set protocol (render/protocol.py).
+    out : path
+        The set folder: new, empty, or an earlier build of a set (whose unchanged movies are kept).
+    force : bool
+        Rebuild every stimulus (and accept a folder with other files).
+    jobs : int
+        Processes for the tasks (1: in this process).
+    scheduler : str, optional
+        Address of a dask.distributed scheduler to run the tasks on instead.
+    progress : bool
+        Progress bars (tqdm) for the set and, in local builds, each movie.
+    overrides : dict, optional
+        A [render] table applied over every stimulus' settings (e.g. a small preview size).
+
+    Raises
+    ------
+    InputError
+        Bad protocol input, before anything is morphed or rendered; a failed stimulus after the others ran.
+    """
+    from tqdm import tqdm
+
+    from morphlab.stimuli.render.movie import _part, _remove, output_digest
+    from morphlab.stimuli.render.settings import render_settings
+
+    folder = Path(out)
+    sset = read_set_protocol(protocol, folder)
+    if overrides:
+        sset = StimulusSet(
+            sset.source,
+            sset.morph,
+            tuple(
+                replace(s, render=render_settings(overrides, "overrides", "render", base=s.render))
+                for s in sset.stimuli
+            ),
+        )
+    if not isinstance(jobs, int) or jobs < 1:
+        raise InputError("--jobs", None, f"expected a number of processes >= 1, found {jobs!r}")
+    _check_folder(folder, force)
+    folder.mkdir(parents=True, exist_ok=True)
+    sw, code, inputs = software(), code_hash(), _inputs(sset)
+    old = {} if force else _old_entries(folder)
+    entries: dict[str, dict] = {}
+    tasks = []
+    for s in sset.stimuli:
+        h = _content_hash(s, sset, inputs, sw, code)
+        prev = old.get(s.id)
+        if prev and prev.get("content_hash") == h and prev.get("file") == s.file:
+            if output_digest(folder / s.file) == prev.get("sha256"):
+                entries[s.id] = prev
+                continue
+        _remove(_part(folder / s.file))  # left by an interrupted build
+        tasks.append(Task(s, sset.morph, h, inputs))
+
+    def save(complete: bool) -> dict:
+        done = [entries[s.id] for s in sset.stimuli if s.id in entries]
+        doc = _manifest(sset, sw, done, complete)
+        write_text(folder / MANIFEST, json.dumps(doc, indent=1) + "\n")
+        return doc
+
+    bar = tqdm(total=len(sset.stimuli), initial=len(entries), desc="stimuli", unit="movie", disable=not progress)
+    save(complete=not tasks)
+    try:
+        for entry in _run(tasks, folder, jobs, scheduler, progress):
+            if "_data" in entry:
+                _store(folder, entry)
+            entries[entry["id"]] = entry
+            save(complete=len(entries) == len(sset.stimuli))
+            bar.update(1)
+    finally:
+        bar.close()
+    return save(complete=True)
+
+
+def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, progress: bool):
+    """Manifest entries as the tasks finish (any order)."""
+    if not tasks:
+        return
+    if scheduler is not None:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+
+        try:
+            client = Client(scheduler, timeout="20s")
+        except OSError as exc:
+            raise InputError("--scheduler", None, f"cannot reach the dask scheduler {scheduler!r}: {exc}") from None
+        with client:
+            futures = [client.submit(run_task, t, None, pure=False, key=f"stimulus-{t.stimulus.id}") for t in tasks]
+            for fut in dask_completed(futures):
+                yield fut.result()
+        return
+    if jobs == 1:
+        for t in tasks:
+            yield run_task(t, str(folder / t.stimulus.file), 1 if progress else None)
+        return
+    import multiprocessing
+
+    # spawn: a fresh interpreter per worker (no forked GL or numba state)
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [
+            pool.submit(run_task, t, str(folder / t.stimulus.file), (1 + k % jobs) if progress else None)
+            for k, t in enumerate(tasks)
+        ]
+        for fut in as_completed(futures):
+            yield fut.result()

@@ -1,0 +1,183 @@
+"""One motion -> one movie: resample to the movie rate, build the figure, render every frame, encode.
+
+An H.264 mp4 (imageio-ffmpeg's ffmpeg: libx264, yuv420p, constant frame rate, no audio, no metadata that
+varies between runs) or a folder of PNG frames. Either is written under a temporary name beside the target
+and renamed when complete, so an interrupted render never leaves a movie that looks finished.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from morphlab.errors import InputError
+from morphlab.stimuli.core.motion import MarkerMotion, Motion
+from morphlab.stimuli.core.ops import resample_fps
+from morphlab.stimuli.render.figure import Figure, avatar, point_lights
+from morphlab.stimuli.render.settings import RenderSettings
+
+
+@dataclass(frozen=True)
+class MovieInfo:
+    """What was written: frame count, rate, duration (frames / fps), size and the SHA-256 of the output."""
+
+    frames: int
+    fps: float
+    duration_s: float
+    width: int
+    height: int
+    sha256: str
+
+
+def _resample_markers(markers: MarkerMotion, fps: float) -> MarkerMotion:
+    """Linear interpolation; a marker is hidden in a new frame when either neighbour did not see it."""
+    span = (markers.n_frames - 1) / markers.fps
+    t = np.arange(int(np.floor(span * fps + 1e-9)) + 1) * markers.fps / fps
+    i = np.clip(np.floor(t).astype(int), 0, max(markers.n_frames - 2, 0))
+    u = (t - i)[:, None, None]
+    p = markers.positions
+    j = np.minimum(i + 1, markers.n_frames - 1)
+    return replace(markers, positions=p[i] * (1 - u) + p[j] * u, fps=fps)
+
+
+def figure_for(motion: Motion | MarkerMotion, settings: RenderSettings) -> Figure:
+    """The motion at the movie's frame rate, as the figure its style draws."""
+    if isinstance(motion, MarkerMotion):
+        if settings.style != "points":
+            raise InputError(motion.name or "markers", "render.style", 'marker data renders only as style "points"')
+        return point_lights(_resample_markers(motion, settings.fps), dot_size=settings.dot_size)
+    moving = resample_fps(motion, settings.fps)
+    if settings.style == "points":
+        return point_lights(moving, settings.points, settings.dot_size)
+    return avatar(moving)
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _part(out: Path) -> Path:
+    return out.with_name(f".{out.name}.part")
+
+
+def _mp4_writer(path: Path, settings: RenderSettings):
+    import imageio_ffmpeg
+
+    writer = imageio_ffmpeg.write_frames(
+        str(path),
+        (settings.width, settings.height),
+        fps=settings.fps,
+        codec="libx264",
+        pix_fmt_out="yuv420p",
+        quality=None,
+        macro_block_size=1,  # sizes are even already; never rescale
+        output_params=[
+            "-crf",
+            str(settings.crf),
+            "-an",
+            "-movflags",
+            "+faststart",
+            "-fflags",
+            "+bitexact",
+            "-map_metadata",
+            "-1",
+            "-f",
+            "mp4",
+        ],  # fmt: skip
+    )
+    writer.send(None)
+    return writer
+
+
+def render_movie(
+    motion: Motion | MarkerMotion,
+    settings: RenderSettings,
+    out: str | Path,
+    progress: Callable[[int, int], None] | None = None,
+) -> MovieInfo:
+    """Render a motion to ``out`` (an .mp4 file, or a folder of PNG frames when settings.format is "png").
+
+    Parameters
+    ----------
+    motion : Motion or MarkerMotion
+        Any frame rate; it is resampled to settings.fps.
+    settings : RenderSettings
+    out : path
+        The movie file (mp4) or folder (png); replaced only once complete.
+    progress : callable, optional
+        Called with (frames done, frames in all) after each frame.
+
+    Returns
+    -------
+    MovieInfo
+    """
+    from morphlab.stimuli.render.renderer import MovieRenderer
+
+    out = Path(out)
+    figure = figure_for(motion, settings)
+    part = _part(out)
+    _remove(part)
+    try:
+        with MovieRenderer(figure, settings) as renderer:
+            if settings.format == "mp4":
+                writer = _mp4_writer(part, settings)
+                try:
+                    for k in range(figure.n_frames):
+                        writer.send(renderer.frame(k))
+                        if progress:
+                            progress(k + 1, figure.n_frames)
+                finally:
+                    writer.close()
+            else:
+                import imageio.v3 as iio
+
+                part.mkdir(parents=True)
+                for k in range(figure.n_frames):
+                    iio.imwrite(part / f"frame_{k:05d}.png", renderer.frame(k))
+                    if progress:
+                        progress(k + 1, figure.n_frames)
+        digest = sha256_file(part) if settings.format == "mp4" else _folder_digest(part)
+        if part.is_dir():
+            _remove(out)
+        os.replace(part, out)
+    except BaseException:
+        _remove(part)
+        raise
+    n = figure.n_frames
+    return MovieInfo(n, settings.fps, n / settings.fps, settings.width, settings.height, digest)
+
+
+def _folder_digest(folder: Path) -> str:
+    """SHA-256 over the frames' names and SHA-256s, in order."""
+    h = hashlib.sha256()
+    for p in sorted(folder.iterdir()):
+        h.update(f"{p.name} {sha256_file(p)}\n".encode())
+    return h.hexdigest()
+
+
+def output_digest(path: Path) -> str | None:
+    """The SHA-256 of a written movie (file or PNG folder), None when it is missing."""
+    if path.is_file():
+        return sha256_file(path)
+    if path.is_dir():
+        return _folder_digest(path)
+    return None
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()

@@ -1,0 +1,282 @@
+"""Offscreen rendering of a Figure with pyrender: one context, one renderer and one scene per movie.
+
+The scene is built once (meshes uploaded once); each frame only moves nodes (parts, camera, the shadow
+square) and draws. Per-frame cost on a software renderer was measured, not guessed (benchmarks/
+bench_render.py), and pyrender 0.1.45's offscreen path is changed where it spends time without benefit here:
+
+- its shader is a PBR shader with a 3x3 percentage-closer filter of 36 shadow-map reads per pixel; morphlab's
+  matte shader (render/shaders) reads four;
+- the directional shadow map covers the whole scene (our floor is tens of metres), 2048 texels square;
+  here it covers a square of ``shadow_extent`` around the figure, ``shadow_size`` texels;
+- it always multisamples 4x and reads back depth too (and converts it to metres in numpy); here the
+  sample count is a setting (0 renders straight to the target size) and only colour is read.
+
+Everything GL is released when the MovieRenderer closes, also after an error.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+from morphlab.stimuli.render.camera import camera_poses, direction, look_at, reference_direction
+from morphlab.stimuli.render.figure import UP, Figure
+from morphlab.stimuli.render.platform import load_pyrender, open_platform
+from morphlab.stimuli.render.settings import RenderSettings
+
+SHADERS = Path(__file__).parent / "shaders"
+FLOOR_MARGIN = 30.0  # m of floor beyond the figure's path on every side
+TEXTURE_TILE_PX = 64
+FLOOR = "floor"  # node name
+
+
+def linear(srgb) -> np.ndarray:
+    """sRGB 0..1 -> linear, gamma 2 as the shader encodes its output (render/shaders/mesh.frag)."""
+    return np.asarray(srgb, float) ** 2
+
+
+@cache
+def _renderer_class(platform: str):
+    """pyrender.Renderer with the changes listed in the module docstring (pyrender imported for ``platform``)."""
+    pyrender = load_pyrender(platform)
+    from OpenGL import GL
+    from pyrender.shader_program import ShaderProgram, ShaderProgramCache
+
+    class Program(ShaderProgram):
+        """Uniform locations looked up once, and a uniform left alone when it already holds the value: pyrender
+        sets ~20 uniforms per node and frame, most the same for every node, each a slow PyOpenGL call."""
+
+        def set_uniform(self, name, value, unsigned=False):
+            known = self.__dict__.setdefault("_known", {})  # name -> (location, last value)
+            loc, last = known.get(name, (None, None))
+            if loc is None:
+                loc = GL.glGetUniformLocation(self._program_id, name)
+            if loc == -1 or (last is not None and np.array_equal(last, value)):
+                known[name] = (loc, last)
+                return
+            known[name] = (loc, np.copy(value))
+            super().set_uniform(name, value, unsigned)
+
+    class Programs(ShaderProgramCache):
+        def get_program(self, *args, **kwargs):
+            program = super().get_program(*args, **kwargs)
+            program.__class__ = Program
+            return program
+
+    class Renderer(pyrender.Renderer):
+        def __init__(self, width: int, height: int, samples: int, shadow_size: int):
+            super().__init__(width, height)
+            self._program_cache = Programs(shader_dir=str(SHADERS))
+            self.samples, self.shadow_size = samples, shadow_size
+            self.shadow_view: np.ndarray | None = None  # (V, P) of the shadow square, set per frame
+            self._buffers: list[int] = []
+
+        def _configure_main_framebuffer(self):
+            if self._main_fb is not None:
+                return
+            w, h = self.viewport_width, self.viewport_height
+
+            def storage(fmt, samples):
+                rb = int(GL.glGenRenderbuffers(1))
+                self._buffers.append(rb)
+                GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, rb)
+                if samples:
+                    GL.glRenderbufferStorageMultisample(GL.GL_RENDERBUFFER, samples, fmt, w, h)
+                else:
+                    GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, fmt, w, h)
+                return rb
+
+            def framebuffer(color, depth=None):
+                fb = int(GL.glGenFramebuffers(1))
+                GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, fb)
+                GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0, GL.GL_RENDERBUFFER, color)
+                if depth is not None:
+                    GL.glFramebufferRenderbuffer(
+                        GL.GL_DRAW_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT, GL.GL_RENDERBUFFER, depth
+                    )
+                return fb
+
+            # _main_fb_ms is where pyrender draws; _main_fb is what is read (the same without multisampling)
+            self._main_fb_ms = framebuffer(
+                storage(GL.GL_RGBA8, self.samples), storage(GL.GL_DEPTH_COMPONENT24, self.samples)
+            )
+            self._main_fb = framebuffer(storage(GL.GL_RGBA8, 0)) if self.samples else self._main_fb_ms
+            self._main_fb_dims = (w, h)
+
+        def _delete_main_framebuffer(self):
+            fbs = {fb for fb in (self._main_fb, self._main_fb_ms) if fb is not None}
+            if fbs:
+                GL.glDeleteFramebuffers(len(fbs), list(fbs))
+            if self._buffers:
+                GL.glDeleteRenderbuffers(len(self._buffers), self._buffers)
+            self._buffers = []
+            self._main_fb = self._main_fb_ms = None
+            self._main_fb_dims = (None, None)
+
+        def _read_main_framebuffer(self, scene, flags):
+            w, h = self._main_fb_dims
+            if self.samples:
+                GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb_ms)
+                GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
+                GL.glBlitFramebuffer(0, 0, w, h, 0, 0, w, h, GL.GL_COLOR_BUFFER_BIT, GL.GL_NEAREST)
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
+            data = GL.glReadPixels(0, 0, w, h, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE)
+            rgba = np.frombuffer(data, np.uint8).reshape(h, w, 4)
+            return np.ascontiguousarray(rgba[::-1, :, :3]), None
+
+        def _configure_shadow_mapping_viewport(self, light, flags):
+            super()._configure_shadow_mapping_viewport(light, flags)
+            GL.glViewport(0, 0, self.shadow_size, self.shadow_size)
+
+        def _get_light_cam_matrices(self, scene, light_node, flags):
+            return self.shadow_view
+
+        def _shadow_mapping_pass(self, scene, light_node, flags):
+            # the floor casts no shadow, and drawing it would fill the whole shadow map
+            hidden = [n.mesh for n in scene.mesh_nodes if n.name == FLOOR and n.mesh.is_visible]
+            for mesh in hidden:
+                mesh.is_visible = False
+            try:
+                super()._shadow_mapping_pass(scene, light_node, flags)
+            finally:
+                for mesh in hidden:
+                    mesh.is_visible = True
+
+    return Renderer
+
+
+class MovieRenderer:
+    """Renders the frames of one Figure with one settings; use as a context manager (releases GL resources).
+
+    Examples
+    --------
+    >>> from morphlab.stimuli import builtin_prototypes
+    >>> from morphlab.stimuli.render.figure import avatar
+    >>> fig = avatar(builtin_prototypes()["walk"])
+    >>> with MovieRenderer(fig, RenderSettings(width=64, height=48)) as r:
+    ...     r.frame(0).shape
+    (48, 64, 3)
+    """
+
+    def __init__(self, figure: Figure, settings: RenderSettings):
+        self.figure, self.settings = figure, settings
+        self._platform = open_platform(settings.platform, settings.width, settings.height)
+        try:
+            self._pyrender = load_pyrender(settings.platform)
+            self._renderer = _renderer_class(settings.platform)(
+                settings.width, settings.height, settings.samples, settings.light.shadow_size
+            )
+            self._build()
+        except BaseException:
+            self.close()
+            raise
+
+    def _build(self) -> None:
+        pr, st, fig = self._pyrender, self.settings, self.figure
+        self.scene = pr.Scene(bg_color=[*st.background, 1.0], ambient_light=np.full(3, st.light.ambient))
+        materials = {}
+        for name in set(fig.colors):
+            color = linear(getattr(st.colors, name))
+            if name == "dots":  # self-lit dots: no shading
+                materials[name] = pr.MetallicRoughnessMaterial(baseColorFactor=[0, 0, 0, 1], emissiveFactor=color)
+            else:
+                materials[name] = pr.MetallicRoughnessMaterial(
+                    baseColorFactor=[*color, 1.0], metallicFactor=0.0, roughnessFactor=1.0
+                )
+        self._parts = []
+        meshes: dict[int, object] = {}
+        for k, (mesh, color) in enumerate(zip(fig.meshes, fig.colors, strict=True)):
+            # one GPU mesh per distinct geometry; a node per part (dots share one mesh but hide one by one)
+            key = id(mesh) if fig.visible.all() else k
+            if key not in meshes:
+                meshes[key] = pr.Mesh.from_trimesh(mesh, material=materials[color], smooth=True)
+            self._parts.append(self.scene.add(meshes[key], pose=fig.poses[0, k]))
+        if st.floor.pattern != "none":
+            self.scene.add(self._floor(), name=FLOOR)
+        self._cameras = camera_poses(fig, st.camera)
+        yfov = np.radians(st.camera.fov)
+        self._camera = self.scene.add(
+            pr.PerspectiveCamera(yfov=yfov, aspectRatio=st.width / st.height, znear=0.05, zfar=200.0),
+            pose=self._cameras[0],
+        )
+        self._flags = pr.RenderFlags.OFFSCREEN
+        ref = reference_direction(fig, st.camera.reference)
+        towards = direction(ref, st.camera.azimuth + st.light.azimuth, st.light.elevation)  # to the light
+        light = pr.DirectionalLight(color=np.ones(3), intensity=st.light.intensity)
+        if st.light.shadows:
+            light._generate_shadow_texture(st.light.shadow_size)  # pyrender would make it 2048 square
+            self._flags |= pr.RenderFlags.SHADOWS_DIRECTIONAL
+        self._towards = towards
+        self.scene.add(light, pose=look_at(towards, np.zeros(3)))
+        ext = st.light.shadow_extent
+        self._shadow_p = pr.OrthographicCamera(
+            xmag=ext, ymag=ext, znear=0.1, zfar=4 * ext + 20.0
+        ).get_projection_matrix()
+
+    def _floor(self):
+        pr, fl, fig = self._pyrender, self.settings.floor, self.figure
+        lo = fig.focus.min(axis=0) - FLOOR_MARGIN
+        hi = fig.focus.max(axis=0) + FLOOR_MARGIN
+        y = fig.floor if fl.height == "auto" else fl.height
+        corners = np.array([[lo[0], y, lo[2]], [hi[0], y, lo[2]], [hi[0], y, hi[2]], [lo[0], y, hi[2]]])
+        uv = corners[:, [0, 2]] / (2 * fl.tile)  # the texture holds 2 x 2 tiles
+        prim = self._pyrender.Primitive(
+            positions=corners,
+            normals=np.tile(UP, (4, 1)),
+            texcoord_0=uv,
+            indices=np.array([[0, 2, 1], [0, 3, 2]]),
+            material=pr.MetallicRoughnessMaterial(
+                baseColorTexture=pr.Texture(source=floor_texture(fl.pattern, fl.colors), source_channels="RGB"),
+                metallicFactor=0.0,
+                roughnessFactor=1.0,
+            ),
+        )
+        return pr.Mesh([prim])
+
+    def frame(self, k: int) -> np.ndarray:
+        """Frame k as an (height, width, 3) uint8 RGB image."""
+        fig = self.figure
+        for node, pose, seen in zip(self._parts, fig.poses[k], fig.visible[k], strict=True):
+            node.mesh.is_visible = bool(seen)
+            self.scene.set_pose(node, pose)
+        self.scene.set_pose(self._camera, self._cameras[k])
+        if self.settings.light.shadows:
+            centre = fig.focus[k] + 0.9 * UP
+            eye = centre + (2 * self.settings.light.shadow_extent + 10.0) * self._towards
+            self._renderer.shadow_view = (np.linalg.inv(look_at(eye, centre)), self._shadow_p)
+        self._platform.make_current()
+        color, _ = self._renderer.render(self.scene, self._flags)
+        return color
+
+    def close(self) -> None:
+        """Release the renderer's GL objects and the context (safe to call twice)."""
+        renderer, self._renderer = getattr(self, "_renderer", None), None
+        platform, self._platform = getattr(self, "_platform", None), None
+        try:
+            if renderer is not None and platform is not None:
+                platform.make_current()
+                renderer.delete()
+        finally:
+            if platform is not None:
+                platform.delete_context()
+
+    def __enter__(self) -> MovieRenderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def floor_texture(pattern: str, colors) -> np.ndarray:
+    """(2T, 2T, 3) uint8, linear: 2 x 2 checker tiles, or a grid of light tiles with dark lines."""
+    a, b = (np.round(linear(c) * 255).astype(np.uint8) for c in colors)
+    t = TEXTURE_TILE_PX
+    i = np.arange(2 * t)
+    if pattern == "checker":
+        dark = ((i[:, None] // t) + (i[None, :] // t)) % 2 == 1
+    else:
+        line = (i % t < 2) | (i % t >= t - 2)
+        dark = line[:, None] | line[None, :]
+    return np.where(dark[..., None], b, a)

@@ -80,12 +80,27 @@ def test_cleanup_pins_planted_feet_within_joint_limits(walk_model, method):
     before, after = validate(raw).metrics, validate(clean).metrics
     assert after["sliding_speed_mean"] < 0.7 * before["sliding_speed_mean"]
     assert after["skating_ratio"] < before["skating_ratio"]
-    if method.startswith("hstmm-continuous"):
-        assert after["skating_ratio"] <= 0.01
+    assert after["skating_ratio"] <= 0.01  # issue 9's goal, every method
     assert after["joint_limit_share"] == 0.0 and after["bone_length_change_max"] < 1e-6
     assert any(n.startswith("foot-skate cleanup:") for n in clean.notes)
     assert not any(n.startswith("foot-skate cleanup:") for n in raw.notes)  # off by default
-    np.testing.assert_allclose(clean.root_positions, raw.root_positions)  # only the legs change
+    # the root moves only where a pinned foot is beyond the leg's reach: by a few cm, smoothly
+    moved = clean.root_positions - raw.root_positions
+    assert np.abs(moved).max() < 0.03
+    assert np.abs(np.diff(moved, 2, axis=0)).max() < 1e-3  # m per frame²: no jumps
+    np.testing.assert_allclose(clean.rotations[:, 0], raw.rotations[:, 0])  # only the legs turn
+
+
+def test_cleanup_root_adjustment_reaches_targets_the_legs_alone_cannot(walk_model):
+    from morphlab.stimuli.morph.cleanup import foot_skate_cleanup
+
+    raw = synthesize(walk_model, "pca", ramp([1, 0], [0, 1]))
+    fixed, with_root = foot_skate_cleanup(raw)
+    legs_only, without = foot_skate_cleanup(raw, root=False)
+    assert without.unreached > 5 * max(with_root.unreached, 1)
+    assert with_root.root_shift > 0 and without.root_shift == 0
+    np.testing.assert_array_equal(legs_only.root_positions, raw.root_positions)
+    assert "root moved by up to" in with_root.note()
 
 
 def test_cleanup_leaves_a_motion_without_sliding_alone(walks):

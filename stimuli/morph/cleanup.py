@@ -1,17 +1,25 @@
 """Foot-skate cleanup: a post-process for any morph that pins planted feet (off by default).
 
 Contacts come from morphlab.stimuli.physics.contacts as the validation sees them: a foot is planted where
-two or more of its points (heel, ball, toe tip) rest on the floor (physics.artifacts.foot_sliding). Within
-each planted interval the foot's horizontal drift is the integral of its slowest resting point's horizontal
-velocity (the point it rolls over: heel after strike, ball before toe-off, so rolling is kept and only
-sliding removed); the ankle's target is its position minus that drift, centred on the interval so that the
-correction is as small as possible. A two-bone IK of hip, knee and ankle (analytic: the knee stays in the
-leg's plane, the hip joint stays where it is) moves the ankle there, and the ankle's local rotation is
-recomputed so that the foot keeps its world orientation. The correction is held beyond the interval and
-fades out over blend_s seconds (quintic smoothstep) on both sides, so the leg joins the untouched swing
-smoothly. Targets beyond the leg's reach are pulled in to REACH of the leg's length, or to the motion's
-own hip-ankle distance where that is longer (the knee keeps some flexion). Planted intervals closer than
-blend_s are one; where two fades of one foot overlap, their corrections add. The whole runs `passes` times.
+two or more of its points (heel, ball, toe tip) rest on the floor (physics.artifacts.foot_sliding), and, for
+the cleanup, also where two or more are in contact while moving up or down: a morph's toe-off can drag the
+ball along the floor while it rises at about SLIDE_VERTICAL, so that the validation sees the foot planted in
+a few frames only, after the cleanup's interval has ended (on the built-in walk -> limp ramp that was the
+skating ratio 0.011-0.039 left after the cleanup). Within each planted interval the foot's horizontal drift
+is the integral of its slowest resting point's horizontal velocity (the point it rolls over: heel after
+strike, ball before toe-off, so rolling is kept and only sliding removed; the lowest point where none
+rests); the ankle's target is its position minus that drift, centred on the interval so that the correction
+is as small as possible. Where a target lies beyond the leg's reach (a long push-off), the root moves first,
+as in Kovar, Schreiner & Gleicher (2002), "Footskate cleanup for motion capture editing": per frame by the
+least displacement that brings both hips within ROOT_REACH of their targets, smoothed over time, so the
+pelvis lowers or shifts a little and smoothly (root=False leaves it). A two-bone IK of hip, knee and ankle
+(analytic: the knee stays in the leg's plane) then moves each ankle to its target (the swing leg's ankle
+stays where it was in the world), and the ankle's local rotation is recomputed so that the foot keeps its
+world orientation. The correction is held beyond the interval and fades out over blend_s seconds (quintic
+smoothstep) on both sides, so the leg joins the untouched swing smoothly. Targets still beyond the leg's
+reach are pulled in to REACH of the leg's length, or to the motion's own hip-ankle distance where that is
+longer (the knee keeps some flexion). Planted intervals closer than blend_s are one; where two fades of one
+foot overlap, their corrections add. The whole runs `passes` times.
 
 The result's notes say how many intervals and frames were pinned and the largest correction.
 """
@@ -21,13 +29,17 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
 from morphlab.stimuli.core.joint_roles import find_roles
 from morphlab.stimuli.core.motion import UP_AXIS, Motion, forward_kinematics
-from morphlab.stimuli.morph.defaults import CLEANUP_BLEND_S, CLEANUP_PASSES
+from morphlab.stimuli.morph.defaults import CLEANUP_BLEND_S, CLEANUP_PASSES, CLEANUP_ROOT
 
 REACH = 0.999  # largest hip-ankle distance as a share of thigh + shank (or the motion's own, if longer)
+ROOT_REACH = 0.99  # hip-ankle distance the root adjustment leaves (share of thigh + shank): below REACH, so that
+# the smoothed root path still lets the IK reach
+ROOT_ITERATIONS = 6  # alternations of projection and smoothing of the root path
 HORIZONTAL = [k for k in range(3) if k != UP_AXIS]
 
 
@@ -38,18 +50,20 @@ class CleanupReport:
     intervals: int  # planted intervals pinned (both feet; the most of any pass)
     frames: int  # frames with a correction (either foot)
     max_correction: float  # m: largest horizontal shift of an ankle (summed over the passes)
-    unreached: int  # foot-frames whose target was beyond the leg's reach
+    unreached: int  # foot-frames whose target was beyond the leg's reach (after the root adjustment)
+    root_shift: float = 0.0  # m: largest root adjustment (the most of any pass)
 
     def note(self) -> str:
         return (
             f"foot-skate cleanup: {self.intervals} planted intervals pinned, {self.frames} frames corrected, "
             f"largest ankle shift {self.max_correction * 100:.1f} cm"
+            + (f", root moved by up to {self.root_shift * 100:.1f} cm" if self.root_shift else "")
             + (f", {self.unreached} foot-frames out of reach" if self.unreached else "")
         )
 
 
 def foot_skate_cleanup(
-    motion: Motion, *, blend_s: float = CLEANUP_BLEND_S, passes: int = CLEANUP_PASSES
+    motion: Motion, *, blend_s: float = CLEANUP_BLEND_S, passes: int = CLEANUP_PASSES, root: bool = CLEANUP_ROOT
 ) -> tuple[Motion, CleanupReport]:
     """Pin the planted feet of a motion (module docstring).
 
@@ -62,11 +76,15 @@ def foot_skate_cleanup(
     passes : int
         How often the whole cleanup runs: a pinned foot can make the contact detection find planted frames
         that it did not find before (or join two intervals), so a second pass catches what the first left.
+    root : bool
+        Move the root (smoothly) where a pinned ankle is beyond its leg's reach, so that the IK can reach it
+        (Kovar et al. 2002); False leaves the root alone and pulls such targets in (the foot slides there).
 
     Returns
     -------
     (Motion, CleanupReport)
-        The motion with new hip, knee and ankle rotations (root and everything else unchanged) and the report.
+        The motion with new hip, knee and ankle rotations (and, with root=True, an adjusted root path where the
+        legs need it; everything else unchanged) and the report.
 
     Examples
     --------
@@ -77,17 +95,18 @@ def foot_skate_cleanup(
     """
     reports = []
     for _ in range(passes):
-        motion, report = _pass(motion, blend_s)
+        motion, report = _pass(motion, blend_s, root)
         reports.append(report)
     return motion, CleanupReport(
         max(r.intervals for r in reports),
         max(r.frames for r in reports),
         sum(r.max_correction for r in reports),
         max(r.unreached for r in reports),
+        max(r.root_shift for r in reports),
     )
 
 
-def _pass(motion: Motion, blend_s: float) -> tuple[Motion, CleanupReport]:
+def _pass(motion: Motion, blend_s: float, root: bool) -> tuple[Motion, CleanupReport]:
     from morphlab.stimuli.physics.artifacts import SLIDE_VERTICAL
     from morphlab.stimuli.physics.body_model import body_model, body_state
     from morphlab.stimuli.physics.contacts import detect_contacts
@@ -99,32 +118,46 @@ def _pass(motion: Motion, blend_s: float) -> tuple[Motion, CleanupReport]:
     contacts = detect_contacts(state.feet, motion.fps)
     vertical = np.sqrt(np.maximum(contacts.speed**2 - contacts.horizontal_speed**2, 0.0))
     resting = contacts.in_contact & (vertical < SLIDE_VERTICAL)  # as physics.artifacts.foot_sliding
-    planted = resting.sum(axis=2) >= 2  # (F, 2)
+    planted = (resting.sum(axis=2) >= 2) | (contacts.in_contact.sum(axis=2) >= 2)  # (F, 2)
     blend = max(1, int(round(blend_s * motion.fps)))
-    rotations = motion.rotations.copy()
     intervals, unreached, corrected = 0, 0, np.zeros(motion.n_frames, bool)
-    largest = 0.0
-    for side, leg in zip(("l", "r"), (0, 1), strict=True):
-        roles = legs[side]
-        shift = np.zeros((motion.n_frames, 3))
+    shifts, moved = np.zeros((2, motion.n_frames, 3)), np.zeros((2, motion.n_frames), bool)
+    for leg in (0, 1):
         for a, b in _runs(planted[:, leg], blend):
             intervals += 1
             drift = _drift(state.feet[a:b, leg], resting[a:b, leg], contacts.horizontal_speed[a:b, leg])
             corr = -(drift - np.median(drift, axis=0))
-            shift[a:b] += corr
+            shifts[leg, a:b] += corr
             fade = _smoothstep(np.arange(1, blend + 1) / (blend + 1))[::-1]  # 1 -> 0 away from the interval
             before = np.arange(a - blend, a)
             after = np.arange(b, b + blend)
             ok_b, ok_a = before >= 0, after < motion.n_frames
-            shift[before[ok_b]] += fade[::-1][ok_b, None] * corr[0]
-            shift[after[ok_a]] += fade[ok_a, None] * corr[-1]
-        moved = np.linalg.norm(shift, axis=1) > 1e-9
-        if not moved.any():
+            shifts[leg, before[ok_b]] += fade[::-1][ok_b, None] * corr[0]
+            shifts[leg, after[ok_a]] += fade[ok_a, None] * corr[-1]
+        moved[leg] = np.linalg.norm(shifts[leg], axis=1) > 1e-9
+    if not moved.any():
+        return motion, CleanupReport(intervals, 0, 0.0, 0)
+    chains = [(legs[side].hip, legs[side].knee, legs[side].ankle) for side in ("l", "r")]
+    targets = np.stack([pose.positions[:, c[2]] for c in chains]) + shifts  # (2, F, 3) world ankle targets
+    lowered = 0.0
+    if root:
+        delta = _root_adjustment(pose, chains, targets, moved.any(axis=0), blend)
+        lowered = float(np.linalg.norm(delta, axis=1).max())
+        if lowered > 1e-9:
+            motion = replace(motion, root_positions=motion.root_positions + delta)
+            pose = forward_kinematics(motion)
+            shifts = targets - np.stack([pose.positions[:, c[2]] for c in chains])
+            moved |= np.linalg.norm(delta, axis=1)[None] > 1e-9
+    rotations = motion.rotations.copy()
+    largest = 0.0
+    for leg, (hip, knee, ankle) in enumerate(chains):
+        if not moved[leg].any():
             continue
-        corrected |= moved
-        largest = max(largest, float(np.linalg.norm(shift, axis=1).max()))
-        unreached += _leg_ik(rotations, pose, sk, roles.hip, roles.knee, roles.ankle, shift, moved)
-    return replace(motion, rotations=rotations), CleanupReport(intervals, int(corrected.sum()), largest, unreached)
+        corrected |= moved[leg]
+        largest = max(largest, float(np.linalg.norm(shifts[leg], axis=1).max()))
+        unreached += _leg_ik(rotations, pose, sk, hip, knee, ankle, shifts[leg], moved[leg])
+    report = CleanupReport(intervals, int(corrected.sum()), largest, unreached, lowered)
+    return replace(motion, rotations=rotations), report
 
 
 def _runs(mask: np.ndarray, gap: int) -> list[tuple[int, int]]:
@@ -142,12 +175,47 @@ def _runs(mask: np.ndarray, gap: int) -> list[tuple[int, int]]:
 
 def _drift(points: np.ndarray, resting: np.ndarray, hspeed: np.ndarray) -> np.ndarray:
     """(L, 3) horizontal drift of a planted foot: the summed frame-to-frame motion of its slowest resting point
-    (points (L, 3, 3), resting (L, 3), horizontal speeds (L, 3)), 0 at the first frame."""
-    slowest = np.argmin(np.where(resting, hspeed, np.inf), axis=1)[:-1]
+    (points (L, 3, 3), resting (L, 3), horizontal speeds (L, 3)), 0 at the first frame. In frames of a joined
+    interval where no point rests (a foot sliding too fast to count as in contact between two planted runs,
+    e.g. at toe-off) the lowest point is the one held."""
+    lowest = np.argmin(points[..., UP_AXIS], axis=1)
+    slowest = np.where(resting.any(axis=1), np.argmin(np.where(resting, hspeed, np.inf), axis=1), lowest)[:-1]
     rows = np.arange(len(slowest))
     step = points[rows + 1, slowest] - points[rows, slowest]
     step[:, UP_AXIS] = 0.0
     return np.concatenate([np.zeros((1, 3)), np.cumsum(step, axis=0)])
+
+
+def _root_adjustment(pose, chains, targets: np.ndarray, active: np.ndarray, blend: int) -> np.ndarray:
+    """(F, 3) smooth root displacement that brings every hip within reach of its ankle target (Kovar, Schreiner
+    & Gleicher 2002): per frame the smallest displacement (alternating projections onto the balls of radius
+    ROOT_REACH * leg length around the targets: lowering the pelvis for a long push-off, shifting it toward a
+    far foot), smoothed by a Gaussian of blend / 2 frames; projection and smoothing alternate so that the
+    smoothed path keeps the legs within reach. Zero away from the frames with a pinned foot (`active`)."""
+    hips = np.stack([pose.positions[:, c[0]] for c in chains])  # (2, F, 3)
+    length = np.stack(
+        [
+            np.linalg.norm(pose.positions[:, k] - pose.positions[:, h], axis=1)
+            + np.linalg.norm(pose.positions[:, a] - pose.positions[:, k], axis=1)
+            for h, k, a in chains
+        ]
+    )
+    own = np.linalg.norm(np.stack([pose.positions[:, c[2]] for c in chains]) - hips, axis=2)
+    radius = np.maximum(ROOT_REACH * length, np.minimum(own, REACH * length))  # (2, F)
+    delta = np.zeros(hips.shape[1:])
+    sigma = max(blend / 2.0, 1.0)
+    for _ in range(ROOT_ITERATIONS):
+        step = delta.copy()
+        for _ in range(8):  # alternating projections onto the two legs' balls
+            for leg in range(len(chains)):
+                e = hips[leg] + step - targets[leg]
+                dist = np.linalg.norm(e, axis=1)
+                over = active & (dist > radius[leg])
+                step[over] -= ((dist[over] - radius[leg, over]) / dist[over])[:, None] * e[over]
+        if np.allclose(step, delta, atol=1e-6):
+            break
+        delta = gaussian_filter1d(step, sigma, axis=0, mode="nearest")
+    return delta
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:

@@ -31,4 +31,5 @@ DEFAULT_INTEGRATE = ("root_horizontal", "heading")
 # foot-skate cleanup (off by default so that the study's methods stay comparable)
 DEFAULT_CLEANUP = False
 CLEANUP_BLEND_S = 0.08  # s over which a pinned foot's correction fades in and out
+CLEANUP_ROOT = True  # the cleanup moves the root where a pinned foot is beyond the leg's reach (Kovar et al. 2002)
 CLEANUP_PASSES = 2  # runs of the cleanup (contacts are detected again after each)

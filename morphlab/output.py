@@ -127,7 +127,8 @@ class RunFolder:
 
     Construct it before the computation: the folder is checked (and created) at once, but the earlier run's
     files are removed, and the index is rewritten, only when the first file is registered, so a run that
-    fails on bad input before writing anything leaves the earlier results as they were.
+    fails on bad input before writing anything leaves the earlier results as they were. ``inputs``: files the
+    run reads; one among the files the run would remove is refused (e.g. a motion validated with ``--force``).
     """
 
     def __init__(self, folder: str | Path, kind: str, force: bool = False, where: str = "--out", inputs: Iterable = ()):

@@ -16,9 +16,9 @@ Examples
 from morphlab._lazy import lazy_api
 
 _EXPORTS = {
-    "AnovaResult": ".anova",
-    "anova": ".anova",
-    "anova_batch": ".anova",
+    "AnovaResult": ".engine",
+    "anova": ".engine",
+    "anova_batch": ".engine",
     "pairwise_tests": ".posthoc",
     "adjust_p": ".posthoc",
     "Plan": ".plan",

@@ -75,8 +75,27 @@ def keyword_pattern(keywords) -> str:
 def code_reports(reports: pd.DataFrame, spec: FreeReportSpec) -> pd.DataFrame:
     """Keyword coding of free-report rows: one row per (participant, block, stimulus), 0/1 per category.
 
-    reports: tidy free-report rows (columns UNIT, text, and spec.group / spec.by when present).
-    Returns the unit columns, the group and `by` columns, the pooled text, and one int column per category.
+    Parameters
+    ----------
+    reports : DataFrame
+        Tidy free-report rows (columns UNIT, text, and spec.group / spec.by when present).
+    spec : FreeReportSpec
+        Categories with keyword lists and negations (the module doc gives the matching rule).
+
+    Returns
+    -------
+    DataFrame
+        The unit columns, the group and `by` columns, the pooled text, and one int column per category.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> spec = FreeReportSpec((Category("foot_sliding", "foot sliding", {"en": ("slid",), "de": ("*rutsch",)}),),
+    ...                       negations=("no",))
+    >>> reports = pd.DataFrame({"participant": ["P1", "P2", "P3"], "block": "kata", "stimulus": "kata_pca",
+    ...                         "text": ["the feet slide", "no sliding at all", "Fussrutschen"]})
+    >>> code_reports(reports, spec)["foot_sliding"].tolist()
+    [1, 0, 1]
     """
     keep = list(dict.fromkeys([*UNIT, *(c for c in (spec.group, spec.by) if c in reports.columns)]))
     pooled = (
@@ -165,7 +184,23 @@ def match_coding(keyword: pd.DataFrame, manual: pd.DataFrame, source: str | Path
 
 
 def cohen_kappa(a, b) -> float:
-    """Cohen's kappa of two codings of the same items: (p_o - p_e) / (1 - p_e); NaN when p_e = 1."""
+    """Cohen's kappa of two codings of the same items: (p_o - p_e) / (1 - p_e).
+
+    Parameters
+    ----------
+    a, b : array_like, shape (n_items,)
+        The two codings (any labels).
+
+    Returns
+    -------
+    float
+        Kappa; NaN when chance agreement p_e is 1 (both coders used one label only).
+
+    Examples
+    --------
+    >>> round(cohen_kappa([1, 1, 0, 0, 1], [1, 0, 0, 0, 1]), 3)
+    0.615
+    """
     a, b = np.asarray(a), np.asarray(b)
     if a.shape != b.shape or a.ndim != 1 or len(a) == 0:
         raise ValueError(f"cohen_kappa: expected two equal-length 1-d codings, found {a.shape} and {b.shape}")

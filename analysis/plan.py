@@ -20,7 +20,7 @@ from scipy import stats
 from morphlab.analysis import free_reports as fr
 from morphlab.analysis import metrics as mx
 from morphlab.analysis import responses as rsp
-from morphlab.analysis.anova import AnovaResult, anova
+from morphlab.analysis.engine import AnovaResult, anova
 from morphlab.analysis.free_reports import Category, FreeReportSpec
 from morphlab.analysis.posthoc import PADJUST, adjust_p, pairwise_tests
 from morphlab.errors import InputError, load_toml
@@ -151,7 +151,25 @@ class _Fields:
 
 
 def read_plan(path: str | Path) -> Plan:
-    """Read and check an analysis plan TOML file."""
+    """Read and check an analysis plan TOML file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The plan (format: the comments of protocols/paper_analysis.toml and analysis/README.md).
+
+    Returns
+    -------
+    Plan
+        Typed specs; every bad field is an InputError naming the file and the field.
+
+    Examples
+    --------
+    >>> from morphlab.resources import protocol_file
+    >>> plan = read_plan(protocol_file("paper_analysis.toml"))
+    >>> plan.anovas[0].id, plan.anovas[0].within, plan.unknown_levels
+    ('kata_naturalness', ('method',), 'error')
+    """
     path = Path(path)
     doc = _Fields(path, "top level", load_toml(path), ("plan", "levels", "anova", "posthoc", "free_reports", "metrics"))
     for key in ("anova", "posthoc"):
@@ -501,10 +519,35 @@ def run_plan(
     coding: str | Path | None = None,
     metrics: str | Path | None = None,
 ) -> PlanResult:
-    """Run every analysis of the plan on validated tidy responses (responses.read_responses).
+    """Run every analysis of the plan on checked tidy responses (`read_responses`).
 
-    coding: a manual coding CSV of the free reports (compared with the keyword coding);
-    metrics: a per-stimulus metrics CSV (correlated with the plan's [metrics] scales).
+    Parameters
+    ----------
+    plan : Plan
+        From `read_plan`.
+    data : DataFrame
+        Tidy responses.
+    source : str or Path
+        Names the data in messages.
+    coding : str or Path, optional
+        Manual coding CSV of the free reports (compared with the keyword coding).
+    metrics : str or Path, optional
+        Per-stimulus metrics CSV (correlated with the plan's [metrics] scales).
+
+    Returns
+    -------
+    PlanResult
+        One outcome per ANOVA and post hoc test, the free reports, the metrics, notes, and ``dropped``: every
+        participant left out of an analysis with the reason (no rows of its block and scale, a missing cell,
+        rows with levels unknown to the plan).
+
+    Examples
+    --------
+    >>> from morphlab.analysis.simulate import simulate_study
+    >>> from morphlab.resources import protocol_file
+    >>> res = run_plan(read_plan(protocol_file("paper_analysis.toml")), simulate_study(seed=1).responses, "sim")
+    >>> res.anovas[0].result.table.set_index("effect").loc["method", ["df1", "df2"]].tolist(), res.dropped
+    ([4.0, 68.0], ())
     """
     source = str(source)
     check_columns(plan, data, source)

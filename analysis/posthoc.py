@@ -19,14 +19,34 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from morphlab.analysis.anova import anova, wide_data
+from morphlab.analysis.engine import anova, wide_data
 from morphlab.errors import InputError
 
 PADJUST = ("holm", "bonf", "none")
 
 
 def adjust_p(p: np.ndarray, method: str = "holm") -> np.ndarray:
-    """Holm step-down or Bonferroni adjusted p values (capped at 1); "none" returns them as given."""
+    """Holm step-down or Bonferroni adjusted p values (capped at 1).
+
+    Parameters
+    ----------
+    p : array_like
+        Uncorrected p values of one family.
+    method : {"holm", "bonf", "none"}
+        "none" returns a copy of p.
+
+    Returns
+    -------
+    ndarray
+        Adjusted p values, same shape as p.
+
+    Examples
+    --------
+    >>> adjust_p([0.01, 0.04, 0.03], "holm").round(2).tolist()
+    [0.03, 0.06, 0.06]
+    >>> adjust_p([0.01, 0.6], "bonf").tolist()
+    [0.02, 1.0]
+    """
     p = np.asarray(p, dtype=float)
     if method == "none" or p.size == 0:
         return p.copy()
@@ -53,14 +73,38 @@ def pairwise_tests(
     within_first: bool = True,
     source: str = "data",
 ) -> pd.DataFrame:
-    """All pairwise t-tests of the levels of one within and/or one between factor.
+    """All pairwise t-tests of the levels of one within and/or one between factor (as pingouin).
 
-    With both factors: the within main effect (paired), the between main effect (independent, on
-    subject means), and the interaction: with within_first=True the groups compared at each within
-    level, else (between main effect first) the within levels compared inside each group.
-    Columns: contrast, at (the level an interaction row is conditional on), A, B, mean_A, mean_B,
-    n_A, n_B, T (A minus B), dof, p_unc, p_corr, p_adjust, cohen_d, test ("paired", "welch" or
-    "pooled"); attrs["dropped_subjects"] lists subjects dropped as incomplete.
+    Parameters
+    ----------
+    data : DataFrame
+        Tidy data (positional; every other argument is keyword-only).
+    dv, within, subject, between : str
+        Dependent variable, within factor, subject id and between factor columns (within and/or between).
+    padjust : {"holm", "bonf", "none"}
+        Correction within each family (one contrast block).
+    welch : bool
+        Welch's test for between groups (False: pooled-variance Student test).
+    within_first : bool
+        With both factors: the interaction rows compare the groups at each within level (True) or the within
+        levels inside each group (False).
+    source : str
+        Names the data in error messages.
+
+    Returns
+    -------
+    DataFrame
+        contrast, at (the level an interaction row is conditional on), A, B, mean_A, mean_B, n_A, n_B,
+        T (A minus B), dof, p_unc, p_corr, p_adjust, cohen_d, test ("paired", "welch" or "pooled");
+        ``attrs["dropped_subjects"]`` lists subjects dropped as incomplete.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> data = pd.DataFrame({"s": [1, 1, 2, 2, 3, 3], "w": ["a", "b"] * 3, "y": [1.0, 3, 2, 3, 1, 4]})
+    >>> row = pairwise_tests(data, dv="y", within="w", subject="s").iloc[0]
+    >>> row["A"], row["B"], round(float(row["T"]), 2), row["test"]
+    ('a', 'b', -3.46, 'paired')
     """
     if padjust not in PADJUST:
         raise InputError(source, "padjust", f"expected one of {', '.join(PADJUST)}, found {padjust!r}")

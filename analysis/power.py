@@ -2,7 +2,7 @@
 
 Effect sizes are given as a response model (analysis.simulate.ScaleModel: shifts per level in scale
 points, subject and noise SDs, 5-point rounding); studies are simulated in batches of the same design
-and analysed with the vectorised engine (analysis.anova.anova_batch). Each power comes with a 95%
+and analysed with the vectorised engine (analysis.engine.anova_batch). Each power comes with a 95%
 Wilson interval for its binomial error; power_GG uses the Greenhouse-Geisser corrected p.
 """
 
@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from morphlab.analysis.anova import anova_batch
+from morphlab.analysis.engine import anova_batch
 from morphlab.analysis.plan import Plan, level_order
 from morphlab.analysis.simulate import (
     PAPER_SCALES,
@@ -115,9 +115,35 @@ def plan_power(
 ) -> pd.DataFrame:
     """Power of every effect of every plan ANOVA whose block and scale the model covers.
 
-    The design cells are the paper's movies and parts (analysis.simulate). subjects: e.g. the data's
-    participants; the paper's 19 when None or when they lack a column the model or plan needs. One
-    row per analysis and effect; column `subjects` says whose participants were simulated.
+    Parameters
+    ----------
+    plan : Plan
+        From `read_plan`.
+    subjects : DataFrame, optional
+        E.g. the data's participants; the paper's 19 when None or when they lack a column the model or plan
+        needs.
+    scales : mapping
+        (block, scale) -> ScaleModel: the effect sizes.
+    n_sims : int
+        Simulated studies per analysis, 1..MAX_SIMS.
+    alpha : float
+        Significance level.
+    seed : int
+        Seed (>= 0).
+
+    Returns
+    -------
+    DataFrame
+        One row per analysis and effect: effect, df1, df2, n_sims, power with its 95% Wilson interval,
+        power_GG, median_F, mean_eta2_p, and `subjects` (whose participants were simulated).
+
+    Examples
+    --------
+    >>> from morphlab.analysis.plan import read_plan
+    >>> from morphlab.resources import protocol_file
+    >>> power = plan_power(read_plan(protocol_file("paper_analysis.toml")), n_sims=200)
+    >>> power.loc[0, "analysis"], power.loc[0, "effect"], int(power.loc[0, "df2"])
+    ('kata_naturalness', 'group', 17)
     """
     if isinstance(n_sims, bool) or not isinstance(n_sims, numbers.Integral) or not 1 <= n_sims <= MAX_SIMS:
         raise InputError(

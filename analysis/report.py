@@ -19,7 +19,7 @@ from matplotlib.figure import Figure  # not pyplot: rendering never touches the 
 from matplotlib.ticker import MaxNLocator
 
 from morphlab.analysis import responses as rsp
-from morphlab.analysis.anova import format_effect, format_p
+from morphlab.analysis.engine import format_effect, format_p
 from morphlab.analysis.plan import FIGURE_METRICS, AnovaOutcome, MetricsOutcome, PlanResult
 
 SIMULATED = "SIMULATED DATA: these responses come from simulated observers (analysis/simulate.py), not from people."

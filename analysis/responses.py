@@ -69,7 +69,28 @@ def sqlite_schema(columns: list[str] | tuple[str, ...] = REQUIRED) -> str:
 
 
 def read_responses(path: str | Path) -> pd.DataFrame:
-    """Read and validate tidy responses from a CSV file or an SQLite database (table 'responses')."""
+    """Read and check tidy responses from a CSV file or an SQLite database (table 'responses').
+
+    Parameters
+    ----------
+    path : str or Path
+        .csv (UTF-8; the leniency of csvfile.py), or .db / .sqlite / .sqlite3.
+
+    Returns
+    -------
+    DataFrame
+        Typed responses (see `check_responses`); every bad cell is an InputError naming the line or row.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from morphlab.analysis.simulate import simulate_study
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     path = write_responses(simulate_study(seed=1).responses, pathlib.Path(tmp) / "r.csv")
+    ...     data = read_responses(path)
+    >>> len(data), data["participant"].nunique()
+    (1197, 19)
+    """
     path = Path(path)
     if path.suffix.lower() in SQLITE_SUFFIXES:
         check_input(path, "response database")
@@ -80,7 +101,31 @@ def read_responses(path: str | Path) -> pd.DataFrame:
 
 
 def write_responses(frame: pd.DataFrame, path: str | Path) -> Path:
-    """Write tidy responses as CSV or (by suffix .db/.sqlite) SQLite; columns in the format's order."""
+    """Write tidy responses as CSV or (by suffix .db / .sqlite / .sqlite3) SQLite, atomically.
+
+    Parameters
+    ----------
+    frame : DataFrame
+        Tidy responses; the format's columns first, in its order, then any others.
+    path : str or Path
+        The file; text is written verbatim (this is data: no spreadsheet escaping), so that
+        `read_responses` gives it back exactly.
+
+    Returns
+    -------
+    Path
+        The path written.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from morphlab.analysis.simulate import simulate_study
+    >>> data = simulate_study(seed=1).responses
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     back = read_responses(write_responses(data, pathlib.Path(tmp) / "r.db"))
+    >>> back["text"].equals(data["text"]), len(back)
+    (True, 1197)
+    """
     path = Path(path)
     known = [c.name for c in COLUMNS if c.name in frame.columns]
     frame = frame[known + [c for c in frame.columns if c not in known]]
@@ -148,10 +193,34 @@ def check_responses(
 ) -> pd.DataFrame:
     """Check tidy responses (cells as strings or typed) and return them typed.
 
-    where[i] names row i for messages ('line 7'); default: CSV line numbers (header = line 1).
-    decimal: the decimal separator of number cells ("," for German semicolon CSV files).
-    Surrounding spaces are removed from every cell but the free-report text, which is kept as written.
-    Types out: str columns as str, trial/age as Int64, value and rt_s as float (NaN when empty).
+    Parameters
+    ----------
+    raw : DataFrame
+        The responses, one row per answer.
+    source : str or Path
+        Names the data in messages.
+    where : ndarray of str, optional
+        Names row i for messages ("line 7"); default: CSV line numbers (header = line 1).
+    decimal : str
+        Decimal separator of number cells ("," for German semicolon CSV files).
+
+    Returns
+    -------
+    DataFrame
+        str columns as str (surrounding spaces removed, but free-report text kept as written), trial/age as
+        Int64, value and rt_s as float (NaN when empty).
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> row = dict(participant="P1", group="naive", block="kata", trial="1", stimulus="kata_pca", method="pca",
+    ...            part="whole", scale="naturalness", value="4", rt_s="", text="")
+    >>> check_responses(pd.DataFrame([row]), "example")["value"].tolist()
+    [4.0]
+    >>> check_responses(pd.DataFrame([row | {"value": "7"}]), "example")
+    Traceback (most recent call last):
+    ...
+    morphlab.errors.InputError: example, line 2, column 'value': expected an integer rating 1..5, found '7'
     """
     where = np.array([f"line {i + 2}" for i in range(len(raw))], dtype=object) if where is None else where
     missing = [c for c in REQUIRED if c not in raw.columns]

@@ -294,7 +294,31 @@ def simulate_study(
     scales: Mapping[tuple[str, str], ScaleModel] = PAPER_SCALES,
     reports: ReportModel = PAPER_REPORTS,
 ) -> SimulatedStudy:
-    """One simulated study in the paper's design (or the given participants), seeded."""
+    """One simulated study in the paper's design (or the given participants), seeded.
+
+    Parameters
+    ----------
+    seed : int
+        Seed (>= 0) of numpy's generator.
+    participants : DataFrame, optional
+        One row per participant (default: `paper_participants`, 8 naive and 11 expert observers).
+    scales : mapping
+        (block, scale) -> ScaleModel (default: PAPER_SCALES, the paper's F values on average).
+    reports : ReportModel
+        The free-report model.
+
+    Returns
+    -------
+    SimulatedStudy
+        responses (tidy format, simulated = yes), coding (the true codes as a manual coding sheet) and
+        metrics (per-stimulus artifact metrics under the names `morphlab stimuli validate` writes).
+
+    Examples
+    --------
+    >>> study = simulate_study(seed=1)
+    >>> study.responses["participant"].nunique(), sorted(study.responses["block"].unique())
+    (19, ['kata', 'locomotion'])
+    """
     rng = np.random.default_rng(check_seed(seed))
     people = paper_participants(seed=seed) if participants is None else participants
     movies = paper_stimuli()

@@ -17,7 +17,7 @@ import pandas as pd
 import pingouin as pg
 from timing import best_of
 
-from morphlab.analysis.anova import anova, anova_batch
+from morphlab.analysis.engine import anova, anova_batch
 
 SIZES, LEVELS = (8, 11), 5
 

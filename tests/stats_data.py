@@ -6,7 +6,7 @@
   per observation) with sum-to-zero dummy columns: an effect's SS is the drop in residual SS when its
   columns join the model (type III: all other terms present; type II: the terms not containing it),
   and its error SS is the drop when the subject x (its within factors) columns join the full model.
-  No shared code with analysis.anova (which works on per-subject contrast scores).
+  No shared code with analysis.engine (which works on per-subject contrast scores).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from morphlab.analysis import responses as rsp
-from morphlab.analysis.anova import anova
+from morphlab.analysis.engine import anova
 from morphlab.analysis.simulate import simulate_study, write_study
 from morphlab.cli import main
 from morphlab.errors import InputError
@@ -151,10 +151,7 @@ def test_dropped_participants_are_named_with_the_reason(files, tmp_path):
     )
     out = io.StringIO()
     with contextlib.redirect_stderr(out):
-        metrics = pd.read_csv(files["metrics"]).replace({"loco_pca": "=cmd|' /C calc'!A0"})
-    metrics.to_csv(tmp_path / "m.csv", index=False)
-    argv = ["analyze", str(plan), "--data", str(path), "--metrics", str(tmp_path / "m.csv"), "--out"]
-    assert main([*argv, str(tmp_path / "res")]) == 0
+        assert main(["analyze", str(plan), "--data", str(path), "--out", str(tmp_path / "res")]) == 0
     reason = "no kata/naturalness ratings (their rows with block 'Kata' are unknown to the plan)"
     line = f"participant SIM05 left out of kata_naturalness: {reason}"
     assert f"morphlab analyze: {line}" in out.getvalue()
@@ -276,3 +273,10 @@ def test_importing_the_report_leaves_the_backend_alone():
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=os.environ, check=True)
     assert done.stdout.split() == ["svg", "False"]
+
+
+def test_public_anova_is_the_function_after_the_engine_loaded():
+    import morphlab.analysis as ma
+    import morphlab.analysis.plan  # noqa: F401  (loads the engine module)
+
+    assert callable(ma.anova) and ma.anova.__module__ == "morphlab.analysis.engine"

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from morphlab.analysis import responses as rsp
-from morphlab.analysis.anova import format_effect
+from morphlab.analysis.engine import format_effect
 from morphlab.analysis.simulate import simulate_study, write_study
 from morphlab.cli import main
 from morphlab.demo import demo_analysis

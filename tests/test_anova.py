@@ -11,7 +11,7 @@ import statsmodels.formula.api as smf
 from scipy import stats
 from statsmodels.stats.anova import AnovaRM, anova_lm
 
-from morphlab.analysis.anova import COLUMNS, anova, anova_batch, format_effect, format_p
+from morphlab.analysis.engine import COLUMNS, anova, anova_batch, format_effect, format_p
 from morphlab.analysis.posthoc import adjust_p
 from morphlab.errors import InputError
 from tests.stats_data import REFS, check_printed, factorial_data, mixed_data, obk_long, read_ref, stratum_anova

@@ -10,7 +10,7 @@ import pingouin as pg
 import pytest
 from statsmodels.stats.multitest import multipletests
 
-from morphlab.analysis.anova import anova
+from morphlab.analysis.engine import anova
 from morphlab.analysis.posthoc import adjust_p, pairwise_tests, simple_effects
 from morphlab.errors import InputError
 from tests.stats_data import mixed_data

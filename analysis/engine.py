@@ -72,6 +72,11 @@ class AnovaResult:
     design: str
     notes: tuple[str, ...] = ()
 
+    def __repr__(self) -> str:
+        kind = self.design.split(" ANOVA", 1)[0]
+        effects = "; ".join(f"{r['effect']} {format_effect(r)}" for _, r in self.table.iterrows())
+        return f"AnovaResult({kind} ANOVA, {self.n_subjects} subjects: {effects})"
+
 
 @dataclass(frozen=True)
 class WideData:
@@ -102,19 +107,44 @@ def anova(
 ) -> AnovaResult:
     """Repeated-measures, mixed or between-subject ANOVA of tidy (long) data.
 
-    data: one row per observation; `dv` numeric (NaN = missing), `subject` the subject id,
-    `within` / `between` at most two factor columns each. ss_type: 3 (default, as SPSS and afex)
-    or 2 (car's default); they differ only with unequal group sizes. Subjects missing any within cell are
-    dropped (listwise deletion) and listed in `dropped_subjects`. Several rows for one subject and
-    cell are an InputError unless `aggregate=True`, which averages them. `observed` names measured
-    (not manipulated) factors for generalised eta squared (as afex "ges": Olejnik & Algina 2003).
-    `source` names the data (e.g. its file) in error messages. `correction=False` leaves the
-    GG/HF columns NaN.
+    Parameters
+    ----------
+    data : DataFrame
+        One row per observation (positional; every other argument is keyword-only, in pingouin's order).
+    dv : str
+        Numeric column of the dependent variable (NaN = missing).
+    within : sequence of str
+        Up to two within-subject factor columns.
+    subject : str
+        Subject id column.
+    between : sequence of str
+        Up to two between-subject factor columns.
+    ss_type : {3, 2}
+        Type III (SPSS, afex) or type II (car) sums of squares; they differ only with unequal groups.
+    correction : bool
+        Greenhouse-Geisser / Huynh-Feldt epsilons and corrected p (False: those columns NaN).
+    observed : sequence of str
+        Measured (not manipulated) factors for generalised eta squared (afex "ges"; Olejnik & Algina 2003).
+    aggregate : bool
+        Average several rows of one subject and cell (otherwise an InputError).
+    source : str
+        Names the data (e.g. its file) in error messages.
 
-    Example::
+    Returns
+    -------
+    AnovaResult
+        ``table``: one row per effect (columns ``COLUMNS``); subjects missing a within cell are dropped
+        (listwise) and listed in ``dropped_subjects``.
 
-        res = anova(df, "rating", "participant", within=["method"], between=["group"])
-        print(format_effect(res.table.set_index("effect").loc["method"]))
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> data = pd.DataFrame({"s": [1, 1, 2, 2, 3, 3, 4, 4], "w": ["a", "b"] * 4, "y": [1, 3, 2, 4, 2, 3, 1, 4]})
+    >>> res = anova(data, dv="y", within=["w"], subject="s")
+    >>> res
+    AnovaResult(repeated-measures ANOVA, 4 subjects: w F(1, 3) = 24.00, p = .02, η²p = .89)
+    >>> format_effect(res.table.iloc[0])
+    'F(1, 3) = 24.00, p = .02, η²p = .89'
     """
     wide = wide_data(data, dv=dv, subject=subject, within=within, between=between, aggregate=aggregate, source=source)
     n_between = [len(levels) for levels in wide.between_levels]
@@ -176,17 +206,37 @@ def anova_batch(
     correction: bool = True,
     source: str = "anova_batch",
 ) -> dict:
-    """Many datasets of one design in one vectorised call.
+    """Many datasets of one design in one vectorised call (the engine behind `anova` and the power analysis).
 
-    values: (n_datasets, n_subjects, n_cells), cells in C order of the within factors
-    (n_cells = prod(within_levels), 1 for a between-only design). groups: (n_subjects,) integer
-    codes of the between cell. With `between_levels=None` the codes are one between factor (a
-    single distinct code means no between factor); with `between_levels=(a, b)` they are the
-    combined code a_i * b + b_i of two factors (C order). Names default to W1, W2 and B1, B2.
+    Parameters
+    ----------
+    values : ndarray, shape (n_datasets, n_subjects, n_cells)
+        Cell values, cells in C order of the within factors (n_cells = prod(within_levels), 1 for a
+        between-only design).
+    groups : ndarray of int, shape (n_subjects,)
+        Between-cell code of each subject. With ``between_levels=None`` one between factor (a single distinct
+        code: none); with ``between_levels=(a, b)`` the combined code a_i * b + b_i of two factors (C order).
+    within_levels : tuple of int
+        Levels of each within factor.
+    ss_type : {3, 2}
+        As in `anova`.
+    between_levels, within_names, between_names, observed, correction, source
+        Keyword-only; names default to W1, W2 and B1, B2.
 
-    Returns a dict: "effects" (tuple of names, afex order), "df1", "df2" (n_effects,) and
-    "SS", "F", "p", "eta2_p", "eta2_g", "eps_GG", "eps_HF", "p_GG", "p_HF", "df1_GG", "df2_GG",
-    "mauchly_W", "mauchly_p", "SS_error", "MSE" as (n_datasets, n_effects) arrays.
+    Returns
+    -------
+    dict
+        "effects" (tuple of names, afex order), "df1", "df2" of shape (n_effects,), and "SS", "F", "p",
+        "eta2_p", "eta2_g", "eps_GG", "eps_HF", "p_GG", "p_HF", "df1_GG", "df2_GG", "mauchly_W", "mauchly_p",
+        "SS_error", "MSE" of shape (n_datasets, n_effects).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> y = np.array([[[1, 3], [2, 4], [2, 3], [1, 4]]], float)  # one dataset, 4 subjects, 2 cells
+    >>> out = anova_batch(y, np.zeros(4, int), (2,))
+    >>> out["effects"], out["F"].round(2).tolist()
+    (('W1',), [[24.0]])
     """
     y = np.asarray(values, dtype=float)
     groups = np.asarray(groups)

@@ -2,7 +2,8 @@
 
 prototypes -> BVH (checked by reading back) -> the five morphing methods at equal weights -> physical and
 artifact validation of prototypes and morphs -> the paper's analysis plan on simulated observers, with the
-validation metrics as the per-stimulus metrics table.
+validation metrics as the per-stimulus metrics table -> the locomotion stimulus set (movies, manifest, contact
+sheet) from the built-in locomotion protocol.
 """
 
 from __future__ import annotations
@@ -111,5 +112,13 @@ def _chain(folder: RunFolder) -> int:
     print(
         "5. the paper's analysis plan on SIMULATED observers (8 naive, 11 experts; not real data), "
         f"ratings held against the metrics above: {report}"
+    )
+
+    from morphlab.stimuli.render.demo_set import build_demo_set  # OpenGL only for this step
+
+    manifest, sheet = build_demo_set(folder)
+    print(
+        f"6. the locomotion stimulus set ({len(manifest['stimuli'])} movies, small size, manifest.json) in "
+        f"{out / 'stimuli'}; contact sheet: {sheet}"
     )
     return 0

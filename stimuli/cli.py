@@ -26,14 +26,8 @@ def register(jobs) -> None:
     _add_morph(sub)
     _add_validate(sub)
     _add_build(sub)
-
-
-def _not_implemented(what: str):
-    def run(args) -> int:
-        print(f"morphlab stimuli {what}: not implemented yet", file=sys.stderr)
-        return 2
-
-    return run
+    _add_render(sub)
+    _add_preview(sub)
 
 
 def _add_morph(sub) -> None:
@@ -276,8 +270,145 @@ def _add_build(sub) -> None:
     p = sub.add_parser(
         "build",
         help="render a stimulus set (H.264 movies + manifest) from a protocol",
-        description="Render the stimulus set a protocol describes.",
-        epilog="example: morphlab stimuli build protocols/kata.toml --out stimset/",
+        description="Morph, validate and render every stimulus of a stimulus-set protocol (a [morph] table plus "
+        "[stimuli] and [render], see stimuli/render/protocol.py) into --out, with manifest.json (ids, methods, "
+        "schedules, sources with SHA-256, rendering parameters, frames, durations, validation metrics, "
+        "software versions, content hashes). A rebuild skips stimuli whose inputs are unchanged. Rendering: "
+        "pyrender offscreen, --platform egl (default; Mesa or GPU EGL) or osmesa (libosmesa6).",
+        epilog="example: morphlab stimuli build protocols/stimuli_kata.toml --out stimuli/kata --jobs 2\n"
+        "example: morphlab stimuli build protocols/stimuli_locomotion.toml --out loco --scheduler tcp://host:8786",
         formatter_class=HELP,
     )
-    p.set_defaults(run=_not_implemented("build"))
+    p.add_argument("protocol", help="stimulus-set protocol (.toml)")
+    p.add_argument("--out", required=True, help="set folder (new, empty, or an earlier build of a set)")
+    p.add_argument("--force", action="store_true", help="rebuild every stimulus; accept a folder with other files")
+    p.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run the stimuli on a dask.distributed scheduler")
+    p.add_argument("--platform", choices=("egl", "osmesa"), help="OpenGL platform (default: the protocol's, egl)")
+    p.add_argument("--size", metavar="WxH", help="override the movie size, e.g. 320x240 (even numbers)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--sheet", action="store_true", help="also write <out>/contact_sheet.png")
+    p.set_defaults(run=_build)
+
+
+def _overrides(args) -> dict:
+    from morphlab.errors import InputError
+
+    out = {}
+    if getattr(args, "platform", None):
+        out["platform"] = args.platform
+    if getattr(args, "size", None):
+        w, sep, h = args.size.lower().partition("x")
+        if not (sep and w.isdigit() and h.isdigit()):
+            raise InputError("--size", None, f"expected WIDTHxHEIGHT such as 640x480, found {args.size!r}")
+        out |= {"width": int(w), "height": int(h)}
+    return out
+
+
+def _build(args) -> int:
+    """Build the set; exit code 2 on bad input (one line on stderr)."""
+    from morphlab.errors import InputError
+    from morphlab.stimuli.render.build import build_set
+    from morphlab.stimuli.render.preview import contact_sheet
+
+    try:
+        manifest = build_set(
+            args.protocol,
+            args.out,
+            force=args.force,
+            jobs=args.jobs,
+            scheduler=args.scheduler,
+            progress=not args.no_progress,
+            overrides=_overrides(args),
+        )
+        sheet = contact_sheet(args.out) if args.sheet else None
+    except InputError as exc:
+        print(f"morphlab stimuli build: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {len(manifest['stimuli'])} stimuli and manifest.json to {args.out}" + (f"; {sheet}" if sheet else ""))
+    return 0
+
+
+def _add_render(sub) -> None:
+    p = sub.add_parser(
+        "render",
+        help="render one motion file as a movie (quick look)",
+        description="Render a motion (.bvh, .amc, .c3d) as an H.264 mp4, or as PNG frames when --out has no "
+        ".mp4 suffix. The avatar is built on the de Leva body model of the skeleton; the points style shows a "
+        "point-light display (C3D markers only as points). --settings takes the [render] table of a protocol.",
+        epilog="example: morphlab stimuli render mocap:bandai_namco/dataset-1_walk_old_001.bvh --out old.mp4\n"
+        "example: morphlab stimuli render mocap:c3d_org_samples/gait-raw.c3d --style points --out gait.mp4",
+        formatter_class=HELP,
+    )
+    p.add_argument("motion", help="motion file (mocap:<path> allowed)")
+    p.add_argument("--out", required=True, help="output .mp4 file, or a folder for PNG frames")
+    p.add_argument("--style", choices=("avatar", "points"), help="avatar (default) or points")
+    p.add_argument("--settings", metavar="TOML", help="a protocol whose [render] table to use")
+    p.add_argument("--fps", type=float, help="movie frame rate (default 60)")
+    p.add_argument("--size", metavar="WxH", help="movie size, e.g. 640x480 (even numbers)")
+    p.add_argument("--platform", choices=("egl", "osmesa"), help="OpenGL platform (default egl)")
+    p.set_defaults(run=_render)
+
+
+def _render(args) -> int:
+    """Render one motion; exit code 2 on bad input."""
+    from pathlib import Path
+
+    from morphlab.errors import InputError, load_toml
+    from morphlab.output import check_output_file
+    from morphlab.resources import resolve_input
+    from morphlab.stimuli.io.load import load_motion
+    from morphlab.stimuli.render.movie import render_movie
+    from morphlab.stimuli.render.settings import render_settings
+
+    try:
+        table = dict(load_toml(args.settings).get("render", {})) if args.settings else {}
+        table |= _overrides(args)
+        if args.style:
+            table["style"] = args.style
+        if args.fps is not None:
+            table["fps"] = args.fps
+        out = Path(args.out)
+        table["format"] = "mp4" if out.suffix.lower() == ".mp4" else "png"
+        settings = render_settings(table, args.settings or "command line")
+        source = resolve_input(args.motion)
+        if table["format"] == "mp4":
+            check_output_file(out, "--out", inputs=[source], suffixes=(".mp4",))
+        motion = load_motion(source)
+        info = render_movie(motion, settings, out)
+    except InputError as exc:
+        print(f"morphlab stimuli render: {exc}", file=sys.stderr)
+        return 2
+    print(
+        f"wrote {out}: {info.frames} frames at {info.fps:g} fps ({info.duration_s:.2f} s), {info.width}x{info.height}"
+    )
+    return 0
+
+
+def _add_preview(sub) -> None:
+    p = sub.add_parser(
+        "preview",
+        help="contact sheet of a built stimulus set",
+        description="Write a contact sheet PNG: a few labelled frames of every stimulus of a built set.",
+        epilog="example: morphlab stimuli preview stimuli/kata",
+        formatter_class=HELP,
+    )
+    p.add_argument("folder", help="a built stimulus set (with manifest.json)")
+    p.add_argument("--out", help="the PNG (default <folder>/contact_sheet.png)")
+    p.add_argument("--frames", type=int, default=5, help="frames per stimulus (default 5)")
+    p.set_defaults(run=_preview)
+
+
+def _preview(args) -> int:
+    from morphlab.errors import InputError
+    from morphlab.stimuli.render.preview import contact_sheet
+
+    try:
+        if args.frames < 1:
+            raise InputError("--frames", None, f"expected at least 1, found {args.frames}")
+        path = contact_sheet(args.folder, args.out, args.frames)
+    except InputError as exc:
+        print(f"morphlab stimuli preview: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0

@@ -42,12 +42,24 @@ def test_warped_methods_slide_less_than_their_unwarped_twins_and_continuous_leas
     got = {m: sliding(synthesize(walk_model, m, schedule)) for pair in TWINS for m in pair}
     for warped, plain in TWINS:
         assert got[warped][0] < got[plain][0], (warped, got)
-        # eq. 5's boundary lines make both constant-weight ramps drift alike (0.10-0.13 of the frames): the
-        # ratio is compared where that drift is absent
-        if warped == "hstmm-continuous" or not isinstance(schedule, type(ramp([1, 0], [0, 1]))):
-            assert got[warped][1] <= got[plain][1], (warped, got)
+        assert got[warped][1] <= got[plain][1], (warped, got)
     assert got["hstmm-continuous"][0] <= min(v[0] for v in got.values()) + 1e-12
     assert got["hstmm-continuous"][0] < 0.016
+
+
+def test_constant_weight_ramp_integrates_the_root_and_the_paper_literal_eq5_drifts(walk_model):
+    schedule = ramp([1, 0], [0, 1])
+    default = sliding(synthesize(walk_model, "hstmm-constant", schedule))
+    literal = synthesize(walk_model, "hstmm-constant", schedule, integrate="paper-literal")
+    np.testing.assert_allclose(
+        literal.root_positions, synthesize(walk_model, "hstmm-constant", schedule, integrate=()).root_positions
+    )
+    assert sliding(literal)[1] > 3 * default[1]  # eq. 5's boundary lines move the body over the planted feet
+    # constant weights: the integrated root is eq. 5's
+    for w in ([0.5, 0.5], [0.3, 0.7]):
+        a = synthesize(walk_model, "hstmm-constant", w)
+        b = synthesize(walk_model, "hstmm-constant", w, integrate=())
+        np.testing.assert_allclose(a.root_positions, b.root_positions, atol=1e-9)
 
 
 def test_pure_eq2_misaligns_foot_events_and_warns_while_the_default_aligns_them(walks):

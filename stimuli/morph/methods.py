@@ -25,7 +25,15 @@ with it, warped morphs of the built-in walk and limp slide more than unwarped on
 
 - hstmm-constant(-notw): weights constant within a primitive (sections 2.2-2.4): normalised primitives
   combine linearly (eq. 5), boundary points with the boundary weights, durations with the primitive weights;
-  un-normalising keeps positions continuous whatever the weights.
+  un-normalising keeps positions continuous whatever the weights. Under a ramp the boundary weights differ
+  from the primitive's, and eq. 5's line through the boundary points then adds a constant velocity to the
+  primitive, a blend of the prototypes' stride differences: for the root's horizontal path and heading it
+  moves the whole body over the planted feet (built-in walk -> limp ramp: sliding 0.062 m/s, skating ratio
+  0.125 warped vs 0.105 unwarped). So the columns in `integrate` (default the root's horizontal path and
+  heading, as for the continuous methods) combine as velocities blended with the primitive's weights and
+  integrated from the start's boundary point (a unit weight telescopes to its prototype, positions stay
+  continuous, constant weights give eq. 5's value); the others by eq. 5. integrate=() or "paper-literal"
+  is eq. 5 for every column.
 - hstmm-continuous(-notw): time-continuous weights (section 3). The columns in `integrate` (default the
   root's horizontal position and heading, DEFAULT_INTEGRATE) combine as velocities integrated from the combined
   start point (eq. 7-9, general form), so a changing weight adds no w'·X velocity where X is large and shows
@@ -632,8 +640,10 @@ def _step_durations(model: MorphModel, grid: _Grid, w_steps: np.ndarray) -> np.n
     return np.einsum("kp,pk->k", w_steps, d * np.diff(grid.positions, axis=1))
 
 
-def _hstmm_constant(model: MorphModel, schedule: Schedule, warping: bool, combination: str, integrate=(), **_):
-    integrated_columns(model, integrate)  # checked for every method, whether it uses it or not
+def _hstmm_constant(
+    model: MorphModel, schedule: Schedule, warping: bool, combination: str, integrate=DEFAULT_INTEGRATE, **_
+):
+    cols = integrated_columns(model, integrate, constant=True)
     n = model.n_primitives
     grid = _grid(model, warping, combination)
     primitive = _primitive(grid.clock, n)
@@ -655,6 +665,10 @@ def _hstmm_constant(model: MorphModel, schedule: Schedule, warping: bool, combin
     values = np.einsum("mp,pmd->md", w, grid.samples)
     values += (1.0 - u) * np.einsum("mp,pmd->md", b[primitive] - w, ends[:, primitive])
     values += u * np.einsum("mp,pmd->md", b[primitive + 1] - w, ends[:, primitive + 1])
+    if len(cols):  # the root's path as velocities blended with the primitive weights (no boundary-line drift)
+        inc = np.einsum("kp,pkd->kd", w_steps, np.diff(grid.samples[..., cols], axis=1))
+        start = b[0] @ grid.samples[:, 0, cols]
+        values[:, cols] = np.concatenate([start[None], start + np.cumsum(inc, axis=0)])
     return grid.clock, values, w_steps, dt
 
 
@@ -676,10 +690,13 @@ def _warped_reference(model: MorphModel, w: np.ndarray) -> np.ndarray:
     return c.reference_at(pos)
 
 
-def integrated_columns(model: MorphModel, integrate) -> np.ndarray:
-    """(k,) the columns the continuous methods integrate: INTEGRATE_GROUPS named in `integrate`, or all of
-    them for "paper-literal"."""
-    groups = INTEGRATE_GROUPS if integrate == PAPER_LITERAL else integrate
+def integrated_columns(model: MorphModel, integrate, constant: bool = False) -> np.ndarray:
+    """(k,) the columns a method integrates: INTEGRATE_GROUPS named in `integrate`; for "paper-literal" all of
+    them (continuous methods, eq. 8) or none (constant-weight methods, eq. 5: `constant`)."""
+    if integrate == PAPER_LITERAL:
+        groups = () if constant else INTEGRATE_GROUPS
+    else:
+        groups = integrate
     if isinstance(groups, str) or not all(g in INTEGRATE_GROUPS for g in groups):
         raise InputError(
             "synthesize",
@@ -831,8 +848,9 @@ def synthesize(
     pca_components : int, optional
         pca only: eigen-postures kept (default: PCA_VARIANCE of the variance).
     integrate : tuple of str or "paper-literal"
-        hstmm-continuous(-notw) only: the column groups (INTEGRATE_GROUPS) combined as integrated velocities
-        (default the root's horizontal position and heading); "paper-literal" integrates every column.
+        HSTMM methods: the column groups (INTEGRATE_GROUPS) combined as integrated velocities (default the
+        root's horizontal position and heading). "paper-literal" is the printed form: every column integrated
+        (eq. 8) in the continuous methods, none (eq. 5) in the constant-weight ones.
     combination : "corresponding" or "eq4"
         Warped methods only: blend every column at corresponding times (default), or eq. 4's residuals.
     cleanup : bool

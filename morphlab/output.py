@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import tempfile
 import uuid
 from collections.abc import Iterable, Iterator
@@ -67,6 +68,13 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
     with atomic_open(path, "wb") as fh:
         fh.write(data)
     return Path(path)
+
+
+def _temp_target(name: str) -> str | None:
+    """The file that the temporary file ``name`` of ``atomic_open`` was to become (relative names), else None."""
+    folder, _, base = name.rpartition("/")
+    found = re.fullmatch(r"\.(.+)\.[^.]+\.part", base)
+    return None if found is None else (f"{folder}/" if folder else "") + found.group(1)
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -181,6 +189,8 @@ class RunFolder:
                 f"run, not {self.kind!r}; choose another folder or pass --force",
             )
         owned = set(earlier.get("files", [])) if earlier is not None and earlier.get("kind") == self.kind else set()
+        if earlier is not None and earlier.get("kind") == self.kind:  # temp files of a run killed while writing
+            owned |= {name for name in present if _temp_target(name) in owned | {INDEX}}
         foreign = sorted(present - owned)
         if foreign and not force:
             shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")

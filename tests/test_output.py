@@ -155,3 +155,18 @@ def test_spreadsheet_safe_never_starts_a_formula_and_round_trips(text):
     assert not safe.startswith(("=", "+", "-", "@", "\t", "\r", "\n"))
     assert from_spreadsheet(safe) == text
     assert spreadsheet_safe(1.5) == 1.5 and spreadsheet_safe("walk") == "walk"
+
+
+def test_temporary_files_of_a_killed_run_belong_to_it(tmp_path):
+    # SIGKILL inside atomic_open leaves ".name.XXXX.part"; the next run of the same kind takes it as its own
+    out = tmp_path / "run"
+    with RunFolder(out, "analyze") as run:
+        run.write_text("figures/a.png", "x")
+    (out / "figures" / ".a.png.k3x_9q2z.part").write_text("half")
+    (out / f".{INDEX}.abcd1234.part").write_text("{")
+    with RunFolder(out, "analyze") as run:
+        run.write_text("b.csv", "y")
+    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == sorted([INDEX, "b.csv"])
+    (out / ".stray.csv.zz.part").write_text("half")  # not a file this run wrote: foreign
+    with pytest.raises(InputError, match="other files"):
+        RunFolder(out, "analyze")

@@ -165,8 +165,8 @@ def test_analyze_on_random_arguments_and_mutated_files(inputs):
 def _start(out: Path, power: int) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "morphlab.cli", "analyze", str(protocol_file("paper_analysis.toml")), "--simulate"]
     return subprocess.Popen(
-        # --force: a kill inside an atomic write leaves its hidden .part file, which a run without it refuses
-        [*cmd, "--power", str(power), "--out", str(out), "--force"],
+        # no --force: a kill inside an atomic write leaves a hidden .part file that the next run takes as its own
+        [*cmd, "--power", str(power), "--out", str(out)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
@@ -195,5 +195,5 @@ def test_kill_9_never_leaves_a_partial_run_posing_as_complete(tmp_path):
                 assert _run_of(out / name) == index["run_id"], f"{name} of another run"
         if index["complete"]:
             assert set(index["files"]) <= present
-    argv = ["analyze", str(protocol_file("paper_analysis.toml")), "--simulate", "--out", str(out), "--force"]
+    argv = ["analyze", str(protocol_file("paper_analysis.toml")), "--simulate", "--out", str(out)]
     assert main(argv) == 0 and json.loads((out / INDEX).read_text(encoding="utf-8"))["complete"]

@@ -244,3 +244,21 @@ def test_whole_motions_without_segmentation_morph_as_one_primitive(walks):
     (walk, limp), _ = walks
     out = morph("hstmm-constant", [walk, limp], None, [0.5, 0.5], steps=50)
     assert out.n_frames > 0 and isinstance(Segmentation.whole(walk.n_frames), Segmentation)
+
+
+def test_kata_primitive_5_misalignment_is_the_performers_not_the_matching(kata_model):
+    """Primitive 5: danuta lifts the left foot and sets the right heel down within 2 of 200 samples, marcin
+    38 samples apart; no warp within max_slope 2 aligns both, so the warning stays and says what to do.
+    Elsewhere the events matched across the prototypes align (the average's own flags are no events)."""
+    share = kata_model.correspondences.misalignment
+    worst = np.nan_to_num(share, nan=0.0)
+    assert np.unravel_index(np.argmax(worst), worst.shape) == (1, 4) and worst[1, 4] > 0.1
+    worst[1, 4] = 0.0
+    assert worst.max() < 0.05
+    model = build_model(kata_model.prototypes, kata_model.segmentations)
+    with pytest.warns(UserWarning, match=r"primitive 5 \(its frames .*max_slope.*cleanup=True"):
+        _ = model.correspondences
+    steep = build_model(kata_model.prototypes, kata_model.segmentations, max_slope=20.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert np.nanmax(steep.correspondences.misalignment) < 0.1

@@ -244,9 +244,14 @@ class MorphModel:
         for i in range(n):
             segs = normalised[:, i]
             if self.contacts is not None and opts.contact_events:
+                if opts.reference == "average":  # matched across the prototypes, at their mean time
 
-                def anchors(k, ref, segs=segs):
-                    return event_anchors(segs[k][:, flags], ref[:, flags])
+                    def anchors(k, ref, groups=self._event_groups(i)):
+                        return groups[k]
+                else:
+
+                    def anchors(k, ref, segs=segs):
+                        return event_anchors(segs[k][:, flags], ref[:, flags])
             else:
                 anchors = None
             if opts.reference == "average":
@@ -272,15 +277,17 @@ class MorphModel:
         share = np.full((n_p, n), np.nan)
         if self.contacts is None:
             return share, share.copy()
-        # events of the reference: its prototype's, or (average) where the warped flags agree on average
+        # events of the reference: its prototype's, or (average) each event matched in every prototype, at the
+        # prototypes' mean time (the average's flags are no events: where the prototypes disagree they hover
+        # about 1/2 and cross it at random, and a real event matched to such a crossing reads as misaligned)
         for i in range(n):
             if self.options.reference == "average":
-                inverse = [np.interp(np.arange(steps), w, np.arange(steps)) for w in warps[:, i]]
-                ref_flags = np.mean(
-                    [sample(self.contacts[p, i, :, :N_FLAGS], t) for p, t in enumerate(inverse)], axis=0
-                )
-            else:
-                ref_flags = self.contacts[int(self.options.reference), i, :, :N_FLAGS]
+                for p, pairs in enumerate(self._event_groups(i)):
+                    if len(pairs):
+                        gap = np.abs(np.interp(pairs[:, 0], np.arange(steps), warps[p, i]) - pairs[:, 1])
+                        share[p, i] = gap.max() / (steps - 1)
+                continue
+            ref_flags = self.contacts[int(self.options.reference), i, :, :N_FLAGS]
             for p in range(n_p):
                 gap = event_misalignment(self.contacts[p, i, :, :N_FLAGS], ref_flags, warps[p, i])
                 if len(gap):
@@ -289,14 +296,35 @@ class MorphModel:
         worst = np.nan_to_num(share, nan=0.0)
         if worst.max() > MISALIGNMENT_WARNING:
             p, i = np.unravel_index(np.argmax(worst), worst.shape)
+            a, b = self.segmentations[p].boundaries[i : i + 2]
+            opts = self.options
+            remedy = (
+                "build_model(..., contact_events=True) anchors the warps at matched events"
+                if not opts.contact_events or self.contacts is None
+                else f"no warp with a local tempo ratio up to max_slope={opts.max_slope:g} aligns them all: the "
+                "performers' contact events follow each other at different tempi there (or one has events the "
+                "other lacks); put a primitive boundary between those events in every segmentation, raise "
+                "build_model's max_slope (e.g. 20), or pin the feet afterwards with synthesize(..., cleanup=True)"
+            )
             warnings.warn(
                 f"matched foot-contact events of {_label(self.prototypes[p], p)} lie {share[p, i]:.0%} of primitive "
-                f"{i + 1} ({frames[p, i]:.1f} frames) from the reference's after warping (warning above "
-                f"{MISALIGNMENT_WARNING:.0%}): warped morphs may slide there (build_model's contact_weight and "
-                "contact_events align them)",
+                f"{i + 1} (its frames {a}-{b}; {frames[p, i]:.1f} frames) from the reference's after warping "
+                f"(warning above {MISALIGNMENT_WARNING:.0%}), so warped morphs may slide there; {remedy}. "
+                "model.correspondences.misalignment lists every primitive",
                 stacklevel=3,
             )
         return share, frames
+
+    def _event_groups(self, i: int) -> list[np.ndarray]:
+        """Per prototype, (K, 2) pairs (its event's sample, the average reference's) for primitive i: the contact
+        events of prototype 0 matched in every prototype (contact_events.anchors), placed at their mean time."""
+        flags = self.contacts[:, i, :, :N_FLAGS]
+        pairs = [event_anchors(f, flags[0]) for f in flags]  # (K_p, 2): (prototype p's, prototype 0's)
+        common = np.array(sorted(set.intersection(*(set(p[:, 1].tolist()) for p in pairs))))
+        if not len(common):
+            return [np.zeros((0, 2)) for _ in pairs]
+        times = np.stack([p[np.searchsorted(p[:, 1], common, sorter=np.argsort(p[:, 1])), 0] for p in pairs])
+        return [np.stack([t, times.mean(axis=0)], axis=1) for t in times]
 
     @cached_property
     def aligned(self) -> Aligned:

@@ -103,7 +103,7 @@ def test_trim_and_errors():
     m = smooth_motion(chain_skeleton(), frames=50)
     t = trim(m, 10, -10)
     assert t.n_frames == 30 and np.array_equal(t.root_positions, m.root_positions[10:40])
-    with pytest.raises(ValueError, match="leaves no frames"):
+    with pytest.raises(ValueError, match="leaves none"):
         trim(m, 40, 20)
     with pytest.raises(ValueError, match="positive"):
         resample_fps(m, 0)

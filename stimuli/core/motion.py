@@ -25,7 +25,7 @@ from numbers import Real
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from morphlab.errors import InputError
+from morphlab.errors import ArgumentError, InputError
 from morphlab.stimuli.core.quaternion import quat_mul
 
 UP_AXIS = 1  # index of the vertical axis (Y)
@@ -141,11 +141,25 @@ class Skeleton:
         object.__setattr__(self, "end_offsets", np.asarray(self.end_offsets, dtype=float).reshape(-1, 3))
         n = len(self.names)
         if parents.shape != (n,) or self.offsets.shape != (n, 3):
-            raise ValueError(f"skeleton: {n} names but parents {parents.shape}, offsets {self.offsets.shape}")
+            raise ArgumentError(
+                "Skeleton",
+                "parents, offsets",
+                f"expected {n} of each for {n} names, found parents {parents.shape} and offsets {self.offsets.shape}",
+            )
         if n == 0 or parents[0] != -1 or np.any(parents[1:] < 0) or np.any(parents[1:] >= np.arange(1, n)):
-            raise ValueError("skeleton: joints must be in topological order with a single root at index 0")
+            raise ArgumentError(
+                "Skeleton",
+                "parents",
+                "expected joints in topological order with a single root at index 0 "
+                f"(parents[0] = -1, 0 <= parents[j] < j), found {parents.tolist()[:8]}...",
+            )
         if len(set(self.names)) != n:
-            raise ValueError("skeleton: joint names must be unique")
+            raise ArgumentError(
+                "Skeleton",
+                "names",
+                "expected unique joint names, found "
+                f"{sorted({x for x in self.names if self.names.count(x) > 1})} more than once",
+            )
         if not self.channels:
             default = ("Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation")
             object.__setattr__(self, "channels", (default,) + (default[3:],) * (n - 1))
@@ -194,17 +208,19 @@ class Motion:
         object.__setattr__(self, "rotations", np.asarray(self.rotations, dtype=float))
         f, j = self.root_positions.shape[0], self.skeleton.n_joints
         if self.root_positions.shape != (f, 3) or self.rotations.shape != (f, j, 4):
-            raise ValueError(
-                f"motion {self.name!r}: root_positions {self.root_positions.shape} and rotations "
-                f"{self.rotations.shape} do not match {j} joints"
+            raise ArgumentError(
+                "Motion",
+                "root_positions, rotations",
+                f"expected shapes (F, 3) and (F, {j}, 4) for {j} joints, found {self.root_positions.shape} and "
+                f"{self.rotations.shape}",
             )
         if self.joint_translations is not None:
             jt = np.asarray(self.joint_translations, dtype=float)
             if jt.shape != (f, j, 3):
-                raise ValueError(f"motion {self.name!r}: joint_translations {jt.shape}, expected {(f, j, 3)}")
+                raise ArgumentError("Motion", "joint_translations", f"expected shape {(f, j, 3)}, found {jt.shape}")
             object.__setattr__(self, "joint_translations", jt)
-        if not self.fps > 0:
-            raise ValueError(f"motion {self.name!r}: fps must be positive, got {self.fps}")
+        if not (isinstance(self.fps, Real) and 0 < self.fps < math.inf):
+            raise ArgumentError("Motion", "fps", f"expected a positive finite frame rate, found {self.fps!r}")
 
     @property
     def n_frames(self) -> int:
@@ -243,11 +259,14 @@ class MarkerMotion:
     def __post_init__(self):
         object.__setattr__(self, "positions", np.asarray(self.positions, dtype=float))
         if self.positions.ndim != 3 or self.positions.shape[1:] != (len(self.labels), 3):
-            raise ValueError(
-                f"marker motion {self.name!r}: positions {self.positions.shape} do not match {len(self.labels)} labels"
+            raise ArgumentError(
+                "MarkerMotion",
+                "positions",
+                f"expected shape (F, {len(self.labels)}, 3) for {len(self.labels)} labels, "
+                f"found {self.positions.shape}",
             )
-        if not self.fps > 0:
-            raise ValueError(f"marker motion {self.name!r}: fps must be positive, got {self.fps}")
+        if not (isinstance(self.fps, Real) and 0 < self.fps < math.inf):
+            raise ArgumentError("MarkerMotion", "fps", f"expected a positive finite frame rate, found {self.fps!r}")
 
     @property
     def n_frames(self) -> int:
@@ -303,7 +322,11 @@ def forward_kinematics(motion: Motion) -> Pose:
     f, n = motion.n_frames, sk.n_joints
     norms = np.sqrt(np.einsum("fjc,fjc->fj", motion.rotations, motion.rotations))
     if not norms.all():
-        raise ValueError(f"motion {motion.name!r}: zero quaternion among the local rotations")
+        raise ArgumentError(
+            "forward_kinematics",
+            "motion",
+            f"motion {motion.name!r}: expected non-zero quaternions, found a zero one among the local rotations",
+        )
     # joints on axis 0 while looping, so that each joint's frames are contiguous
     local = np.ascontiguousarray((motion.rotations / norms[..., None]).transpose(1, 0, 2))
     quat = np.empty((n, f, 4))

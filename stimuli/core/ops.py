@@ -5,10 +5,13 @@ Frame k of a motion sits at time k / fps; a motion of F frames spans (F - 1) / f
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
+from numbers import Real
 
 import numpy as np
 
+from morphlab.errors import ArgumentError
 from morphlab.stimuli.core.motion import Motion
 from morphlab.stimuli.core.rotations import interval_positions, slerp_resample
 
@@ -37,7 +40,9 @@ def resample_at(motion: Motion, t: np.ndarray, fps: float | None = None) -> Moti
 def resample_steps(motion: Motion, n: int) -> Motion:
     """Resample to exactly n frames spanning the same first-to-last interval (fps adjusted to match)."""
     if n < 2 or motion.n_frames < 2:
-        raise ValueError(f"resample_steps needs at least 2 frames in and out, got {motion.n_frames} -> {n}")
+        raise ArgumentError(
+            "resample_steps", "n", f"expected at least 2 frames in and out, found {motion.n_frames} -> {n}"
+        )
     span = (motion.n_frames - 1) / motion.fps
     return resample_at(motion, np.linspace(0.0, motion.n_frames - 1, n), fps=(n - 1) / span)
 
@@ -64,8 +69,8 @@ def resample_fps(motion: Motion, fps: float) -> Motion:
     >>> resample_fps(walk, 60).n_frames
     262
     """
-    if not fps > 0:
-        raise ValueError(f"frame rate must be positive, got {fps}")
+    if not (isinstance(fps, Real) and 0 < fps < math.inf):
+        raise ArgumentError("resample_fps", "fps", f"expected a positive finite frame rate, found {fps!r}")
     span = (motion.n_frames - 1) / motion.fps
     n = int(np.floor(span * fps + 1e-9)) + 1
     return resample_at(motion, np.arange(n) * (motion.fps / fps), fps=fps)
@@ -82,7 +87,11 @@ def trim(motion: Motion, start: int = 0, stop: int | None = None) -> Motion:
     """
     sl = slice(start, stop)
     if len(range(*sl.indices(motion.n_frames))) == 0:
-        raise ValueError(f"trim [{start}:{stop}] leaves no frames of {motion.n_frames}")
+        raise ArgumentError(
+            "trim",
+            "start, stop",
+            f"expected at least one frame to remain, [{start}:{stop}] leaves none of {motion.n_frames}",
+        )
     jt = None if motion.joint_translations is None else motion.joint_translations[sl]
     return replace(
         motion, root_positions=motion.root_positions[sl], rotations=motion.rotations[sl], joint_translations=jt

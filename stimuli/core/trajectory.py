@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from morphlab.errors import ArgumentError
 from morphlab.stimuli.core.motion import UP_AXIS, Motion, Skeleton
 from morphlab.stimuli.core.quaternion import quat_conj, quat_mul, quat_rotate
 from morphlab.stimuli.core.rotations import continuous_sign, exp_map, log_map, mean_rotation, split_heading, yaw_quat
@@ -71,7 +72,9 @@ def reference_rotations(motions: Sequence[Motion]) -> np.ndarray:
     """Per-joint mean (chordal) of the heading-free local rotations over all frames of all motions: (J, 4)."""
     n = {m.skeleton.n_joints for m in motions}
     if len(n) != 1:
-        raise ValueError(f"reference_rotations needs motions of one topology, got joint counts {sorted(n)}")
+        raise ArgumentError(
+            "reference_rotations", "motions", f"expected motions of one topology, found joint counts {sorted(n)}"
+        )
     q = np.concatenate([heading_free_rotations(m)[1] for m in motions], axis=0)
     return np.stack([mean_rotation(q[:, j]) for j in range(q.shape[1])])
 
@@ -111,7 +114,9 @@ def to_trajectory(motion: Motion, references: np.ndarray | None = None) -> tuple
         references = reference_rotations([motion])
     references = np.asarray(references, dtype=float)
     if references.shape != (motion.skeleton.n_joints, 4):
-        raise ValueError(f"references {references.shape} do not match {motion.skeleton.n_joints} joints")
+        raise ArgumentError(
+            "to_trajectory", "references", f"expected shape ({motion.skeleton.n_joints}, 4), found {references.shape}"
+        )
     heading, q = heading_free_rotations(motion)
     rel = continuous_sign(quat_mul(quat_conj(references)[None], q))
     origin = motion.root_positions[0].copy()
@@ -153,9 +158,15 @@ def from_trajectory(
     skeleton = layout.skeleton if skeleton is None else skeleton
     x = np.asarray(x, dtype=float)
     if x.ndim != 2 or x.shape[1] != layout.dims:
-        raise ValueError(f"trajectory of shape {x.shape} does not match its layout ({layout.dims} columns)")
+        raise ArgumentError(
+            "from_trajectory", "x", f"expected shape (F, {layout.dims}): the layout's columns, found {x.shape}"
+        )
     if skeleton.n_joints != layout.n_joints:
-        raise ValueError(f"skeleton has {skeleton.n_joints} joints, the trajectory {layout.n_joints}")
+        raise ArgumentError(
+            "from_trajectory",
+            "skeleton",
+            f"expected {layout.n_joints} joints as the trajectory, found {skeleton.n_joints}",
+        )
     f, n = len(x), layout.n_joints
     heading = x[:, 3] + layout.heading0
     root = quat_rotate(yaw_quat(np.full(f, layout.heading0)), x[:, layout.root_position]) + layout.origin

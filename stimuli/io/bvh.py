@@ -58,8 +58,20 @@ _FULL_ROTATION = ("Zrotation", "Xrotation", "Yrotation")
 def read_bvh(path: str | Path, units: str = "auto", fps: float | None = None) -> Motion:
     """Read a BVH file into a Motion (metres, Y up); see the module docstring for the conventions.
 
-    units: the file's length unit ('m', 'cm', 'mm', 'in') or 'auto' (by figure size).
-    fps: overrides the file's Frame Time (Hz).
+    Parameters
+    ----------
+    path : str or Path
+        The BVH file.
+    units : {'auto', 'm', 'cm', 'mm', 'in'}
+        The file's length unit; 'auto' decides by the figure's size (the rule is in ``io.units``).
+    fps : float, optional
+        Overrides the file's Frame Time (Hz).
+
+    Returns
+    -------
+    Motion
+        Root positions (F, 3) and local rotations (F, J, 4) in the file's joint order; see ``load_motion``
+        for an example.
     """
     path = Path(path)
     text = read_text(path)
@@ -365,6 +377,19 @@ def write_bvh(motion: Motion, path: str | Path, units: str = "cm") -> None:
 
     The file is written atomically (a temporary file renamed over path): a killed process leaves the old file or
     the new one, never a truncated one. Bad arguments raise morphlab.errors.ArgumentError.
+
+    Parameters
+    ----------
+    motion : Motion
+        Any motion; joints keep their channel order (``Skeleton.channels``).
+    path : str or Path
+        The file to write.
+    units : {'cm', 'm', 'mm', 'in'}
+        Length unit of the file.
+
+    Examples
+    --------
+    See ``load_motion``.
     """
     if not isinstance(path, (str, Path)) or not str(path).strip():
         raise ArgumentError("write_bvh", "path", f"expected a file path, found {type(path).__name__} {path!r}")

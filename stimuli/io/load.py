@@ -24,6 +24,28 @@ def load_motion(path: str | Path, **opts) -> Motion | MarkerMotion:
     name is the AMC's subject prefix (135_06.amc -> 135.asf), else the folder's only .asf file.
     A bad argument (not a path, fps not a rate of 1 Hz to 10 kHz, an unknown unit) raises
     morphlab.errors.ArgumentError naming it; a bad file, MotionFormatError naming the file and line.
+
+    Parameters
+    ----------
+    path : str or Path
+        A .bvh, .amc or .c3d file.
+    **opts
+        Options of the reader: ``units`` ('auto', 'm', 'cm', 'mm', 'in'), ``fps`` (Hz, overrides the file),
+        ``asf`` (AMC only), ``up`` (C3D only).
+
+    Returns
+    -------
+    Motion or MarkerMotion
+        F frames; ``notes`` says what was converted or assumed.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from morphlab.stimuli import builtin_prototypes, load_motion, write_bvh
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "walk.bvh"
+    >>> write_bvh(builtin_prototypes()["walk"], path)
+    >>> load_motion(path)
+    Motion('walk': 524 frames at 120 Hz = 4.37 s, 21 joints)
     """
     if isinstance(path, bytes) or not isinstance(path, (str, os.PathLike)) or not str(path).strip():
         raise ArgumentError("load_motion", "path", f"expected a file path, found {type(path).__name__} {path!r}")

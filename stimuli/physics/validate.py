@@ -240,11 +240,38 @@ def validate(
     sex: str = "male",
     cutoff_hz: float = 6.0,
 ) -> Validation:
-    """All metrics of METRICS for one motion; prototypes (Motions) give the posture references.
+    """All metrics of METRICS for one motion: ZMP against the support polygon, foot contacts and sliding,
+    self-collision, joint limits, bone lengths, ground penetration, jerk, posture distance.
 
-    height (m), mass (kg) and sex scale the de Leva model; cutoff_hz is the differentiator's cut-off for the
-    ZMP (Hz). Bad input (fewer than 2 frames, NaN frames, a skeleton without feet, marker prototypes) raises
+    Bad input (fewer than 2 frames, NaN frames, a skeleton without feet, marker prototypes) raises
     InputError naming the motion.
+
+    Parameters
+    ----------
+    motion : Motion or MarkerMotion
+        F frames (markers get the kinematic metrics only).
+    prototypes : sequence of Motion
+        Posture references: the distance to the nearest prototype posture.
+    height, mass : float
+        Body height (m) and mass (kg) of the de Leva model (the paper: 1.75 m, 79 kg).
+    sex : {"male", "female"}
+        Which de Leva table.
+    cutoff_hz : float
+        Cut-off of the smoothing differentiator for the ZMP (Hz).
+
+    Returns
+    -------
+    Validation
+        ``metrics`` (name -> value, see METRICS for units), per-frame ``series`` (F,), ``details``, ``notes``;
+        ``to_frame()`` for a table.
+
+    Examples
+    --------
+    >>> import morphlab.stimuli as ms
+    >>> walk, limp = ms.builtin_prototypes().values()
+    >>> v = ms.validate(walk, [walk, limp])
+    >>> v.metrics["frames"], round(v.metrics["posture_distance_mean"], 6)  # a prototype is its own nearest
+    (524.0, 0.0)
     """
     prototypes = _arguments(motion, prototypes, height, mass, sex, cutoff_hz)
     source = motion.name or "motion"

@@ -38,11 +38,13 @@ def contact_features(motion: Motion) -> np.ndarray:
 
     Raises InputError (from the body model) when the skeleton's feet cannot be found.
     """
-    from morphlab.stimuli.physics.body_model import body_model, body_state
+    from morphlab.stimuli.core.motion import forward_kinematics
+    from morphlab.stimuli.physics.body_model import body_model, foot_points
     from morphlab.stimuli.physics.contacts import detect_contacts
 
-    state = body_state(body_model(motion.skeleton), motion)
-    contacts = detect_contacts(state.feet, motion.fps)
+    # the feet only (body_state's segments and centres of mass are not needed here)
+    feet = foot_points(body_model(motion.skeleton), forward_kinematics(motion), motion.skeleton, motion.fps)
+    contacts = detect_contacts(feet, motion.fps)
     on = np.concatenate([contacts.foot_contact, contacts.in_contact[:, :, 0]], axis=1).astype(float)
     flags = gaussian_filter1d(on, FLAG_SMOOTH_S * motion.fps, axis=0)
     height = np.clip(np.nan_to_num(contacts.height, nan=HEIGHT_CLIP).min(axis=2), 0.0, HEIGHT_CLIP)

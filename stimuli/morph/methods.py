@@ -649,6 +649,14 @@ def _lerp_knots(values: np.ndarray, clock: np.ndarray, primitive: np.ndarray) ->
 # durations (M-1,) of those steps in s) ----------------------------------------------------------------------
 
 
+def _blend(w: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(M, d) sum_p w[:, p] x[p] for weights w (M, P) and prototype arrays x (P, M, d) (einsum is slower)."""
+    out = w[:, 0, None] * x[0]
+    for p in range(1, len(x)):
+        out += w[:, p, None] * x[p]
+    return out
+
+
 class _Grid(NamedTuple):
     clock: np.ndarray
     positions: np.ndarray
@@ -680,7 +688,7 @@ def _hstmm_constant(
     w_steps = w[:-1]
     dt = _step_durations(model, grid, w_steps)
     if warping and combination == "eq4":
-        shape = _warped_reference(model, w) + np.einsum("mp,pmd->md", w, model.displacements)
+        shape = _warped_reference(model, w) + _blend(w, model.displacements)
         ends = np.einsum("kp,pkd->kd", b, model.boundary_samples)
         return grid.clock, shape + _lerp_knots(ends, grid.clock, primitive), w_steps, dt
     # eq. 5 written as the blend of the samples plus the lines through the boundary points weighted by
@@ -690,11 +698,13 @@ def _hstmm_constant(
     # is eq. 5's value; with constant weights the lines vanish.
     u = (grid.clock - primitive)[:, None]
     ends = model.boundary_samples  # (P, n+1, d)
-    values = np.einsum("mp,pmd->md", w, grid.samples)
-    values += (1.0 - u) * np.einsum("mp,pmd->md", b[primitive] - w, ends[:, primitive])
-    values += u * np.einsum("mp,pmd->md", b[primitive + 1] - w, ends[:, primitive + 1])
+    w_prim = schedule.per_primitive_weights(n)  # (n, P)
+    start_line = _blend(b[:-1] - w_prim, ends[:, :-1])  # (n, d) the lines' weighted ends, per primitive
+    end_line = _blend(b[1:] - w_prim, ends[:, 1:])
+    values = _blend(w, grid.samples)
+    values += (1.0 - u) * start_line[primitive] + u * end_line[primitive]
     if len(cols):  # the root's path as velocities blended with the primitive weights (no boundary-line drift)
-        inc = np.einsum("kp,pkd->kd", w_steps, np.diff(grid.samples[..., cols], axis=1))
+        inc = _blend(w_steps, np.diff(grid.samples[..., cols], axis=1))
         start = b[0] @ grid.samples[:, 0, cols]
         values[:, cols] = np.concatenate([start[None], start + np.cumsum(inc, axis=0)])
     return grid.clock, values, w_steps, dt
@@ -766,9 +776,9 @@ def continuous_combination(
     else:
         ref = np.zeros(grid.samples.shape[1:])  # any reference cancels when sum w = 1
         disp = grid.samples
-    values = ref + np.einsum("mp,pmd->md", w, disp)  # eq. 6
+    values = ref + _blend(w, disp)  # eq. 6
     cols = integrated_columns(model, integrate)
-    inc = np.diff(ref[:, cols], axis=0) + np.einsum("kp,pkd->kd", w_steps, np.diff(disp[..., cols], axis=1))
+    inc = np.diff(ref[:, cols], axis=0) + _blend(w_steps, np.diff(disp[..., cols], axis=1))
     start = w[0] @ grid.samples[:, 0, cols]  # eq. 9
     values[:, cols] = np.concatenate([start[None], start + np.cumsum(inc, axis=0)])
     return grid.clock, values, w_steps, _step_durations(model, grid, w_steps)
@@ -789,8 +799,8 @@ def _pca(model: MorphModel, schedule: Schedule, pca_components: int | None = Non
     basis = vt[:components]  # (k, dp) eigen-postures
     post = model.posture
     coef = (model.samples[..., post] - mean) @ basis.T  # (P, M, k)
-    values = np.einsum("mp,pmd->md", w, model.samples)
-    values[:, post] = mean + np.einsum("mp,pmq->mq", w, coef) @ basis
+    values = _blend(w, model.samples)
+    values[:, post] = mean + _blend(w, coef) @ basis
     return grid.clock, values, w_steps, _step_durations(model, grid, w_steps)
 
 

@@ -262,3 +262,80 @@ def test_kata_primitive_5_misalignment_is_the_performers_not_the_matching(kata_m
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert np.nanmax(steep.correspondences.misalignment) < 0.1
+
+
+# --- issue 12: every bad argument of the morph API is an ArgumentError naming the function and the argument
+
+
+@pytest.mark.parametrize(
+    "call, where",
+    [
+        (lambda w, s: morph("pca", ["a.bvh", "b.bvh"], None, [0.5, 0.5]), "morph, prototypes"),
+        (lambda w, s: build_model(["a.bvh"]), "build_model, prototypes"),
+        (lambda w, s: build_model("a.bvh"), "build_model, prototypes"),
+        (lambda w, s: build_model([]), "build_model, prototypes"),
+        (lambda w, s: build_model(w, s, steps=2), "build_model, steps"),
+        (lambda w, s: build_model(w, s, steps=True), "build_model, steps"),
+        (lambda w, s: build_model(w, s, fps=-1), "build_model, fps"),
+        (lambda w, s: build_model(w, s, lam="x"), "build_model, lam"),
+        (lambda w, s: build_model(w, s, contact_weight=-1), "build_model, contact_weight"),
+        (lambda w, s: build_model(w, s, reference=5), "build_model, reference"),
+        (lambda w, s: build_model(w, s, interpolation="spline"), "build_model, interpolation"),
+        (lambda w, s: build_model(w, s, substeps=0), "build_model, substeps"),
+        (lambda w, s: build_model(w, s, iterations=-1), "build_model, iterations"),
+        (lambda w, s: build_model(w, s, contact_events="yes"), "build_model, contact_events"),
+        (lambda w, s: build_model(w, s[:1]), "build_model, segmentations"),
+        (lambda w, s: build_model(w, "walk.toml"), "build_model, segmentations"),
+        (lambda w, s: build_model(w, [[0, 5], ["a", "b"]]), "build_model, segmentations"),
+        (lambda w, s: synthesize("model", "pca", [0.5, 0.5]), "synthesize, model"),
+        (lambda w, s: synthesize(build_model(w, s), "pca", [0.5, 0.5], pca_components=0), "synthesize, pca_comp"),
+        (lambda w, s: synthesize(build_model(w, s), "pca", [0.2, 0.2]), "synthesize, schedule"),
+        (lambda w, s: synthesize(build_model(w, s), "pca", [1.0]), "synthesize, schedule"),
+        (lambda w, s: synthesize(build_model(w, s), "pca", ["a", "b"]), "synthesize, schedule"),
+        (lambda w, s: synthesize(build_model(w, s), "pca", [0.5, 0.5], cleanup="yes"), "synthesize, cleanup"),
+        (lambda w, s: synthesize(build_model(w, s), "hstmm", [0.5, 0.5]), "combine, method"),
+        (lambda w, s: combine(build_model(w, s), "pca", [0.5, 0.5], combination="x"), "combine, combination"),
+        (lambda w, s: combine(build_model(w, s), "pca", [0.5, 0.5], integrate="x"), "synthesize, integrate"),
+    ],
+)
+def test_bad_arguments_of_the_morph_api_are_argument_errors(walks, call, where):
+    from morphlab.errors import ArgumentError
+
+    protos, segs = walks
+    with pytest.raises(ArgumentError, match=f"^{where}"):
+        call(protos, segs)
+
+
+def test_bad_arguments_of_correspond_schedules_and_segmentation_are_argument_errors(walks):
+    from morphlab.errors import ArgumentError
+    from morphlab.stimuli.morph.correspondence import correspond
+    from morphlab.stimuli.morph.schedule import constant, per_primitive, piecewise
+    from morphlab.stimuli.morph.segmentation import segment_like
+
+    x = np.zeros((10, 2))
+    cases = [
+        (lambda: correspond(x, np.zeros((9, 2))), "correspond, x_p, x_r"),
+        (lambda: correspond("a", x), "correspond, x_p"),
+        (lambda: correspond(x, x, lam=-1), "correspond, lam"),
+        (lambda: correspond(x, x, weights=[1, -1]), "correspond, weights"),
+        (lambda: correspond(x, x, substeps=0), "correspond, substeps"),
+        (lambda: correspond(x, x, max_slope=500), "correspond, max_slope"),
+        (lambda: correspond(x, x, smooth=-1), "correspond, smooth"),
+        (lambda: correspond(x, x, anchors=[1, 2, 3]), "correspond, anchors"),
+        (lambda: constant([0.7, 0.7]), "constant, w"),
+        (lambda: constant("ab"), "constant, w"),
+        (lambda: ramp([1, 0], [0, 1, 0]), "ramp, start, end"),
+        (lambda: ramp([2, -1], [0, 1]), "ramp, start, end"),
+        (lambda: per_primitive([[1, 0], [0.5, 0.6]]), "per_primitive, w"),
+        (lambda: piecewise([1, 0], [[1, 0], [0, 1]]), "piecewise, knots"),
+        (lambda: Segmentation([5, 3], ()), "Segmentation, boundaries"),
+        (lambda: Segmentation(["a"], ()), "Segmentation, boundaries"),
+        (lambda: segment_like("walk.bvh", walks[1][0], walks[0][1]), "segment_like, template"),
+        (lambda: segment_like(walks[0][0], [0, 10], walks[0][1]), "segment_like, segmentation"),
+        (lambda: segment_like(walks[0][0], walks[1][0], walks[0][1], joints=("Nose",)), "limb_signals, joints"),
+    ]
+    for call, where in cases:
+        with pytest.raises(ArgumentError, match=f"^{where}"):
+            call()
+    with pytest.raises(ArgumentError, match="load it first"):  # says what to do with a file name
+        morph("pca", ["a.bvh", "b.bvh"], None, [0.5, 0.5])

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from morphlab.errors import ArgumentError
 from morphlab.stimuli.morph.defaults import (
     DEFAULT_ITERATIONS,
     DEFAULT_LAMBDA,
@@ -121,23 +122,36 @@ def correspond(
     >>> bool(np.abs(c.X).max() < 0.05)
     True
     """
-    x_p = np.ascontiguousarray(x_p, dtype=float)
-    x_r = np.ascontiguousarray(x_r, dtype=float)
+    x_p, x_r = _floats("correspond", "x_p", x_p), _floats("correspond", "x_r", x_r)
     if x_p.ndim != 2 or x_p.shape != x_r.shape or len(x_p) < 2:
-        raise ValueError(
+        raise ArgumentError(
+            "correspond",
+            "x_p, x_r",
             f"correspondence needs two trajectories of one shape (N >= 2, d); got {x_p.shape} "
-            f"and {x_r.shape} (resample both to the same number of steps first)"
+            f"and {x_r.shape} (resample both to the same number of steps first)",
         )
-    if not lam >= 0:
-        raise ValueError(f"lambda must be >= 0, got {lam}")
+    if isinstance(lam, bool) or not isinstance(lam, (int, float, np.integer, np.floating)) or not lam >= 0:
+        raise ArgumentError("correspond", "lam", f"expected a number >= 0, found {lam!r}")
     d = x_p.shape[1]
-    w = np.ones(d) if weights is None else np.asarray(weights, dtype=float)
+    w = np.ones(d) if weights is None else _floats("correspond", "weights", weights)
     if w.shape != (d,) or not np.all(w >= 0) or not np.all(np.isfinite(w)):
-        raise ValueError(f"weights must be {d} finite non-negative numbers, got {w!r}")
+        raise ArgumentError("correspond", "weights", f"expected {d} finite non-negative numbers, found {w!r}")
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        raise ArgumentError("correspond", "substeps", f"expected an integer >= 1, found {substeps!r}")
+    if isinstance(max_slope, bool) or not isinstance(max_slope, (int, float, np.integer, np.floating)):
+        raise ArgumentError("correspond", "max_slope", f"expected a number, found {max_slope!r}")
     k = int(substeps)
     steps = int(round(max_slope * k))
-    if k < 1 or steps < k or steps > 127:
-        raise ValueError(f"need substeps >= 1 and 1 <= max_slope <= 127 / substeps, got {substeps}, {max_slope}")
+    if steps < k or steps > 127:
+        raise ArgumentError(
+            "correspond", "max_slope", f"expected 1 <= max_slope <= 127 / substeps ({127 / k:g}), found {max_slope!r}"
+        )
+    if isinstance(smooth, bool) or not isinstance(smooth, (int, float, np.integer, np.floating)) or not smooth >= 0:
+        raise ArgumentError("correspond", "smooth", f"expected a number >= 0, found {smooth!r}")
+    if anchors is not None:
+        anchors = _floats("correspond", "anchors", anchors)
+        if anchors.ndim != 2 or anchors.shape[1] != 2:
+            raise ArgumentError("correspond", "anchors", f"expected (K, 2) sample pairs, found shape {anchors.shape}")
     a, b, norms = _centred(x_p, x_r, np.sqrt(w))
     lo, hi = band(len(x_p), k, steps, anchors)
     warp = _dp_path(a @ b.T, norms, float(lam), k, steps, lo, hi) / k
@@ -316,11 +330,22 @@ def _smooth(warp, kernel):
     return out
 
 
-def check_weights(w: np.ndarray, extrapolate: bool = False, tol: float = 1e-6) -> np.ndarray:
-    """Validate convex weights (..., P): sum 1 along the last axis, each in [0, 1] unless extrapolate."""
-    w = np.asarray(w, dtype=float)
+def _floats(function: str, argument: str, x) -> np.ndarray:
+    """x as a contiguous float array; ArgumentError naming the argument where it holds no numbers."""
+    try:
+        return np.ascontiguousarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ArgumentError(function, argument, f"expected an array of numbers, found {type(x).__name__}") from None
+
+
+def check_weights(
+    w: np.ndarray, extrapolate: bool = False, tol: float = 1e-6, function: str = "check_weights", argument: str = "w"
+) -> np.ndarray:
+    """Validate convex weights (..., P): sum 1 along the last axis, each in [0, 1] unless extrapolate; an
+    ArgumentError names `function` and `argument` otherwise."""
+    w = _floats(function, argument, w)
     if w.ndim == 0 or w.shape[-1] == 0 or not np.all(np.isfinite(w)):
-        raise ValueError(f"weights must be finite numbers, one per prototype, got {w!r}")
+        raise ArgumentError(function, argument, f"weights must be finite numbers, one per prototype, got {w!r}")
     rows = w.reshape(-1, w.shape[-1])
     off = np.flatnonzero(np.abs(rows.sum(axis=1) - 1.0) > tol)
     out = np.flatnonzero(np.any((rows < -tol) | (rows > 1 + tol), axis=1)) if not extrapolate else []
@@ -331,18 +356,20 @@ def check_weights(w: np.ndarray, extrapolate: bool = False, tol: float = 1e-6) -
         if len(bad):
             k = bad[0]
             which = f"weight vector {k} of {len(rows)}" if len(rows) > 1 else "weights"
-            raise ValueError(f"weights {rule}; {which} {rows[k].tolist()} sum to {rows[k].sum():.6g}")
+            raise ArgumentError(
+                function, argument, f"weights {rule}; {which} {rows[k].tolist()} sum to {rows[k].sum():.6g}"
+            )
     return w
 
 
 def combine(x_r: np.ndarray, corrs: Sequence[Correspondence], w: np.ndarray, extrapolate: bool = False) -> np.ndarray:
     """Eq. 3-4 with constant weights w (P,): x(t) = x_r(t + Σ w_p T_p(t)) + Σ w_p X_p(t)."""
-    w = check_weights(w, extrapolate)
+    w = check_weights(w, extrapolate, function="combine", argument="w")
     if len(w) != len(corrs):
-        raise ValueError(f"{len(w)} weights for {len(corrs)} prototypes")
+        raise ArgumentError("combine", "w", f"{len(w)} weights for {len(corrs)} prototypes")
     warp = np.tensordot(w, np.stack([c.warp for c in corrs]), axes=1)
     if np.any(np.diff(warp) <= 0):
-        raise ValueError("the combined time warp is not monotone (extrapolation too far)")
+        raise ArgumentError("combine", "w", "the combined time warp is not monotone (extrapolation too far)")
     return sample(x_r, warp) + np.tensordot(w, np.stack([c.X for c in corrs]), axes=1)
 
 

@@ -65,8 +65,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from morphlab.errors import InputError
-from morphlab.stimuli.core.motion import Motion, forward_kinematics
+from morphlab.errors import ArgumentError, InputError
+from morphlab.stimuli.core.motion import Motion, check_rate, forward_kinematics
 from morphlab.stimuli.core.quaternion import quat_rotate
 from morphlab.stimuli.core.rotations import continuous_sign, split_heading, yaw_quat
 from morphlab.stimuli.core.trajectory import TrajectoryLayout, from_trajectory, reference_rotations, to_trajectory
@@ -115,7 +115,7 @@ def check_options(source: str, given: dict, valid: Sequence[str]) -> None:
         if key not in valid:
             close = difflib.get_close_matches(key, valid, n=1)
             hint = f"did you mean {close[0]!r}? " if close else ""
-            raise InputError(source, key, f"unknown option; {hint}expected one of {', '.join(sorted(valid))}")
+            raise ArgumentError(source, key, f"unknown option; {hint}expected one of {', '.join(sorted(valid))}")
 
 
 def _keywords(fn: Callable) -> tuple[str, ...]:
@@ -469,37 +469,58 @@ def build_model(
     >>> build_model([walk, limp], lamda=2.0)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    morphlab.errors.InputError: build_model, lamda: unknown option; did you mean 'lam'? expected one of ...
+    morphlab.errors.ArgumentError: build_model, lamda: unknown option; did you mean 'lam'? expected one of ...
     """
     check_options("build_model", unknown, _keywords(build_model))
-    protos = tuple(prototypes)
-    if not protos:
-        raise ValueError("morphing needs at least one prototype")
+    protos = _prototypes(prototypes)
     labels = [_label(m, k) for k, m in enumerate(protos)]
     check_topology([replace(m.skeleton, end_parents=[], end_offsets=np.zeros((0, 3))) for m in protos], labels)
     skeletons, note = common_end_sites([m.skeleton for m in protos])
     protos = tuple(replace(m, skeleton=sk) for m, sk in zip(protos, skeletons, strict=True))
     notes = (note,) if note else ()
     if interpolation not in INTERPOLATIONS:
-        raise ValueError(f"interpolation must be one of {INTERPOLATIONS}, got {interpolation!r}")
+        raise ArgumentError(
+            "build_model", "interpolation", f"expected one of {', '.join(INTERPOLATIONS)}, found {interpolation!r}"
+        )
     if reference != "average" and not (
         isinstance(reference, int) and not isinstance(reference, bool) and 0 <= reference < len(protos)
     ):
-        raise ValueError(f"reference must be 'average' or a prototype index 0 .. {len(protos) - 1}, got {reference!r}")
-    if not isinstance(steps, (int, np.integer)) or steps < 3:
-        raise ValueError(f"steps per primitive must be an integer >= 3, got {steps!r}")
-    if fps is not None and not fps > 0:
-        raise ValueError(f"output frame rate must be positive, got {fps!r}")
-    if not contact_weight >= 0:
-        raise ValueError(f"contact_weight must be >= 0, got {contact_weight!r}")
+        raise ArgumentError(
+            "build_model",
+            "reference",
+            f"expected 'average' or a prototype index 0 .. {len(protos) - 1}, found {reference!r}",
+        )
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 3:
+        raise ArgumentError(
+            "build_model", "steps", f"expected an integer >= 3 (samples per primitive), found {steps!r}"
+        )
+    if fps is not None:
+        check_rate(fps, "build_model", "fps", ArgumentError)
+    _check_number("build_model", "lam", lam, 0.0)
+    _check_number("build_model", "contact_weight", contact_weight, 0.0)
+    _check_number("build_model", "smooth", smooth, 0.0)
+    _check_number("build_model", "max_slope", max_slope, 1.0)
+    for key, value, low in (("substeps", substeps, 1), ("iterations", iterations, 0)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise ArgumentError("build_model", key, f"expected an integer >= {low}, found {value!r}")
+    for key, value in (("registration", registration), ("contact_events", contact_events)):
+        if not isinstance(value, (bool, np.bool_)):
+            raise ArgumentError("build_model", key, f"expected True or False, found {value!r}")
+    if dim_weights is not None:
+        try:
+            dim_weights = np.asarray(dim_weights, dtype=float)
+        except (TypeError, ValueError):
+            raise ArgumentError("build_model", "dim_weights", f"expected numbers, found {dim_weights!r}") from None
     segs = _segmentations(protos, segmentations, labels)
     refs = reference_rotations(protos)
     flat = [to_trajectory(m, refs) for m in protos]
     xs, layouts = [x for x, _ in flat], [lay for _, lay in flat]
     animated = [lab for lab, lay in zip(labels, layouts, strict=True) if lay.animated_translations]
     if animated and len(animated) < len(protos):
-        raise ValueError(
-            f"only some prototypes animate joint translations ({', '.join(animated)}); morphing needs all or none to"
+        raise ArgumentError(
+            "build_model",
+            "prototypes",
+            f"only some prototypes animate joint translations ({', '.join(animated)}); morphing needs all or none to",
         )
     pelvis = _pelvis(protos)
     if pelvis:
@@ -565,6 +586,34 @@ def build_model(
     )
 
 
+def _prototypes(prototypes, function: str = "build_model") -> tuple[Motion, ...]:
+    """The prototypes as a tuple of Motions; ArgumentError naming `prototypes` otherwise (a file name is not a
+    Motion: load it with morphlab.stimuli.io.load.load_motion)."""
+    if isinstance(prototypes, (str, bytes, Motion)) or not isinstance(prototypes, Sequence):
+        raise ArgumentError(
+            function, "prototypes", f"expected a sequence of Motions, found {type(prototypes).__name__}"
+        )
+    protos = tuple(prototypes)
+    if not protos:
+        raise ArgumentError(function, "prototypes", "morphing needs at least one prototype, found none")
+    for k, m in enumerate(protos):
+        if not isinstance(m, Motion):
+            hint = (
+                " (a file name: load it first with morphlab.stimuli.io.load.load_motion)"
+                if isinstance(m, (str, bytes)) or hasattr(m, "__fspath__")
+                else ""
+            )
+            raise ArgumentError(
+                function, "prototypes", f"item {k}: expected a Motion, found {type(m).__name__} {m!r}{hint}"
+            )
+    return protos
+
+
+def _check_number(function: str, argument: str, value, low: float) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not value >= low:
+        raise ArgumentError(function, argument, f"expected a number >= {low:g}, found {value!r}")
+
+
 def _pelvis(protos: Sequence[Motion]) -> int:
     """Index of the joint that carries the body's path when the root stands still (0: the root carries it)."""
     m = protos[0]
@@ -606,26 +655,42 @@ def _label(motion: Motion, k: int) -> str:
 def _segmentations(protos, segmentations, labels) -> list[Segmentation]:
     for m, lab in zip(protos, labels, strict=True):
         if m.n_frames < 2:
-            raise ValueError(f"{lab} has {m.n_frames} frame(s); morphing needs at least 2")
+            raise ArgumentError(
+                "build_model", "prototypes", f"{lab} has {m.n_frames} frame(s); morphing needs at least 2"
+            )
     if segmentations is None:
         return [Segmentation.whole(m.n_frames) for m in protos]
     template = isinstance(segmentations, Segmentation)
-    segs = (
-        [segmentations]
-        if template
-        else [s if isinstance(s, Segmentation) else Segmentation(np.asarray(s), ()) for s in segmentations]
-    )
+    if not template and (isinstance(segmentations, (str, bytes)) or not isinstance(segmentations, Sequence)):
+        raise ArgumentError(
+            "build_model",
+            "segmentations",
+            "expected a Segmentation, one per prototype (Segmentation or boundary frames) or None, found "
+            f"{type(segmentations).__name__}",
+        )
+    try:
+        segs = (
+            [segmentations]
+            if template
+            else [s if isinstance(s, Segmentation) else Segmentation(np.asarray(s), ()) for s in segmentations]
+        )
+    except (TypeError, ValueError) as exc:
+        raise ArgumentError("build_model", "segmentations", str(exc)) from None
     if not template and len(segs) != len(protos):
-        raise ValueError(f"{len(segs)} segmentations for {len(protos)} prototypes")
+        raise ArgumentError("build_model", "segmentations", f"{len(segs)} segmentations for {len(protos)} prototypes")
     for k, (s, m) in enumerate(zip(segs, protos, strict=not template)):  # a template segments prototype 0
         if s.boundaries[-1] >= m.n_frames:
-            raise ValueError(
+            raise ArgumentError(
+                "build_model",
+                "segmentations",
                 f"segmentation {k} ends at frame {s.boundaries[-1]}, but {labels[k]} has {m.n_frames} "
-                f"frames (0 .. {m.n_frames - 1})"
+                f"frames (0 .. {m.n_frames - 1})",
             )
         if s.n_primitives != segs[0].n_primitives:
-            raise ValueError(
-                f"segmentation {k} has {s.n_primitives} primitives, segmentation 0 has {segs[0].n_primitives}"
+            raise ArgumentError(
+                "build_model",
+                "segmentations",
+                f"segmentation {k} has {s.n_primitives} primitives, segmentation 0 has {segs[0].n_primitives}",
             )
     return segs + [segment_like(protos[0], segs[0], m) for m in protos[1:]] if template else segs
 
@@ -718,12 +783,14 @@ def _warped_reference(model: MorphModel, w: np.ndarray) -> np.ndarray:
     if len(back):
         i = model.primitive[back[0]]
         spread = np.ptp(c.warps[:, i], axis=0).max() / (model.steps - 1)
-        raise ValueError(
+        raise ArgumentError(
+            "synthesize",
+            "schedule",
             f"the combined time warp runs backwards in primitive {i + 1}: the weights change too fast "
             f"(or extrapolate too far) for the prototypes' timing there, which differs by up to "
             f"{spread:.0%} of the primitive; change them more slowly, or use a method that does not "
             "blend time warps within a primitive (hstmm-constant, or one without warping, or "
-            'combination="corresponding")'
+            'combination="corresponding")',
         )
     return c.reference_at(pos)
 
@@ -736,7 +803,7 @@ def integrated_columns(model: MorphModel, integrate, constant: bool = False) -> 
     else:
         groups = integrate
     if isinstance(groups, str) or not all(g in INTEGRATE_GROUPS for g in groups):
-        raise InputError(
+        raise ArgumentError(
             "synthesize",
             "integrate",
             f'expected "{PAPER_LITERAL}" or a tuple of {", ".join(INTEGRATE_GROUPS)}, found {integrate!r}',
@@ -794,8 +861,8 @@ def _pca(model: MorphModel, schedule: Schedule, pca_components: int | None = Non
     if components is None:
         share = np.cumsum(s**2) / max(np.sum(s**2), 1e-300)
         components = int(np.searchsorted(share, PCA_VARIANCE - 1e-12) + 1)
-    if not 1 <= components <= len(s):
-        raise ValueError(f"PCA components must be 1 .. {len(s)}, got {components}")
+    if isinstance(components, bool) or not isinstance(components, (int, np.integer)) or not 1 <= components <= len(s):
+        raise ArgumentError("synthesize", "pca_components", f"expected an integer 1 .. {len(s)}, found {components!r}")
     basis = vt[:components]  # (k, dp) eigen-postures
     post = model.posture
     coef = (model.samples[..., post] - mean) @ basis.T  # (P, M, k)
@@ -814,10 +881,18 @@ METHODS: dict[str, Callable] = {
 
 
 def _as_schedule(schedule, n_prototypes: int) -> Schedule:
-    sched = schedule if isinstance(schedule, Schedule) else constant(schedule)
+    if isinstance(schedule, Schedule):
+        sched = schedule
+    else:
+        try:
+            sched = constant(schedule)
+        except ArgumentError as exc:
+            raise ArgumentError("synthesize", "schedule", exc.detail) from None
     if sched.n_prototypes != n_prototypes:
-        raise ValueError(
-            f"the weight schedule has {sched.n_prototypes} weights per vector for {n_prototypes} prototypes"
+        raise ArgumentError(
+            "synthesize",
+            "schedule",
+            f"the weight schedule has {sched.n_prototypes} weights per vector for {n_prototypes} prototypes",
         )
     return sched
 
@@ -842,16 +917,26 @@ def combine(
 ) -> Combined:
     """A method's morph as a flat trajectory (see synthesize for the parameters)."""
     check_options("combine", unknown, _keywords(combine))
-    if method not in METHODS:
-        raise ValueError(f"unknown morph method {method!r}; expected one of {', '.join(METHODS)}")
-    if combination not in COMBINATIONS:
-        raise InputError("combine", "combination", f"expected one of {', '.join(COMBINATIONS)}, found {combination!r}")
+    if not isinstance(model, MorphModel):
+        raise ArgumentError("combine", "model", f"expected a MorphModel (build_model), found {type(model).__name__}")
+    if not isinstance(method, str) or method not in METHODS:
+        close = difflib.get_close_matches(method, list(METHODS), n=1) if isinstance(method, str) else []
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise ArgumentError("combine", "method", f"{hint}expected one of {', '.join(METHODS)}, found {method!r}")
+    if not isinstance(combination, str) or combination not in COMBINATIONS:
+        raise ArgumentError(
+            "combine", "combination", f"expected one of {', '.join(COMBINATIONS)}, found {combination!r}"
+        )
     sched = _as_schedule(schedule, model.n_prototypes)
     opts = dict(combination=combination, integrate=integrate, pca_components=pca_components)
     clock, values, w_steps, dt = METHODS[method](model, sched, **opts)
     if np.any(dt <= 0):
         i = _primitive(clock[np.flatnonzero(dt <= 0)[0]], model.n_primitives)
-        raise ValueError(f"the combined duration of primitive {i + 1} is not positive (weights extrapolate too far)")
+        raise ArgumentError(
+            "combine",
+            "schedule",
+            f"the combined duration of primitive {i + 1} is not positive (weights extrapolate too far)",
+        )
     times = np.concatenate([[0.0], np.cumsum(dt)])
     frames = int(np.floor(times[-1] * model.fps + 1e-6)) + 1
     x = _interpolate(times, values, np.arange(frames) / model.fps, model.interpolation)
@@ -913,6 +998,12 @@ def synthesize(
     True
     """
     check_options("synthesize", unknown, _keywords(synthesize))
+    if not isinstance(model, MorphModel):
+        raise ArgumentError("synthesize", "model", f"expected a MorphModel (build_model), found {type(model).__name__}")
+    if not isinstance(name, str):
+        raise ArgumentError("synthesize", "name", f"expected a str, found {type(name).__name__}")
+    if not isinstance(cleanup, (bool, np.bool_)):
+        raise ArgumentError("synthesize", "cleanup", f"expected True or False, found {cleanup!r}")
     x, mean_w, _ = combine(
         model, method, schedule, pca_components=pca_components, integrate=integrate, combination=combination
     )
@@ -960,9 +1051,12 @@ def morph(
     >>> morph("pca", [walk, limp], None, [0.5, 0.5], pca_component=3)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    morphlab.errors.InputError: morph, pca_component: unknown option; did you mean 'pca_components'? expected ...
+    morphlab.errors.ArgumentError: morph, pca_component: unknown option; did you mean 'pca_components'? expected ...
     """
     build, synth = _keywords(build_model), _keywords(synthesize)
     check_options("morph", options, build + synth)
+    _prototypes(prototypes, "morph")
+    if not isinstance(method, str) or method not in METHODS:
+        raise ArgumentError("morph", "method", f"expected one of {', '.join(METHODS)}, found {method!r}")
     model = build_model(prototypes, segmentation, **{k: v for k, v in options.items() if k in build})
     return synthesize(model, method, schedule, **{k: v for k, v in options.items() if k in synth})

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from morphlab.errors import ArgumentError
 from morphlab.stimuli.morph.correspondence import check_weights
 
 KINDS = ("constant", "per_primitive", "ramp", "piecewise")
@@ -34,13 +35,21 @@ class Schedule:
 
     def __post_init__(self):
         if self.kind not in KINDS:
-            raise ValueError(f"schedule kind must be one of {', '.join(KINDS)}, got {self.kind!r}")
-        v = check_weights(np.atleast_2d(np.asarray(self.values, dtype=float)), self.extrapolate)
+            raise ArgumentError("Schedule", "kind", f"expected one of {', '.join(KINDS)}, found {self.kind!r}")
+        where = {"constant": "w", "per_primitive": "w", "ramp": "start, end", "piecewise": "values"}[self.kind]
+        v = np.atleast_2d(check_weights(self.values, bool(self.extrapolate), function=self.kind, argument=where))
+        if v.ndim != 2:
+            raise ArgumentError(self.kind, where, f"expected weight vectors (K, P), found shape {v.shape}")
         object.__setattr__(self, "values", v)
         if self.kind == "piecewise":
-            k = np.asarray(self.knots, dtype=float)
-            if k.shape != (len(v),) or np.any(np.diff(k) <= 0):
-                raise ValueError(f"piecewise schedule needs {len(v)} increasing knots, got {self.knots!r}")
+            try:
+                k = np.asarray(self.knots, dtype=float)
+            except (TypeError, ValueError):
+                k = np.zeros(0)
+            if k.shape != (len(v),) or not np.all(np.isfinite(k)) or np.any(np.diff(k) <= 0):
+                raise ArgumentError(
+                    "piecewise", "knots", f"expected {len(v)} increasing knots (finite positions), found {self.knots!r}"
+                )
             object.__setattr__(self, "knots", k)
 
     @property
@@ -57,7 +66,11 @@ class Schedule:
             return np.broadcast_to(self.values[0], s.shape + (self.n_prototypes,)).copy()
         if self.kind == "per_primitive":
             if len(self.values) != n:
-                raise ValueError(f"per-primitive schedule has {len(self.values)} weight vectors for {n} primitives")
+                raise ArgumentError(
+                    "per_primitive",
+                    "w",
+                    f"per-primitive schedule has {len(self.values)} weight vectors for {n} primitives",
+                )
             return self.values[np.clip(np.floor(s).astype(int), 0, n - 1)]
         knots = np.array([0.0, float(n)]) if self.kind == "ramp" else self.knots
         return np.stack([np.interp(s, knots, self.values[:, p]) for p in range(self.n_prototypes)], axis=-1)
@@ -87,9 +100,11 @@ def constant(w, extrapolate: bool = False) -> Schedule:
     >>> constant([0.25, 0.75]).at(np.array([0.0, 2.5]), 4).tolist()
     [[0.25, 0.75], [0.25, 0.75]]
     """
-    w = np.asarray(w, dtype=float)
+    w = check_weights(w, True, function="constant", argument="w")
     if w.ndim != 1:
-        raise ValueError(f"constant weights must be one vector (one weight per prototype), got shape {w.shape}")
+        raise ArgumentError(
+            "constant", "w", f"constant weights must be one vector (one weight per prototype), got shape {w.shape}"
+        )
     return Schedule("constant", w[None], extrapolate=extrapolate)
 
 
@@ -122,10 +137,13 @@ def ramp(start, end, extrapolate: bool = False) -> Schedule:
     >>> ramp([1, 0], [0, 1]).per_primitive_weights(4)[:, 1].tolist()  # taken at the primitives' middles
     [0.125, 0.375, 0.625, 0.875]
     """
-    start, end = np.asarray(start, float), np.asarray(end, float)
+    start = check_weights(start, True, function="ramp", argument="start")
+    end = check_weights(end, True, function="ramp", argument="end")
     if start.ndim != 1 or start.shape != end.shape:
-        raise ValueError(
-            f"ramp start and end must be weight vectors of one length, got {start.tolist()} and {end.tolist()}"
+        raise ArgumentError(
+            "ramp",
+            "start, end",
+            f"ramp start and end must be weight vectors of one length, got {start.tolist()} and {end.tolist()}",
         )
     return Schedule("ramp", np.stack([start, end]), extrapolate=extrapolate)
 

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.signal import find_peaks
 from scipy.spatial.transform import Rotation
 
+from morphlab.errors import ArgumentError, InputError
 from morphlab.stimuli.core.derivatives import smooth_derivatives
 from morphlab.stimuli.core.motion import Motion, forward_kinematics
 from morphlab.stimuli.core.rotations import continuous_sign, split_heading, yaw_quat
@@ -42,13 +43,24 @@ class Segmentation:
     names: tuple[str, ...]  # (n,) primitive names
 
     def __post_init__(self):
-        b = np.asarray(self.boundaries)
+        try:
+            b = np.asarray(self.boundaries, dtype=float)
+        except (TypeError, ValueError):
+            raise ArgumentError(
+                "Segmentation", "boundaries", f"expected frame indices, found {self.boundaries!r}"
+            ) from None
         if b.ndim != 1 or len(b) < 2 or not np.all(np.mod(b, 1) == 0) or np.any(np.diff(b) <= 0) or b[0] < 0:
-            raise ValueError(f"boundaries must be at least 2 increasing frame indices >= 0, got {self.boundaries!r}")
+            raise ArgumentError(
+                "Segmentation",
+                "boundaries",
+                f"boundaries must be at least 2 increasing frame indices >= 0, got {self.boundaries!r}",
+            )
         object.__setattr__(self, "boundaries", b.astype(int))
         names = tuple(self.names) if self.names else tuple(f"primitive {i + 1}" for i in range(len(b) - 1))
         if len(names) != len(b) - 1:
-            raise ValueError(f"{len(b)} boundaries need {len(b) - 1} primitive names, got {len(names)}")
+            raise ArgumentError(
+                "Segmentation", "names", f"{len(b)} boundaries need {len(b) - 1} primitive names, got {len(names)}"
+            )
         object.__setattr__(self, "names", names)
 
     @property
@@ -76,7 +88,7 @@ class KeyEvents:
         for name in ("frames", "signals", "kinds"):
             object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=int)[order])
         if len(self.frames) and (self.frames.min() < 0 or self.frames.max() >= len(self.trace)):
-            raise ValueError(f"event frames must lie in 0 .. {len(self.trace) - 1}")
+            raise ArgumentError("KeyEvents", "frames", f"event frames must lie in 0 .. {len(self.trace) - 1}")
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -106,10 +118,12 @@ def limb_signals(motion: Motion, joints: Sequence[str] = KATA_JOINTS, base: str 
     names = motion.skeleton.names
     missing = [j for j in (*joints, *([base] if base else [])) if j not in names]
     if missing:
-        raise ValueError(
+        raise ArgumentError(
+            "limb_signals",
+            "joints",
             f"key-event joints {', '.join(missing)} are not in the skeleton of "
             f"{motion.name or 'the motion'} (joints: {', '.join(names)}); choose others (joints=..., "
-            "or the `joints` field of the segmentation file)"
+            "or the `joints` field of the segmentation file)",
         )
     pose = forward_kinematics(motion)
     b = 0 if base is None else motion.skeleton.index(base)
@@ -151,7 +165,7 @@ def key_events(
     """
     x = np.asarray(signals, dtype=float)
     if x.ndim != 2 or len(x) < 3:
-        raise ValueError(f"signals must be (frames >= 3, k), got shape {x.shape}")
+        raise ArgumentError("key_events", "signals", f"signals must be (frames >= 3, k), got shape {x.shape}")
     smooth = smooth_derivatives(x, fps, cutoff_hz, orders=(0,))[0]
     lo, hi = np.percentile(smooth, [5, 95], axis=0)
     spread = np.maximum(hi - lo, 1e-9)
@@ -179,8 +193,10 @@ def match_events(
     ta = template.frames / max(template.n_frames - 1, 1)
     tb = target.frames / max(target.n_frames - 1, 1)
     if template.features.shape[1] != target.features.shape[1]:
-        raise ValueError(
-            f"template events have {template.features.shape[1]} signals, target {target.features.shape[1]}"
+        raise ArgumentError(
+            "transfer_boundaries",
+            "target",
+            f"template events have {template.features.shape[1]} signals, target {target.features.shape[1]}",
         )
     ia, ib = _align(
         ta,
@@ -274,9 +290,11 @@ def transfer_boundaries(
     if b[-1] == template.n_frames - 1:
         out[-1] = target.n_frames - 1
     if np.any(np.diff(out) <= 0):
-        raise ValueError(
+        raise InputError(
+            "transfer_boundaries",
+            "target",
             f"transferred boundaries are not increasing: {out.tolist()} (the target's key events do "
-            "not match the template's; check the chosen signals)"
+            "not match the template's; check the chosen signals)",
         )
     return out
 
@@ -320,9 +338,19 @@ def segment_like(
     >>> seg.n_primitives, seg.names[0]
     (4, 'stride 1')
     """
+    for argument, value in (("template", template), ("target", target)):
+        if not isinstance(value, Motion):
+            raise ArgumentError("segment_like", argument, f"expected a Motion, found {type(value).__name__}")
+    if not hasattr(segmentation, "boundaries"):  # a Segmentation (duck-typed: this module may be loaded twice)
+        raise ArgumentError(
+            "segment_like", "segmentation", f"expected a Segmentation, found {type(segmentation).__name__}"
+        )
     if segmentation.boundaries[-1] >= template.n_frames:
-        raise ValueError(
-            f"segmentation ends at frame {segmentation.boundaries[-1]}, but the template has {template.n_frames} frames"
+        raise ArgumentError(
+            "segment_like",
+            "segmentation",
+            f"segmentation ends at frame {segmentation.boundaries[-1]}, but the template has {template.n_frames} "
+            "frames",
         )
     events = [key_events(limb_signals(m, joints, base), m.fps, cutoff_hz, min_prominence) for m in (template, target)]
     frames = transfer_boundaries(events[0], segmentation.boundaries, events[1], refine_s, **match_options)

@@ -30,6 +30,7 @@ import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
+from functools import cache
 from importlib import metadata
 from pathlib import Path
 
@@ -42,6 +43,7 @@ MANIFEST = "manifest.json"
 _PACKAGES = ("numpy", "scipy", "pyrender", "PyOpenGL", "trimesh", "imageio", "imageio-ffmpeg")
 
 
+@cache
 def software() -> dict:
     """Versions of morphlab, Python, the packages that shape a movie, and ffmpeg."""
     import platform
@@ -58,8 +60,10 @@ def software() -> dict:
     return out
 
 
+@cache
 def code_hash() -> str:
-    """SHA-256 over morphlab.stimuli's source files and shaders: a code change is an input change."""
+    """SHA-256 over morphlab.stimuli's source files and shaders: a code change is an input change (read once
+    per process, so that one build sees one version of the code)."""
     root = Path(__file__).parents[1]
     h = hashlib.sha256()
     for p in sorted(root.rglob("*")):
@@ -137,16 +141,12 @@ def _plain(x):
     return x
 
 
-def run_task(task: Task, out: str | None, position: int | None = None) -> dict:
-    """Morph, validate, render one stimulus; its manifest entry.
-
-    out: the movie's path (written there, renamed when complete); None: rendered into a temporary folder and
-    returned as bytes under "_data" (distributed workers)."""
+def _motion(task: Task):
+    """The stimulus' motion (its duration applied) and its validation metrics."""
     from morphlab.stimuli.core.ops import trim
     from morphlab.stimuli.io.load import load_motion
     from morphlab.stimuli.morph.protocol import run_job
     from morphlab.stimuli.physics.validate import validate
-    from morphlab.stimuli.render.movie import render_movie
 
     s = task.stimulus
     motion = run_job(s.job(task.morph))
@@ -160,7 +160,23 @@ def run_task(task: Task, out: str | None, position: int | None = None) -> dict:
             )
         motion = trim(motion, 0, frames)
     prototypes = [load_motion(p) for p in task.morph.prototypes]
-    metrics = validate(motion, prototypes).metrics
+    return motion, validate(motion, prototypes).metrics
+
+
+def run_task(task: Task, out: str | None, position: int | None = None) -> dict:
+    """Morph, validate, render one stimulus; its manifest entry.
+
+    out: the movie's path (written there, renamed when complete); None: rendered into a temporary folder and
+    returned as bytes under "_data" (distributed workers)."""
+    from threadpoolctl import threadpool_limits
+
+    from morphlab.stimuli.render.movie import render_movie
+
+    s = task.stimulus
+    # one BLAS thread: sums in the same order in every process (dask workers default to one thread, a local
+    # process to one per core), so that a set is byte-identical however it is built
+    with threadpool_limits(1):
+        motion, metrics = _motion(task)
     bar = None
     if position is not None:
         from tqdm import tqdm
@@ -318,7 +334,7 @@ def build_set(
         raise InputError("--jobs", None, f"expected a number of processes >= 1, found {jobs!r}")
     _check_folder(folder, force)
     folder.mkdir(parents=True, exist_ok=True)
-    sw, code, inputs = software(), code_hash(), _inputs(sset)
+    sw, code, inputs = dict(software()), code_hash(), _inputs(sset)
     old = {} if force else _old_entries(folder)
     entries: dict[str, dict] = {}
     tasks = []
@@ -334,9 +350,9 @@ def build_set(
 
     def save(complete: bool) -> dict:
         done = [entries[s.id] for s in sset.stimuli if s.id in entries]
-        doc = _manifest(sset, sw, done, complete)
-        write_text(folder / MANIFEST, json.dumps(doc, indent=1) + "\n")
-        return doc
+        text = json.dumps(_manifest(sset, sw, done, complete), indent=1, allow_nan=False) + "\n"
+        write_text(folder / MANIFEST, text)
+        return json.loads(text)  # plain JSON values, as a reader of the file sees them
 
     bar = tqdm(total=len(sset.stimuli), initial=len(entries), desc="stimuli", unit="movie", disable=not progress)
     save(complete=not tasks)

@@ -1,0 +1,191 @@
+"""Stimulus sets: manifest, hashes, skipping and rebuilding, interrupted builds, dask, bad protocols."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from morphlab.errors import InputError
+from morphlab.stimuli import builtin_prototypes, write_bvh
+from morphlab.stimuli.render.build import FORMAT, MANIFEST, build_set
+from morphlab.stimuli.render.protocol import read_set_protocol
+
+KEYS = {"id", "block", "method", "file", "sha256", "content_hash", "fps", "frames", "duration_s", "width", "height",
+        "schedule", "sources", "render", "metrics"}  # fmt: skip
+PROTOCOL = """
+[morph]
+prototypes = ["walk.bvh", "limp.bvh"]
+weights = [0.5, 0.5]
+[stimuli]
+block = "locomotion"
+prefix = "loco"
+prototype_names = ["walk", "limp"]
+methods = ["hstmm-constant"]
+duration = {duration}
+[render]
+width = 64
+height = 48
+fps = 20
+[[stimulus]]
+id = "loco_pca_30"
+method = "pca"
+weights = [0.3, 0.7]
+"""
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("inputs")
+    for name, m in builtin_prototypes(cycles=1).items():
+        write_bvh(m, folder / f"{name}.bvh")
+    return folder
+
+
+def _protocol(inputs: Path, name="set.toml", duration=0.25, text=PROTOCOL, **replace) -> Path:
+    body = text.format(duration=duration)
+    for old, new in replace.items():
+        body = body.replace(old, new)
+    path = inputs / name
+    path.write_text(body)
+    return path
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _mtimes(folder: Path) -> dict:
+    return {p.name: p.stat().st_mtime_ns for p in folder.glob("*.mp4")}
+
+
+def _without_created(doc: dict) -> dict:
+    return {k: v for k, v in doc.items() if k != "created"}
+
+
+@pytest.fixture(scope="module")
+def built(inputs, tmp_path_factory):
+    out = tmp_path_factory.mktemp("set")
+    return out, build_set(_protocol(inputs), out, progress=False)
+
+
+def test_manifest_is_complete_and_verifiable(built):
+    import imageio_ffmpeg
+
+    out, doc = built
+    assert doc["format"] == FORMAT and doc["complete"] and doc["protocol"] == "set.toml"
+    assert set(doc) >= {"format", "content_hash", "created", "protocol", "software", "stimuli"}
+    assert doc["software"]["pyrender"] and doc["software"]["ffmpeg"]
+    assert [e["id"] for e in doc["stimuli"]] == ["loco_walk", "loco_limp", "loco_hstmm-constant", "loco_pca_30"]
+    assert [e["method"] for e in doc["stimuli"]] == ["prototype", "prototype", "hstmm-constant", "pca"]
+    assert doc["stimuli"][3]["schedule"] == {"weights": [0.3, 0.7]}
+    assert json.loads((out / MANIFEST).read_text()) == doc
+    joined = "".join(e["content_hash"] for e in doc["stimuli"])
+    assert doc["content_hash"] == hashlib.sha256(joined.encode()).hexdigest()
+    for e in doc["stimuli"]:
+        assert KEYS <= set(e)
+        assert _sha(out / e["file"]) == e["sha256"]
+        for src in e["sources"]:
+            assert _sha(Path(src["path"])) == src["sha256"]
+        assert e["render"]["width"] == 64 and e["metrics"]["zmp_distance_mean"] is not None
+        reader = imageio_ffmpeg.read_frames(str(out / e["file"]))
+        meta = next(reader)
+        assert meta["size"] == (e["width"], e["height"]) and meta["fps"] == e["fps"]
+        assert sum(1 for _ in reader) == e["frames"] == 5 and e["duration_s"] == pytest.approx(0.25)
+
+
+def test_rebuild_skips_unchanged_and_rebuilds_changed(inputs, tmp_path):
+    proto = _protocol(inputs, "skip.toml")
+    first = build_set(proto, tmp_path, progress=False)
+    before = _mtimes(tmp_path)
+    again = build_set(proto, tmp_path, progress=False)
+    assert _mtimes(tmp_path) == before
+    assert _without_created(again) == _without_created(first)
+    _protocol(inputs, "skip.toml", **{"weights = [0.3, 0.7]": "weights = [0.4, 0.6]"})
+    changed = build_set(proto, tmp_path, progress=False)
+    after = _mtimes(tmp_path)
+    assert [k for k in before if after[k] != before[k]] == ["loco_pca_30.mp4"]
+    assert changed["stimuli"][3]["content_hash"] != first["stimuli"][3]["content_hash"]
+    assert changed["stimuli"][:3] == first["stimuli"][:3]
+    build_set(proto, tmp_path, force=True, progress=False)
+    assert all(_mtimes(tmp_path)[k] != after[k] for k in after)
+
+
+def test_killed_build_then_rerun_is_complete_and_correct(inputs, tmp_path, built):
+    proto = _protocol(inputs)
+    out = tmp_path / "set"
+    cmd = [sys.executable, "-m", "morphlab.cli", "stimuli", "build", str(proto), "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:  # kill it once one movie is done and the next is under way
+        try:
+            done = json.loads((out / MANIFEST).read_text())["stimuli"]
+        except (FileNotFoundError, ValueError, KeyError):
+            done = []
+        if done and any(out.glob(".*.part")):
+            break
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    doc = json.loads((out / MANIFEST).read_text())
+    assert not doc["complete"]
+    listed = {e["file"]: e["sha256"] for e in doc["stimuli"]}
+    for movie in out.glob("*.mp4"):  # every movie that looks complete is complete and listed
+        assert listed.get(movie.name) == _sha(movie)
+    rerun = build_set(proto, out, progress=False)
+    assert rerun["complete"] and not list(out.glob(".*"))
+    assert _without_created(rerun) == _without_created(built[1])  # deterministic: the same movies, byte for byte
+
+
+def test_jobs_and_local_cluster_give_the_same_manifest(inputs, tmp_path, built):
+    from distributed import LocalCluster
+
+    proto = _protocol(inputs)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        remote = build_set(proto, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+    assert _without_created(remote) == _without_created(built[1])
+    parallel = build_set(proto, tmp_path / "jobs", jobs=2, progress=False)
+    assert _without_created(parallel) == _without_created(built[1])
+
+
+@pytest.mark.parametrize(
+    "old, new, field",
+    [
+        ('methods = ["hstmm-constant"]', 'methods = ["hstmm-magic"]', "stimuli.methods"),
+        ('method = "pca"', 'method = "morph"', "stimulus[0].method"),
+        ("weights = [0.3, 0.7]", "weights = [0.3, 0.8]", "stimulus[0].weights"),
+        ("weights = [0.5, 0.5]", "weights = [0.2, 0.3, 0.5]", "morph.weights"),
+        ('"limp.bvh"]', '"missing.bvh"]', "morph.prototypes"),
+        ("duration = 0.25", "duration = 0", "stimuli.duration"),
+        ('prefix = "loco"', 'prefix = "loco"\nfile = "../{id}.mp4"', "stimuli.file"),
+        ("width = 64", "width = 0", "render.width"),
+        ("height = 48", "height = 47", "render.height"),
+    ],
+)
+def test_bad_protocol_fails_before_rendering(inputs, tmp_path, old, new, field):
+    proto = _protocol(inputs, "bad.toml", **{old: new})
+    assert old in PROTOCOL.format(duration=0.25)
+    with pytest.raises(InputError) as err:
+        build_set(proto, tmp_path / "out", progress=False)
+    assert f"bad.toml, {field}" in str(err.value)
+    assert not (tmp_path / "out").exists()
+
+
+def test_shipped_protocols_read(mocap_dir, monkeypatch):
+    from morphlab.resources import protocol_file
+
+    monkeypatch.setenv("MORPHLAB_MOCAP_DIR", str(mocap_dir))
+    kata = read_set_protocol(protocol_file("stimuli_kata.toml"))
+    loco = read_set_protocol(protocol_file("stimuli_locomotion.toml"))
+    assert [s.id for s in kata.stimuli] == ["kata_marcin", "kata_danuta", "kata_hstmm-constant",
+                                            "kata_hstmm-constant-notw", "kata_hstmm-continuous",
+                                            "kata_hstmm-continuous-notw", "kata_pca"]  # fmt: skip
+    assert [s.id for s in loco.stimuli][:2] == ["loco_walk", "loco_limp"] and len(loco.stimuli) == 7
+    assert {s.block for s in kata.stimuli} == {"kata"} and {s.block for s in loco.stimuli} == {"locomotion"}

@@ -1,0 +1,196 @@
+"""Offscreen rendering: pixels of a known pose (figure, floor, shadow), point-light dots, OSMesa vs EGL, movies."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from morphlab.errors import InputError
+from morphlab.stimuli import builtin_prototypes
+from morphlab.stimuli.core.ops import trim
+from morphlab.stimuli.render.figure import avatar, point_lights
+from morphlab.stimuli.render.movie import render_movie
+from morphlab.stimuli.render.platform import load_pyrender
+from morphlab.stimuli.render.renderer import MovieRenderer
+from morphlab.stimuli.render.settings import render_settings
+
+W, H = 160, 120
+FRONT = {"camera": {"mode": "fixed", "reference": "world", "azimuth": 0, "elevation": 5, "distance": 4.0,
+                    "target_height": 0.9, "fov": 40}}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def pose():
+    """Two frames of the built-in walk around its first frame (a known pose: feet apart, upright)."""
+    return trim(builtin_prototypes()["walk"], 0, 2)
+
+
+def _frame(motion, table, style_figure=avatar):
+    settings = render_settings({"width": W, "height": H, **FRONT, **table}, "test")
+    with MovieRenderer(style_figure(motion), settings) as r:
+        return r.frame(0)
+
+
+def test_known_pose_figure_floor_and_shadow(pose):
+    bg = np.array([0.0, 0.0, 1.0])
+    plain = _frame(pose, {"background": list(bg), "floor": {"pattern": "none"}, "light": {"shadows": False}})
+    figure = np.abs(plain.astype(int) - np.round(bg * 255)).sum(-1) > 30
+    rows, cols = np.flatnonzero(figure.any(1)), np.flatnonzero(figure.any(0))
+    # the camera looks at the pelvis from 4 m: the figure stands in the middle, about as tall as the pinhole says
+    expected = H * 1.73 / 4.0 / (2 * np.tan(np.radians(20)))
+    assert 0.75 * expected < rows[-1] - rows[0] < 1.25 * expected
+    assert abs((cols[0] + cols[-1]) / 2 - W / 2) < 0.1 * W
+    lit = _frame(pose, {"light": {"shadows": False}})
+    shadowed = _frame(pose, {})
+    below = lit[rows[-1] + 2 :]  # floor below the feet: both checker colours
+    assert len(np.unique(below.reshape(-1, 3) // 16, axis=0)) >= 2
+    assert below.std() > 10
+    dark = (lit.astype(int) - shadowed.astype(int)).sum(-1) > 40
+    on_floor = dark & ~figure
+    assert on_floor.sum() > 30  # the shadow falls on the floor, beside the figure ...
+    r, c = np.nonzero(on_floor)
+    feet = rows[-1]
+    assert r.max() >= feet - 0.1 * H and r.min() > rows[0] + 0.3 * (feet - rows[0])  # ... at the feet's level
+    assert np.abs(c - (cols[0] + cols[-1]) / 2).max() < 0.4 * W
+
+
+def test_point_lights_show_one_dot_per_point(pose):
+    img = _frame(pose, {"style": "points", "dot_size": 0.05}, point_lights)
+    _, n = ndimage.label(img.max(-1) > 128)
+    assert n == 13
+
+
+def test_marker_figure_hides_unseen_markers():
+    from morphlab.stimuli.core.motion import MarkerMotion
+
+    p = np.zeros((3, 2, 3))
+    p[:, :, 1] = 1.0
+    p[:, 1, 0] = 0.5
+    p[1, 1] = np.nan
+    fig = point_lights(MarkerMotion(p, ("a", "b"), 50.0))
+    assert fig.visible.tolist() == [[True, True], [True, False], [True, True]]
+
+
+def test_osmesa_and_egl_agree(tmp_path):
+    script = (
+        "import sys, numpy as np\n"
+        "from morphlab.stimuli import builtin_prototypes\n"
+        "from morphlab.stimuli.core.ops import trim\n"
+        "from morphlab.stimuli.render.figure import avatar\n"
+        "from morphlab.stimuli.render.renderer import MovieRenderer\n"
+        "from morphlab.stimuli.render.settings import render_settings\n"
+        f"s = render_settings({{'width': {W}, 'height': {H}, 'platform': sys.argv[1]}}, 'test')\n"
+        "with MovieRenderer(avatar(trim(builtin_prototypes()['walk'], 0, 2)), s) as r:\n"
+        "    np.save(sys.argv[2], r.frame(0))\n"
+    )
+    frames = {}
+    for platform in ("egl", "osmesa"):
+        out = tmp_path / f"{platform}.npy"
+        run = subprocess.run([sys.executable, "-c", script, platform, str(out)], capture_output=True, text=True)
+        assert run.returncode == 0, run.stderr[-2000:]
+        frames[platform] = np.load(out).astype(int)
+    diff = np.abs(frames["egl"] - frames["osmesa"])
+    assert diff.mean() < 1.0 and np.percentile(diff, 99) < 20
+
+
+def test_platform_errors_say_what_to_do():
+    with pytest.raises(InputError, match="egl, osmesa"):
+        load_pyrender("vulkan")
+    script = (
+        "import os; os.environ['EGL_DEVICE_ID'] = '99'\n"
+        "from morphlab.stimuli.render.platform import open_platform\n"
+        "open_platform('egl', 64, 48)\n"
+    )
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert run.returncode != 0
+    last = run.stderr.strip().splitlines()[-1]
+    assert "RenderPlatformError" in last and "install" in last and "osmesa" in last
+
+
+def test_movie_decodes_to_declared_frames_size_and_rate(tmp_path, pose):
+    import imageio_ffmpeg
+
+    walk = trim(builtin_prototypes()["walk"], 0, 25)  # 25 frames at 120 Hz: 0.2 s -> 7 frames at 30 fps
+    settings = render_settings({"width": 64, "height": 48, "fps": 30}, "test")
+    info = render_movie(walk, settings, tmp_path / "m.mp4")
+    assert (info.frames, info.width, info.height) == (7, 64, 48) and info.duration_s == pytest.approx(7 / 30)
+    reader = imageio_ffmpeg.read_frames(str(tmp_path / "m.mp4"))
+    meta = next(reader)
+    assert meta["size"] == (64, 48) and meta["fps"] == 30 and meta["pix_fmt"].startswith("yuv420p")
+    assert meta.get("audio_codec") is None
+    assert sum(1 for _ in reader) == 7
+    assert [p.name for p in tmp_path.iterdir()] == ["m.mp4"]  # no temporary file left
+    frames = render_movie(walk, replace(settings, format="png"), tmp_path / "frames")
+    assert frames.frames == 7 and len(list((tmp_path / "frames").glob("frame_*.png"))) == 7
+
+
+def test_failed_render_leaves_no_movie(tmp_path, monkeypatch):
+    from morphlab.stimuli.render import renderer
+
+    def broken(self, k):
+        if k == 2:
+            raise RuntimeError("interrupted")
+        return np.zeros((48, 64, 3), np.uint8)
+
+    monkeypatch.setattr(renderer.MovieRenderer, "frame", broken)
+    walk = trim(builtin_prototypes()["walk"], 0, 25)
+    with pytest.raises(RuntimeError):
+        render_movie(walk, render_settings({"width": 64, "height": 48, "fps": 30}, "test"), tmp_path / "m.mp4")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "table, field",
+    [
+        ({"width": 0}, "render.width"),
+        ({"height": 241}, "render.height"),
+        ({"fps": 0}, "render.fps"),
+        ({"style": "stick"}, "render.style"),
+        ({"camera": {"fov": 0}}, "render.camera.fov"),
+        ({"light": {"shadow_size": 1000}}, "render.light.shadow_size"),
+        ({"floor": {"colors": [[1, 1, 1]]}}, "render.floor.colors"),
+        ({"colour": [1, 1, 1]}, "render.colour"),
+    ],
+)
+def test_bad_render_settings_name_the_field(table, field):
+    with pytest.raises(InputError) as err:
+        render_settings(table, "study.toml")
+    assert f"study.toml, {field}" in str(err.value)
+
+
+def test_render_command_quick_look(tmp_path, mocap_dir):
+    out = tmp_path / "gait.mp4"
+    cmd = [sys.executable, "-m", "morphlab.cli", "stimuli", "render", str(mocap_dir / "c3d_org_samples/gait-raw.c3d"),
+           "--style", "points", "--size", "64x48", "--fps", "10", "--out", str(out)]  # fmt: skip
+    run = subprocess.run(cmd, capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert out.stat().st_size > 0 and "frames at 10 fps" in run.stdout
+    bad = subprocess.run(cmd[:-2] + ["--size", "63x48", "--out", str(out)], capture_output=True, text=True)
+    assert bad.returncode == 2 and "render.width" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("family", ["hachaj_kata_pairs/pinian_nidan.bvh", "cmu_asfamc/135_06.amc",
+                                    "bandai_namco/dataset-1_walk_normal_001.bvh"])  # fmt: skip
+def test_avatar_for_every_skeleton_family(mocap_dir, family):
+    from morphlab.stimuli.io.load import load_motion
+
+    motion = load_motion(mocap_dir / family)
+    fig = avatar(trim(motion, 0, 3))
+    assert fig.poses.shape == (3, 17, 4, 4) and 1.4 < fig.height < 2.1
+    assert np.isfinite(fig.poses).all()
+
+
+def test_avatar_for_generic_joint_names():
+    walk = trim(builtin_prototypes()["walk"], 0, 3)
+    names = tuple(f"mixamorig:{n}" for n in walk.skeleton.names)
+    renamed = replace(walk, skeleton=replace(walk.skeleton, names=names))
+    from morphlab.stimuli.physics.body_model import detect_family
+
+    assert detect_family(renamed.skeleton) == "generic"
+    assert np.allclose(avatar(renamed).poses, avatar(walk).poses)

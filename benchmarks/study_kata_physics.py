@@ -165,6 +165,33 @@ def twins_report(title: str, table: pd.DataFrame, floor: pd.DataFrame | None = N
         print(f"    continuous least of HSTMM (to 0.1 mm/s): {least}")
 
 
+def literal_eq5_report(model, schedule) -> None:
+    """hstmm-constant(-notw) with eq. 5 for every column (integrate=(), the paper's form) on the ramp."""
+    cells = []
+    for method in TWINS[0]:
+        m = validate(synthesize(model, method, schedule, integrate=())).metrics
+        cells.append(f"{method} {m['sliding_speed_mean']:.4f}/{m['skating_ratio']:.3f}")
+    print(f"  ramp, eq. 5 for every column (integrate=(), paper-literal): {'  '.join(cells)}")
+
+
+def primitive_5_report(kata_model) -> None:
+    """Kata primitive 5: the performers' own contact events, and max_slope=20 that can align them."""
+    c = kata_model.correspondences
+    share = np.nan_to_num(c.misalignment, nan=0.0)
+    p, i = np.unravel_index(np.argmax(share), share.shape)
+    groups = kata_model._event_groups(i)
+    print(
+        f"  kata primitive {i + 1}: prototype {p} {share[p, i]:.1%} ({c.misalignment_frames[p, i]:.1f} frames); the "
+        f"events matched in both performers lie at samples {np.round(groups[0][:, 0], 1).tolist()} (prototype 0) "
+        f"and {np.round(groups[1][:, 0], 1).tolist()} (prototype 1) of 200: a real difference of the performers"
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        steep = build_model(kata_model.prototypes, kata_model.segmentations, max_slope=20.0)
+        worst = np.nanmax(steep.correspondences.misalignment)
+    print(f"  with max_slope=20 every primitive's matched events align to {worst:.1%} (largest)")
+
+
 def heel_strike_cycles(motion, foot: str, base: str) -> Segmentation:
     """Gait cycles between the left heel strikes (forward maxima of the foot relative to the pelvis)."""
     ev = key_events(limb_signals(motion, [foot], base), motion.fps)
@@ -236,6 +263,7 @@ def main() -> None:
     style_report(kata_model)
     print("\nfoot-contact event misalignment (the warning threshold is 10 %)")
     misalignment_report(kata_model, "kata")
+    primitive_5_report(kata_model)
     schedules = {"equal": [0.5, 0.5], "ramp": ramp([1.0, 0.0], [0.0, 1.0])}
     walk_segs = [gait_cycles(m, CONTROL_CYCLES) for m in walks]
     twins, walk_model = sliding_rows(walks, walk_segs, schedules)
@@ -243,13 +271,20 @@ def main() -> None:
     pure, pure_model = sliding_rows(walks, walk_segs, schedules, contact_weight=0.0, contact_events=False)
     misalignment_report(pure_model, "walk -> limp, pure eq. 2")
     twins_report("control walk -> limp", twins)
+    literal_eq5_report(walk_model, schedules["ramp"])
     twins_report("control walk -> limp, pure eq. 2 (contact_weight=0, contact_events=False)", pure)
     clean, _ = sliding_rows(walks, walk_segs, {"ramp": schedules["ramp"]}, cleanup=True)
     print("\nwith cleanup=True on the control ramp (goal: skating ratio <= 0.01, joints within limits)")
+    from morphlab.stimuli.morph.cleanup import foot_skate_cleanup
+
     for r in clean.itertuples():
+        raw = synthesize(walk_model, r.method, schedules["ramp"])
+        _, with_root = foot_skate_cleanup(raw)
+        _, legs_only = foot_skate_cleanup(raw, root=False)
         print(
             f"  {r.method:24s} sliding {r.sliding:.4f} m/s, skating ratio {r.skating:.3f}, "
-            f"joint-limit share {r.joint_limits:.3f}"
+            f"joint-limit share {r.joint_limits:.3f}; root moved up to {with_root.root_shift * 100:.1f} cm, "
+            f"foot-frames out of reach {with_root.unreached} (legs only: {legs_only.unreached})"
         )
     twins.to_csv(out / "walk_twins.csv", index=False)
     bandai = Path(args.mocap) / "bandai_namco"

@@ -247,8 +247,8 @@ def test_whole_motions_without_segmentation_morph_as_one_primitive(walks):
 
 
 def test_kata_primitive_5_misalignment_is_the_performers_not_the_matching(kata_model):
-    """Primitive 5: danuta lifts the left foot and sets the right heel down within 2 of 200 samples, marcin
-    38 samples apart; no warp within max_slope 2 aligns both, so the warning stays and says what to do.
+    """Primitive 5: danuta lifts the left foot and sets the right heel down within 2 of 200 samples, marcin 56
+    (38 frames) apart; no warp within max_slope 2 aligns both, so the warning stays and says what to do.
     Elsewhere the events matched across the prototypes align (the average's own flags are no events)."""
     share = kata_model.correspondences.misalignment
     worst = np.nan_to_num(share, nan=0.0)

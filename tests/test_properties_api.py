@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from morphlab.errors import InputError
+from morphlab.errors import ArgumentError, InputError
 from morphlab.stimuli.core.motion import Motion, Skeleton, forward_kinematics
 from morphlab.stimuli.core.ops import trim
 from morphlab.stimuli.example import builtin_prototypes
@@ -143,7 +143,9 @@ def test_write_bvh_refuses_what_the_reader_would(tmp_path_factory, motion, field
         sk = Skeleton(motion.skeleton.names, motion.skeleton.parents, offsets)
         bad = Motion(sk, motion.root_positions, motion.rotations, motion.fps)
     else:
-        if not value > 0:
+        if not 0 < value < np.inf:  # the Motion itself refuses a rate that is not positive and finite
+            with pytest.raises(ArgumentError, match="fps"):
+                Motion(motion.skeleton, motion.root_positions, motion.rotations, float(value))
             return
         bad = Motion(motion.skeleton, motion.root_positions, motion.rotations, float(value))
     path = tmp_path_factory.mktemp("bad") / "m.bvh"

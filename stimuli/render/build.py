@@ -225,6 +225,15 @@ def run_task(task: Task, out: str | None, position: int | None = None) -> dict:
     return entry
 
 
+def task_entry(task: Task, out: str | None, position: int | None = None) -> dict:
+    """run_task for another process: bad input comes back as {"_error": (source, where, message)}, since
+    InputError does not survive pickling."""
+    try:
+        return run_task(task, out, position)
+    except InputError as exc:
+        return {"_error": (exc.source, exc.where, exc.detail)}
+
+
 def _old_entries(folder: Path) -> dict:
     try:
         doc = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
@@ -358,6 +367,8 @@ def build_set(
     save(complete=not tasks)
     try:
         for entry in _run(tasks, folder, jobs, scheduler, progress):
+            if "_error" in entry:
+                raise InputError(*entry["_error"])
             if "_data" in entry:
                 _store(folder, entry)
             entries[entry["id"]] = entry
@@ -381,7 +392,7 @@ def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, prog
         except OSError as exc:
             raise InputError("--scheduler", None, f"cannot reach the dask scheduler {scheduler!r}: {exc}") from None
         with client:
-            futures = [client.submit(run_task, t, None, pure=False, key=f"stimulus-{t.stimulus.id}") for t in tasks]
+            futures = [client.submit(task_entry, t, None, pure=False, key=f"stimulus-{t.stimulus.id}") for t in tasks]
             for fut in dask_completed(futures):
                 yield fut.result()
         return
@@ -394,7 +405,7 @@ def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, prog
     # spawn: a fresh interpreter per worker (no forked GL or numba state)
     with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = [
-            pool.submit(run_task, t, str(folder / t.stimulus.file), (1 + k % jobs) if progress else None)
+            pool.submit(task_entry, t, str(folder / t.stimulus.file), (1 + k % jobs) if progress else None)
             for k, t in enumerate(tasks)
         ]
         for fut in as_completed(futures):

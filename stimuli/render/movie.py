@@ -82,20 +82,9 @@ def _mp4_writer(path: Path, settings: RenderSettings):
         pix_fmt_out="yuv420p",
         quality=None,
         macro_block_size=1,  # sizes are even already; never rescale
-        output_params=[
-            "-crf",
-            str(settings.crf),
-            "-an",
-            "-movflags",
-            "+faststart",
-            "-fflags",
-            "+bitexact",
-            "-map_metadata",
-            "-1",
-            "-f",
-            "mp4",
-        ],  # fmt: skip
-    )
+        output_params=["-crf", str(settings.crf), "-preset", settings.preset, "-an", "-movflags", "+faststart",
+                       "-fflags", "+bitexact", "-map_metadata", "-1", "-f", "mp4"],
+    )  # fmt: skip
     writer.send(None)
     return writer
 

@@ -7,6 +7,7 @@
     fps = 60                   # movie frame rate; the motion is resampled to it (core.ops)
     format = "mp4"             # "mp4" (H.264, yuv420p, constant rate, no audio) or "png" (a folder of frames)
     crf = 18                   # H.264 quality (0 lossless .. 51)
+    preset = "veryfast"        # x264 speed/size trade-off (same quality at a given crf; slower = smaller)
     platform = "egl"           # "egl" or "osmesa" (render/platform.py)
     samples = 0                # multisample anti-aliasing: 0 (off: 2-3x faster on a CPU), 2, 4 or 8
     background = [0.62, 0.72, 0.82]        # sRGB 0..1 (points: black)
@@ -54,6 +55,7 @@ CAMERA_MODES = ("follow", "fixed")
 REFERENCES = ("facing", "travel", "world")
 PATTERNS = ("checker", "grid", "none")
 POINT_SETS = ("body", "joints")
+PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
 
 Color = tuple[float, float, float]
 
@@ -108,6 +110,7 @@ class RenderSettings:
     fps: float = 60.0
     format: str = "mp4"
     crf: int = 18
+    preset: str = "veryfast"
     platform: str = "egl"
     samples: int = 0
     background: Color = (0.62, 0.72, 0.82)
@@ -197,6 +200,7 @@ CHECKS = {
         "fps": _number(0, 1000, open_lo=True),
         "format": _choice(FORMATS),
         "crf": _number(0, 51, integer=True),
+        "preset": _choice(PRESETS),
         "platform": _choice(("egl", "osmesa")),
         "samples": _choice((0, 2, 4, 8)),
         "background": _color(),

@@ -1,0 +1,162 @@
+"""Rendering speed: frames per second of render, encode and the whole pipeline, as ratios to the movie's rate.
+
+    python benchmarks/bench_render.py [--frames 120] [--sizes 640x480,1280x720] [--platform egl] [--set]
+
+The motion is the built-in walk at the movie rate (60 fps). Side by side in the same run: the way many labs
+make such movies in Python today, a matplotlib 3-D stick figure of the same joints written with matplotlib's
+FFMpegWriter (imageio-ffmpeg's ffmpeg). Rows:
+- render: frames drawn and read back (one renderer, one scene; after a first frame that compiles shaders);
+- encode: H.264 encoding of already rendered frames (imageio-ffmpeg, crf 18);
+- pipeline: render_movie end to end (figure, context, render, encode, rename);
+- --set: the built-in locomotion set (7 movies) built with --jobs 2, aggregate movie frames per second.
+A ratio of 1.0 is real time. The same script runs unchanged on a GPU machine (NVIDIA EGL).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from morphlab.stimuli import builtin_prototypes, forward_kinematics, resample_fps
+from morphlab.stimuli.core.ops import trim
+from morphlab.stimuli.render.figure import avatar, point_lights
+from morphlab.stimuli.render.movie import _mp4_writer, render_movie
+from morphlab.stimuli.render.renderer import MovieRenderer
+from morphlab.stimuli.render.settings import render_settings
+
+FPS = 60.0
+
+
+def _rate(n: int, seconds: float) -> str:
+    fps = n / seconds
+    return f"{fps:7.1f} fps  {fps / FPS:5.2f}x"
+
+
+def bench_renderer(figure, settings, n: int) -> float:
+    with MovieRenderer(figure, settings) as r:
+        r.frame(0)
+        t = time.perf_counter()
+        for k in range(n):
+            r.frame(k % figure.n_frames)
+        return time.perf_counter() - t
+
+
+def bench_encode(frames: list[np.ndarray], settings, tmp: Path) -> float:
+    t = time.perf_counter()
+    writer = _mp4_writer(tmp / "encode.mp4", settings)
+    for f in frames:
+        writer.send(f)
+    writer.close()
+    return time.perf_counter() - t
+
+
+def matplotlib_peer(motion, width: int, height: int, tmp: Path) -> tuple[float, float]:
+    """(draw-only seconds, draw+write seconds) of a matplotlib 3-D stick figure, FFMpegWriter."""
+    import imageio_ffmpeg
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FFMpegWriter
+
+    matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+    pos = forward_kinematics(motion).positions
+    parents = motion.skeleton.parents
+    dpi = 100
+    fig = plt.figure(figsize=(width / dpi, height / dpi), dpi=dpi)
+    ax = fig.add_subplot(projection="3d")
+    lines = [ax.plot([], [], [], "b-", lw=3)[0] for _ in parents[1:]]
+    lo, hi = pos.reshape(-1, 3).min(0), pos.reshape(-1, 3).max(0)
+    ax.set(xlim=(lo[0], hi[0]), ylim=(lo[2], hi[2]), zlim=(lo[1], hi[1]))
+
+    def draw(k):
+        for line, j in zip(lines, range(1, len(parents)), strict=True):
+            p = pos[k, [parents[j], j]]
+            line.set_data_3d(p[:, 0], p[:, 2], p[:, 1])
+
+    t = time.perf_counter()
+    for k in range(len(pos)):
+        draw(k)
+        fig.canvas.draw()
+        np.asarray(fig.canvas.buffer_rgba())
+    drawn = time.perf_counter() - t
+    writer = FFMpegWriter(fps=FPS, codec="libx264", extra_args=["-pix_fmt", "yuv420p", "-crf", "18"])
+    t = time.perf_counter()
+    with writer.saving(fig, str(tmp / "mpl.mp4"), dpi):
+        for k in range(len(pos)):
+            draw(k)
+            writer.grab_frame()
+    written = time.perf_counter() - t
+    plt.close(fig)
+    return drawn, written
+
+
+def bench_set(size: tuple[int, int], tmp: Path) -> tuple[int, float]:
+    from morphlab.resources import protocol_file
+    from morphlab.stimuli import write_bvh
+    from morphlab.stimuli.render.build import build_set
+    from morphlab.stimuli.render.demo_set import PROTOCOL, SEGMENTATIONS
+
+    for name in (PROTOCOL, *SEGMENTATIONS):
+        (tmp / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp / name).write_text(protocol_file(name).read_text())
+    (tmp / "motions").mkdir(exist_ok=True)
+    for name, m in builtin_prototypes().items():
+        write_bvh(m, tmp / "motions" / f"loco_{name}.bvh")
+    t = time.perf_counter()
+    doc = build_set(tmp / PROTOCOL, tmp / "set", jobs=2, progress=False,
+                    overrides={"width": size[0], "height": size[1]})  # fmt: skip
+    return sum(e["frames"] for e in doc["stimuli"]), time.perf_counter() - t
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--sizes", default="640x480,1280x720")
+    ap.add_argument("--platform", default="egl", choices=("egl", "osmesa"))
+    ap.add_argument("--set", action="store_true", help="also build the built-in locomotion set with --jobs 2")
+    args = ap.parse_args()
+    motion = trim(resample_fps(builtin_prototypes()["walk"], FPS), 0, args.frames)
+    load = os.getloadavg()[0]
+    print(f"{os.cpu_count()} cores, load average {load:.1f} before the run; {args.frames} frames at {FPS:g} fps; "
+          f"ratio = frames per second / {FPS:g}")  # fmt: skip
+    figures = {"avatar": avatar(motion), "points": point_lights(motion)}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for size in args.sizes.split(","):
+            w, h = (int(v) for v in size.split("x"))
+            base = {"width": w, "height": h, "fps": FPS, "platform": args.platform}
+            rows = {
+                "avatar + shadow (default)": ("avatar", {}),
+                "avatar + shadow, 4x MSAA": ("avatar", {"samples": 4}),
+                "avatar, no shadow": ("avatar", {"light": {"shadows": False}}),
+                "point lights": ("points", {"style": "points"}),
+            }
+            print(f"\n{w}x{h}")
+            for label, (kind, extra) in rows.items():
+                seconds = bench_renderer(figures[kind], render_settings({**base, **extra}, "bench"), args.frames)
+                print(f"  render    {label:28s} {_rate(args.frames, seconds)}")
+            settings = render_settings(base, "bench")
+            with MovieRenderer(figures["avatar"], settings) as r:
+                frames = [r.frame(k) for k in range(args.frames)]
+            seconds = bench_encode(frames, settings, tmp)
+            print(f"  encode    {'H.264 crf 18 (imageio-ffmpeg)':28s} {_rate(args.frames, seconds)}")
+            t = time.perf_counter()
+            render_movie(motion, settings, tmp / "pipeline.mp4")
+            print(f"  pipeline  {'avatar + shadow -> mp4':28s} {_rate(args.frames, time.perf_counter() - t)}")
+            drawn, written = matplotlib_peer(motion, w, h, tmp)
+            print(f"  peer      {'matplotlib 3-D stick, draw':28s} {_rate(args.frames, drawn)}")
+            print(f"  peer      {'matplotlib + FFMpegWriter':28s} {_rate(args.frames, written)}")
+            if args.set:
+                n, seconds = bench_set((w, h), tmp / f"set{w}")
+                print(f"  set       {'built-in locomotion, --jobs 2':28s} {_rate(n, seconds)}  ({n} frames)")
+    print(f"\nload average after the run: {os.getloadavg()[0]:.1f} (other processes share the CPU)")
+
+
+if __name__ == "__main__":
+    main()

@@ -275,8 +275,8 @@ def _add_build(sub) -> None:
         "schedules, sources with SHA-256, rendering parameters, frames, durations, validation metrics, "
         "software versions, content hashes). A rebuild skips stimuli whose inputs are unchanged. Rendering: "
         "pyrender offscreen, --platform egl (default; Mesa or GPU EGL) or osmesa (libosmesa6).",
-        epilog="example: morphlab stimuli build protocols/stimuli_kata.toml --out stimuli/kata --jobs 2\n"
-        "example: morphlab stimuli build protocols/stimuli_locomotion.toml --out loco --scheduler tcp://host:8786",
+        epilog="example: morphlab stimuli build protocols/stimuli_kata.toml --out sets/kata --jobs 2\n"
+        "example: morphlab stimuli build protocols/stimuli_locomotion.toml --out sets/locomotion --scheduler tcp://host:8786",
         formatter_class=HELP,
     )
     p.add_argument("protocol", help="stimulus-set protocol (.toml)")
@@ -390,7 +390,7 @@ def _add_preview(sub) -> None:
         "preview",
         help="contact sheet of a built stimulus set",
         description="Write a contact sheet PNG: a few labelled frames of every stimulus of a built set.",
-        epilog="example: morphlab stimuli preview stimuli/kata",
+        epilog="example: morphlab stimuli preview sets/kata",
         formatter_class=HELP,
     )
     p.add_argument("folder", help="a built stimulus set (with manifest.json)")

@@ -164,31 +164,37 @@ def run(prep: Prepared) -> str:
 
     protocol, db, sid = prep.protocol, prep.db, prep.session
     screen = Screen(protocol.display, protocol.texts, prep.observer)
+
+    def show(name: str, text: str, seq: int | None = None) -> None:
+        db.event(sid, "screen", name, seq)  # the audit trail says what was on screen when
+        screen.message(text)
+
     try:
         refresh, paced = _refresh(screen, protocol, db, sid)
         rows = db.trials(sid)
         todo = [r for r in rows if r.done is None]
         for w in rate_warnings(refresh, [prep.stimset.stimuli[r.stimulus].fps for r in todo]):
             _warn(db, sid, w)
-        screen.message(protocol.texts.resume if prep.resumed else protocol.texts.instructions)
+        show(
+            "resume" if prep.resumed else "instructions",
+            protocol.texts.resume if prep.resumed else protocol.texts.instructions,
+        )
         first = rows.index(todo[0]) if todo else len(rows)
         for i in range(first, len(rows)):
             row, before = rows[i], rows[i - 1] if i else None
             after = rows[i + 1] if i + 1 < len(rows) else None
             block = protocol.block(row.block)
             if i != first and before.block != row.block:
-                db.event(sid, "break", seq=row.seq)
-                screen.message(protocol.texts.block_break)
+                show("break", protocol.texts.block_break, row.seq)
             if (i != first or not prep.resumed) and (before is None or before.block != row.block) and block.intro:
-                screen.message(block.intro)
+                show("intro", block.intro, row.seq)
             if row.practice and (i != first or not prep.resumed) and (before is None or not before.practice):
-                screen.message(protocol.texts.practice_intro)
+                show("practice", protocol.texts.practice_intro, row.seq)
             _trial(prep, screen, row, refresh, paced)
             if row.practice and (after is None or not after.practice or after.block != row.block):
-                screen.message(protocol.texts.practice_end)
+                show("practice_end", protocol.texts.practice_end, row.seq)
         db.end_session(sid, "completed")
-        db.event(sid, "end")
-        screen.message(protocol.texts.end)
+        show("end", protocol.texts.end)
         return "completed"
     except Escaped:
         db.event(sid, "escape", "the participant ended the session")
@@ -250,9 +256,9 @@ def _trial(prep: Prepared, screen, row: TrialRow, refresh: float, paced: bool) -
     stored = db.answers(sid, row.block, row.stimulus, row.practice)
     values = {i: stored[(s.scale, s.part)][0] for i, s in enumerate(block.scales) if (s.scale, s.part) in stored}
     text = (stored.get((FREE_REPORT, "whole")) or (None, ""))[1] or ""
+    page = RatingPage(screen, block, values, text)
     db.rating_shown(sid, row.seq)
     db.event(sid, "rating", row.stimulus, row.seq)
-    page = RatingPage(screen, block, values, text)
 
     def on_rate(i: int, value: int, rt: float) -> None:
         db.answer(base, block.scales[i].part, block.scales[i].scale, value, rt, None)

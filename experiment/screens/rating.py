@@ -40,7 +40,7 @@ class RatingPage:
         self.values: dict[int, int] = dict(values or {})
         win = screen.win
         self.layout = lay = layout(len(block.scales), win.size[0] / win.size[1])
-        fg = screen.display.foreground
+        fg, bg = screen.display.foreground, screen.display.background
         self.questions = [
             screen.text(s.question, (lay.question_x, y), 0.024, wrap=lay.question_wrap, anchor="left")
             for s, y in zip(block.scales, lay.rows, strict=True)
@@ -54,8 +54,18 @@ class RatingPage:
                 screen.text(s.high, (right, y - 0.042), 0.017, anchor="right"),
             )
         ]
-        self.box = visual.Rect(win, width=BOX, height=BOX, lineColor=fg, lineWidth=2)
-        self.digit = screen.text("", height=0.026)
+        boxes = [
+            visual.Rect(win, width=BOX, height=BOX, pos=lay.box(r, v), lineColor=fg, fillColor=None, lineWidth=2)
+            for r in range(len(block.scales))
+            for v in range(1, SCALE_POINTS + 1)
+        ]
+        digits = [
+            screen.text(str(v), lay.box(r, v), 0.026)
+            for r in range(len(block.scales))
+            for v in range(1, SCALE_POINTS + 1)
+        ]
+        self.chosen = visual.Rect(win, width=BOX, height=BOX, lineColor=fg, fillColor=fg)
+        self.chosen_digits = [screen.text(str(v), height=0.026, color=bg) for v in range(1, SCALE_POINTS + 1)]
         self.frame = visual.Rect(win, lineColor=HIGHLIGHT, lineWidth=2, fillColor=None)
         self.prompt = screen.text(
             block.free_report.prompt, (lay.question_x, lay.prompt_y), 0.022, wrap=1.2, anchor="left"
@@ -79,37 +89,40 @@ class RatingPage:
         self.missing = screen.text(screen.texts.missing, (0, lay.button_pos[1] + 0.055), 0.02, color="tomato")
         self.show_missing = False
         self.focus = 0  # 0..n-1 scales, n text box, n+1 Continue
+        # the unchanging part drawn once into one texture: text rendering is slow (llvmpipe: ~150 ms a page)
+        self.static = visual.BufferImageStim(win, stim=[*self.questions, *self.ends, *boxes, *digits, self.prompt])
+        self._style: tuple | None = None
 
     # --- drawing -------------------------------------------------------------------------------------------
     def draw(self) -> None:
         lay, n = self.layout, len(self.block.scales)
-        fg, bg = self.screen.display.foreground, self.screen.display.background
-        for stim in self.questions + self.ends:
-            stim.draw()
-        for r in range(n):
-            for v in range(1, SCALE_POINTS + 1):
-                chosen = self.values.get(r) == v
-                self.box.pos = lay.box(r, v)
-                self.box.fillColor = fg if chosen else None
-                self.box.draw()
-                self.digit.text, self.digit.pos, self.digit.color = str(v), lay.box(r, v), bg if chosen else fg
-                self.digit.draw()
+        self.static.draw()
+        for r, v in self.values.items():
+            self.chosen.pos = self.chosen_digits[v - 1].pos = lay.box(r, v)
+            self.chosen.draw()
+            self.chosen_digits[v - 1].draw()
+        style = (self.focus, self.complete())
+        if style != self._style:  # colours and frames change only with the state (setting them is slow)
+            self._restyle(*style)
         if self.focus < n:
-            y = lay.rows[self.focus]
-            self.frame.pos = ((lay.question_x + lay.boxes_x[-1] + BOX) / 2, y - 0.012)
-            self.frame.size = (lay.boxes_x[-1] + BOX - lay.question_x + 0.01, 0.085)
             self.frame.draw()
-        self.prompt.draw()
-        self.textbox.borderColor = HIGHLIGHT if self.focus == n else fg
         self.textbox.draw()
-        ready = self.complete()
-        self.button.fillColor = fg if ready else None
-        self.button.lineColor = HIGHLIGHT if self.focus == n + 1 else fg
-        self.button_label.color = bg if ready else fg
         self.button.draw()
         self.button_label.draw()
         if self.show_missing:
             self.missing.draw()
+
+    def _restyle(self, focus: int, ready: bool) -> None:
+        lay, n = self.layout, len(self.block.scales)
+        fg, bg = self.screen.display.foreground, self.screen.display.background
+        self._style = (focus, ready)
+        if focus < n:
+            self.frame.pos = ((lay.question_x + lay.boxes_x[-1] + BOX) / 2, lay.rows[focus] - 0.012)
+            self.frame.size = (lay.boxes_x[-1] + BOX - lay.question_x + 0.01, 0.085)
+        self.textbox.borderColor = HIGHLIGHT if focus == n else fg
+        self.button.fillColor = fg if ready else None
+        self.button.lineColor = HIGHLIGHT if focus == n + 1 else fg
+        self.button_label.color = bg if ready else fg
 
     # --- state ---------------------------------------------------------------------------------------------
     def gaps(self) -> list[int]:
@@ -129,6 +142,9 @@ class RatingPage:
         self.textbox.editable = self.focus == n  # typed keys reach the text box only while it is highlighted
         if self.focus == n:
             self.textbox.hasFocus = True
+        elif self.screen.win.currentEditable is self.textbox:
+            # PsychoPy 2026.2's removeEditable leaves a sole editable current: it would still get the keys
+            self.screen.win._currentEditableRef = None
 
     def _try_continue(self) -> bool:
         gaps = self.gaps()
@@ -147,6 +163,22 @@ class RatingPage:
             When the participant ends the session with Escape (after confirming).
         """
         screen, n = self.screen, len(self.block.scales)
+
+        def tab(key: str) -> bool:
+            """Tab leaves the text box before the next key event is dispatched (else Enter types a newline)."""
+            if key == "tab" and self.focus == n:
+                self._set_focus(n + 1)
+                return True
+            return False
+
+        screen.on_key = tab
+        try:
+            self._loop(on_rate, on_text)
+        finally:
+            screen.on_key = None
+
+    def _loop(self, on_rate, on_text) -> None:
+        screen, n = self.screen, len(self.block.scales)
         open_scales = [g for g in self.gaps() if g < n]
         self._set_focus(open_scales[0] if open_scales else 0)
         last_text = self.textbox.text
@@ -159,6 +191,12 @@ class RatingPage:
             self.values[row] = value
             on_rate(row, value, max(t - onset, 0.0))
 
+        def sync_text() -> None:
+            nonlocal last_text
+            if self.textbox.text != last_text:  # saved as typed: a crash loses no part of a report
+                last_text = self.textbox.text
+                on_text(last_text, max(core.getTime() - onset, 0.0))
+
         while True:
             now = core.getTime()
             while plan and now - onset >= plan[0][0]:
@@ -168,40 +206,36 @@ class RatingPage:
                 elif kind == "text":
                     self.textbox.text = arg
                 elif self._try_continue():
-                    return
-            for t, x, y in screen.take_presses():
-                hit = self.layout.hit(x, y)
-                if hit is not None:
-                    rate(hit[0], hit[1], t)
-                    self._set_focus(hit[0])
-                elif self._inside(self.textbox.pos, self.textbox.size, x, y):
-                    self._set_focus(n)
-                elif self._inside(self.button.pos, self.button.size, x, y):
-                    self._set_focus(n + 1)
-                    if self._try_continue():
-                        return
-            for k in screen.keys():
-                if k.name == "escape":
+                    return sync_text()
+            for t, kind, data in screen.take_inputs():
+                if kind == "press":
+                    hit = self.layout.hit(*data)
+                    if hit is not None:
+                        rate(hit[0], hit[1], t)
+                        self._set_focus(hit[0])
+                    elif self._inside(self.textbox.pos, self.textbox.size, *data):
+                        self._set_focus(n)
+                    elif self._inside(self.button.pos, self.button.size, *data):
+                        self._set_focus(n + 1)
+                        if self._try_continue():
+                            return sync_text()
+                elif data == "escape":
                     screen.confirm_escape()
                     screen.clear_input()
                 elif self.focus == n:
-                    if k.name == "tab":
-                        self._set_focus(n + 1)
-                elif k.name in [str(v) for v in range(1, SCALE_POINTS + 1)] and self.focus < n:
-                    rate(self.focus, int(k.name), core.getTime())
-                elif k.name in ("left", "right") and self.focus < n:
-                    old = self.values.get(self.focus, (SCALE_POINTS + 1) // 2 + (1 if k.name == "left" else -1))
-                    new = min(max(old + (1 if k.name == "right" else -1), 1), SCALE_POINTS)
-                    rate(self.focus, new, core.getTime())
-                elif k.name == "up":
+                    continue  # typing: the text box has the keys (Tab is taken at once by tab())
+                elif data in [str(v) for v in range(1, SCALE_POINTS + 1)] and self.focus < n:
+                    rate(self.focus, int(data), t)
+                elif data in ("left", "right") and self.focus < n:
+                    old = self.values.get(self.focus, (SCALE_POINTS + 1) // 2 + (1 if data == "left" else -1))
+                    rate(self.focus, min(max(old + (1 if data == "right" else -1), 1), SCALE_POINTS), t)
+                elif data == "up":
                     self._set_focus(self.focus - 1)
-                elif k.name in ("down", "tab") or (k.name == "return" and self.focus < n):
+                elif data in ("down", "tab") or (data == "return" and self.focus < n):
                     self._set_focus(self.focus + 1)
-                elif k.name in ("return", "space") and self.focus == n + 1 and self._try_continue():
-                    return
-            if self.textbox.text != last_text:  # saved as typed: a crash loses no part of a report
-                last_text = self.textbox.text
-                on_text(last_text, max(core.getTime() - onset, 0.0))
+                elif data in ("return", "space") and self.focus == n + 1 and self._try_continue():
+                    return sync_text()
+            sync_text()
             self.draw()
             screen.flip()
 

@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import time
 
-from psychopy import core, prefs, visual
+from psychopy import core, logging, prefs, visual
 
+logging.console.setLevel(logging.ERROR)  # PsychoPy's font and monitor notices would bury the session's warnings
 prefs.hardware["keyboard"] = "ptb"  # the event backend mangles key names (../shared/SETUP.md)
 from psychopy.hardware import keyboard  # noqa: E402  (after the backend is chosen)
+from pyglet.window import key as pyglet_key  # noqa: E402
 
 from morphlab.experiment.protocol import Display, Texts  # noqa: E402
 
@@ -46,29 +48,47 @@ class Screen:
             allowGUI=False,
         )
         self.win.mouseVisible = observer is None
+        self.win.winHandle.activate()  # keyboard focus: without a window manager (Xvfb) nobody else gives it
         self.keyboard = keyboard.Keyboard()
-        self.presses: list[tuple[float, float, float]] = []  # (time, x, y) in height units
-        self.win.winHandle.push_handlers(on_mouse_press=self._on_press)
+        # (time, "press", (x, y) in height units) and (time, "key", name), in the order they happened
+        self.inputs: list[tuple[float, str, object]] = []
+        self.on_key = None  # called at once with each key name; returns True when it consumed the key
+        self.win.winHandle.push_handlers(on_mouse_press=self._on_press, on_key_press=self._on_key)
 
     def _on_press(self, x, y, button, modifiers):
         if button == 1:  # left button
             w, h = self.win.size
             scale = self.win.getContentScaleFactor() if hasattr(self.win, "getContentScaleFactor") else 1
             w, h = w / scale, h / scale
-            self.presses.append((core.getTime(), (x - w / 2) / h, (y - h / 2) / h))
+            self.inputs.append((core.getTime(), "press", ((x - w / 2) / h, (y - h / 2) / h)))
+
+    def _on_key(self, symbol, modifiers):
+        name = pyglet_key.symbol_string(symbol).lower().lstrip("_")
+        name = {"enter": "return"}.get(name, name.removeprefix("num_") if name[4:].isdigit() else name)
+        if self.on_key is None or not self.on_key(name):
+            self.inputs.append((core.getTime(), "key", name))
+
+    def take_inputs(self) -> list[tuple[float, str, object]]:
+        """Mouse and key presses from the window's own events since the last call, in order.
+
+        The rating page reads these rather than the psychtoolbox queue: they arrive in the same order as
+        the text the text box receives, so a click, a key and a typed letter are never reordered.
+        """
+        out, self.inputs = self.inputs, []
+        return out
 
     def clear_input(self) -> None:
         self.keyboard.clearEvents()
         self.keyboard.getKeys()
-        self.presses.clear()
+        self.inputs.clear()
 
     def keys(self) -> list:
-        """Key presses since the last call (psychtoolbox KeyPress objects with .name and .tDown)."""
-        return self.keyboard.getKeys(waitRelease=False)
+        """Keys pressed and released since the last call (KeyPress objects; .tDown is the press time).
 
-    def take_presses(self) -> list[tuple[float, float, float]]:
-        out, self.presses = self.presses, []
-        return out
+        Taken on release: PsychoPy 2026.2's getKeys(waitRelease=False) drops a key pressed and released
+        between two polls, so a quick tap on a slow frame would be lost.
+        """
+        return self.keyboard.getKeys(waitRelease=True)
 
     def text(self, text: str, pos=(0, 0), height=0.03, color=None, wrap=1.2, anchor="center", bold=False):
         return visual.TextStim(

@@ -118,8 +118,9 @@ class Page:
     """A scripted participant on one rating page: the answers it means to give and how (mouse or keys).
 
     plan: the intended value per scale, the input used per scale ('mouse', 'keys' or 'arrows') and the
-    free report. `steps(stored, text)` gives the remaining actions as (kind, callable) after a resume, where
-    `stored` maps the scales already answered to their values and `text` is the report already stored.
+    free report. `steps(stored, text)` gives the remaining actions as (kind, callable, what) after a resume,
+    where `stored` maps the scales already answered to their values and `text` is the report already
+    stored; `what` is the scale index of a "rate" step and the character of a "type" step.
     """
 
     def __init__(self, inp: Input, row: dict, keys, values, how, text: str, continue_by: str = "mouse"):
@@ -143,16 +144,16 @@ class Page:
         text = next((t for s, _, _, t in rows if s == "free_report"), "") or ""
         return values, text
 
-    def steps(self, stored: dict[int, int], text: str) -> list[tuple[str, object]]:
+    def steps(self, stored: dict[int, int], text: str) -> list[tuple[str, object, object]]:
         inp, lay = self.inp, self.lay
         assert self.text.startswith(text), (self.text, text)
         todo = [i for i in range(self.n) if stored.get(i) != self.values[i]]
         focus = next((i for i in range(self.n) if i not in stored), 0)  # where the page puts the highlight
-        out: list[tuple[str, object]] = []
+        out: list[tuple[str, object, object]] = []
         for i in todo:
             v = self.values[i]
             if self.how[i] == "mouse":
-                out.append(("rate", lambda i=i, v=v: inp.click(*lay.box(i, v))))
+                out.append(("rate", lambda i=i, v=v: inp.click(*lay.box(i, v)), i))
                 focus = i
                 continue
             moves = ["Down"] * (i - focus)
@@ -161,18 +162,18 @@ class Page:
             else:  # arrows: the first Right gives the middle value, then step to v
                 step = "Right" if v >= 3 else "Left"
                 keys = [*moves, "Right", *[step] * abs(v - 3)]
-            out.append(("rate", lambda keys=keys: [inp.key(k) for k in keys]))
+            out.append(("rate", lambda keys=keys: [inp.key(k) for k in keys], i))
             focus = i
         rest = self.text[len(text) :]
         if rest:
-            out.append(("nav", lambda: inp.click(*lay.text_pos)))
+            out.append(("nav", lambda: inp.click(*lay.text_pos), None))
             for ch in rest:  # one step per character: a kill can fall between any two
-                out.append(("type", lambda ch=ch: inp.type(ch)))
+                out.append(("type", lambda ch=ch: inp.type(ch), ch))
         if self.continue_by == "mouse":
-            out.append(("continue", lambda: inp.click(*lay.button_pos)))
+            out.append(("continue", lambda: inp.click(*lay.button_pos), None))
         else:  # to the text box (Down), out of it to the button (Tab), then Enter
             keys = ([] if rest else ["Down"] * (self.n - focus)) + ["Tab", "Return"]
-            out.append(("continue", lambda: [inp.key(k) for k in keys]))
+            out.append(("continue", lambda: [inp.key(k) for k in keys], None))
         return out
 
 
@@ -194,8 +195,8 @@ def drive(
 ) -> int:
     """Answer every screen and page the session shows until it exits; the last event id seen.
 
-    hook(kind, seq, step, step_kind) is called after every event and every page step (step -1 for the
-    event itself); it may kill the session and raise to stop. Fails when nothing happens for quiet_s.
+    hook(kind, seq, step, step_kind, what) is called after every event and every page step (step -1 for
+    the event itself); it may kill the session and raise to stop. Fails when nothing happens for quiet_s.
     """
     last_news = time.monotonic()
     while True:
@@ -207,7 +208,7 @@ def drive(
         for eid, kind, seq, _ in new:
             after = eid
             if hook:
-                hook(kind, seq, -1, None)
+                hook(kind, seq, -1, None, None)
             if kind == "screen":
                 time.sleep(0.15)  # the text is on screen within a frame or two
                 inp.key("space")
@@ -215,10 +216,10 @@ def drive(
                 time.sleep(0.25)
                 page = pages[seq]
                 stored, text = page.stored(db)
-                for i, (step_kind, act) in enumerate(page.steps(stored, text)):
+                for i, (step_kind, act, what) in enumerate(page.steps(stored, text)):
                     act()
                     if hook:
-                        hook(kind, seq, i, step_kind)
+                        hook(kind, seq, i, step_kind, what)
         if proc.poll() is not None:
             return after
         time.sleep(0.03)

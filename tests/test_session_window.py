@@ -84,7 +84,7 @@ def test_whole_paper_session_scripted_input(xdisplay, tmp_path):  # noqa: F811
     pages = plan_pages(inp, protocol, _trials(db), "P01", np.random.default_rng(11), TEXTS)
     wrong = pages[1].values[0] % 5 + 1
 
-    def hook(kind, seq, step, step_kind):
+    def hook(kind, seq, step, step_kind, what):
         if kind == "rating" and seq == 1 and step == -1:
             time.sleep(0.3)
             inp.click(*pages[1].lay.button_pos)  # nothing answered: the page must stay

@@ -1,10 +1,10 @@
-"""The console command: every job has help with an example; stubs say so and fail; the demo's BVH loads back."""
+"""The console command: every job and subcommand has help with an example; the demo runs the chain."""
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from morphlab.cli import build_parser, main
+from morphlab.cli import main
 from morphlab.stimuli.core.motion import forward_kinematics
 from morphlab.stimuli.example import builtin_prototypes
 from morphlab.stimuli.io.bvh import read_bvh
@@ -19,7 +19,11 @@ from morphlab.stimuli.morph.methods import METHODS
         ["stimuli", "morph"],
         ["stimuli", "validate"],
         ["stimuli", "build"],
+        ["stimuli", "render"],
+        ["stimuli", "preview"],
         ["session"],
+        ["session", "run"],
+        ["session", "export"],
         ["analyze"],
         ["demo"],
     ],
@@ -29,14 +33,6 @@ def test_help_says_what_and_shows_an_example(argv, capsys):
         main(argv + ["--help"])
     assert exit_.value.code == 0
     assert "example: morphlab" in capsys.readouterr().out
-
-
-@pytest.mark.parametrize("argv", [["stimuli", "build"], ["session"]])
-def test_unimplemented_subcommands_fail_and_say_so(argv, capsys):
-    # stubs of later issues: they must not pretend to work
-    args = build_parser().parse_args(argv)
-    assert args.run(args) != 0
-    assert "not implemented yet" in capsys.readouterr().err
 
 
 def test_demo_runs_the_chain_and_its_bvh_loads_back(tmp_path, capsys):

@@ -121,4 +121,8 @@ def _chain(folder: RunFolder) -> int:
         f"6. the locomotion stimulus set ({len(manifest['stimuli'])} movies, small size, manifest.json) in "
         f"{out / 'stimuli'}; contact sheet: {sheet}"
     )
+    print(
+        f"7. a lab session on it: morphlab session run {protocol_file('session_demo.toml')} --stimuli "
+        f"{out / 'stimuli'} --participant P01   (add --simulate for a simulated observer; README)"
+    )
     return 0

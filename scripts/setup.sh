@@ -5,9 +5,11 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # Xvfb for PsychoPy windows, Mesa EGL for pyrender offscreen rendering, audio libs PsychoPy loads,
-# chromium for the HTML report's browser test, python3-venv for the venv.
+# chromium for the HTML report's browser test, python3-venv for the venv, Qt's xcb libraries for PsychoPy's
+# participant dialog (PyQt6).
 packages=(python3 python3-venv xvfb xauth xdotool libgl1 libgl1-mesa-dri libglx-mesa0 libegl1 libegl-mesa0
-          libglu1-mesa libosmesa6 libportaudio2 libsndfile1 libusb-1.0-0 libjack-jackd2-0 chromium)
+          libglu1-mesa libosmesa6 libportaudio2 libsndfile1 libusb-1.0-0 libjack-jackd2-0 chromium
+          libxcb-icccm4 libxcb-keysyms1 libxcb-cursor0 libxcb-image0 libxcb-render-util0 libxkbcommon-x11-0)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -33,7 +33,7 @@ from tests.session_harness import (
     to_screen,
     xdisplay,  # noqa: F401  (a fixture)
 )
-from tests.stimset import make_set
+from tests.stimset import PAPER_IDS, make_set
 
 PAPER = REPO / "protocols" / "session_paper.toml"
 TEXTS = {
@@ -250,3 +250,26 @@ def test_rating_page_screenshot(xdisplay, tmp_path):  # noqa: F811
     assert ink(tx - w / 2 + 0.01, ty + h / 2 - 0.04, tx, ty + h / 2 - 0.01) > 0.02, "typed text missing"
     bx, by = lay.button_pos
     assert ink(bx - 0.1, by - 0.02, bx + 0.1, by + 0.02) > 0.05, "Continue button missing"
+
+
+def test_demo_protocol_scripted_with_simulated_observer(xdisplay, tmp_path):  # noqa: F811
+    """The README's scripted run: the demo protocol (practice, then the locomotion block in a seeded random
+    order) answered by a simulated observer, every row marked simulated, practice kept apart."""
+    ids = [t for t in PAPER_IDS if t[1] == "locomotion"]
+    stimuli = make_set(tmp_path / "set", ids=ids)
+    db = tmp_path / "demo.db"
+    cmd = session_command(REPO / "protocols" / "session_demo.toml", stimuli, db, "SIM01", "--simulate")
+    done = subprocess.run(cmd, env=xdisplay, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and "completed, 8 of 8 trials done" in done.stdout, done.stdout + done.stderr
+    tidy = read_responses(db)
+    assert len(tidy) == 7 * 4 and set(tidy["simulated"]) == {"yes"} and set(tidy["block"]) == {"locomotion"}
+    con = sqlite3.connect(db)
+    try:
+        assert con.execute("SELECT COUNT(*) FROM practice_responses").fetchone()[0] == 4
+        order = json.loads(con.execute("SELECT trial_order FROM sessions").fetchone()[0])
+        screens = [r[0] for r in con.execute("SELECT detail FROM events WHERE kind = 'screen' ORDER BY id")]
+    finally:
+        con.close()
+    assert order[0] == "loco_walk" and sorted(order[1:]) == sorted(i for i, _, _ in ids)
+    assert order[1:] != [i for i, _, _ in ids]  # shuffled (seeded)
+    assert screens == ["instructions", "intro", "practice", "practice_end", "end"]

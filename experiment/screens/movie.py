@@ -22,6 +22,7 @@ from morphlab.experiment.stimset import Stimulus
 from morphlab.experiment.timing import FrameStats
 
 _AHEAD = 30  # decoded frames buffered ahead of the display
+_PREFILL = 10  # frames decoded before the first flip (ffmpeg starts slower than it runs)
 
 
 class _Decoder(threading.Thread):
@@ -30,6 +31,7 @@ class _Decoder(threading.Thread):
     def __init__(self, path):
         super().__init__(daemon=True)
         self.path, self.frames, self.stop, self.error = path, queue.Queue(_AHEAD), threading.Event(), None
+        self.ready = threading.Event()  # set once _PREFILL frames wait in the queue, or at the end
         self.start()
 
     def run(self):
@@ -40,6 +42,8 @@ class _Decoder(threading.Thread):
                 while not self.stop.is_set():
                     try:
                         self.frames.put(frame, timeout=0.1)
+                        if self.frames.qsize() >= _PREFILL:
+                            self.ready.set()
                         break
                     except queue.Full:
                         continue
@@ -49,6 +53,7 @@ class _Decoder(threading.Thread):
             self.error = exc
         finally:
             reader.close()
+            self.ready.set()
             if not self.stop.is_set():  # a stopped player reads no more
                 self.frames.put(None)
 
@@ -84,6 +89,7 @@ def play(screen: Screen, stim: Stimulus, refresh_hz: float, paced: bool, size_mo
     times: list[float] = []
     shown = 0
     screen.clear_input()
+    decoder.ready.wait()
     try:
         while (frame := decoder.frames.get()) is not None:
             _upload(image, frame, w, h)

@@ -97,7 +97,7 @@ def _morph(args) -> int:
     """Build the morph job from a protocol and/or options, run it, write BVH; exit code 2 on bad input."""
     from dataclasses import replace
 
-    from morphlab.errors import InputError
+    from morphlab.errors import ArgumentError, InputError
     from morphlab.output import check_output_file
     from morphlab.stimuli.morph.methods import METHODS
     from morphlab.stimuli.morph.protocol import (
@@ -139,11 +139,9 @@ def _morph(args) -> int:
                 job = replace(
                     job, schedule=ramp(parse_weights(start, "--ramp"), parse_weights(end, "--ramp"), args.extrapolate)
                 )
-        except InputError:
-            raise
-        except ValueError as exc:
+        except ArgumentError as exc:  # the engine's check of the weights, said with the option
             option = "--weights" if args.weights is not None else "--ramp"
-            raise InputError(option, None, extrapolate_hint(str(exc), command_line=True)) from None
+            raise InputError(option, None, extrapolate_hint(exc.detail, command_line=True)) from None
         for key, attr, what, ok in NUMBERS:
             value = getattr(args, attr)
             if value is not None:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from morphlab.errors import InputError, load_toml
+from morphlab.errors import ArgumentError, InputError, load_toml
 from morphlab.output import check_output_file, inside
 from morphlab.resources import resolve_input as resolve_path  # a job's path: mocap:<path> or relative to base
 from morphlab.stimuli.core.motion import MAX_FPS, Motion, rate_problem
@@ -141,6 +141,11 @@ def extrapolate_hint(message: str, command_line: bool) -> str:
     )
 
 
+def _detail(exc: ValueError) -> str:
+    """An engine error's message without its location (the job's own field is named instead)."""
+    return exc.detail if isinstance(exc, InputError) else str(exc)
+
+
 def schedule_from_table(table: dict, source, prefix: str = "morph") -> Schedule | None:
     """The one schedule field of a table (see module docstring); None when there is none."""
     given = [k for k in SCHEDULES if k in table]
@@ -168,10 +173,10 @@ def schedule_from_table(table: dict, source, prefix: str = "morph") -> Schedule 
         if key == "ramp":
             return ramp(_numbers(value["start"]), _numbers(value["end"]), extrapolate)
         return piecewise(_numbers(value["knots"]), np.array([_numbers(v) for v in value["values"]]), extrapolate)
+    except ArgumentError as exc:  # the engine's check of the weights (an ArgumentError is also a TypeError)
+        raise InputError(source, f"{prefix}.{key}", extrapolate_hint(exc.detail, False)) from None
     except (KeyError, TypeError) as exc:
         raise InputError(source, f"{prefix}.{key}", f"expected {_FORMS[key]}, found {value!r} ({exc})") from None
-    except ValueError as exc:
-        raise InputError(source, f"{prefix}.{key}", extrapolate_hint(str(exc), False)) from None
 
 
 _TABLE_KEYS = {"ramp": {"start", "end"}, "piecewise": {"knots", "values"}}
@@ -291,7 +296,7 @@ def run_job(job: MorphJob) -> Motion:
         elif files:
             segs = [f.segmentation for f in files]
     except ValueError as exc:
-        raise InputError(job.segmentations[0], "segmentation", str(exc)) from None
+        raise InputError(job.segmentations[0], "segmentation", _detail(exc)) from None
     n = len(protos)
     schedule = job.schedule or constant(np.full(n, 1.0 / n))
     key = {"constant": "weights"}.get(schedule.kind, schedule.kind)
@@ -311,7 +316,7 @@ def run_job(job: MorphJob) -> Motion:
     try:
         model = build_model(protos, segs, steps=job.steps, fps=job.fps, lam=job.lam, reference=job.reference)
     except ValueError as exc:
-        raise InputError(job.source, job.where("prototypes"), str(exc)) from None
+        raise InputError(job.source, job.where("prototypes"), _detail(exc)) from None
     if job.method == "pca" and job.pca_components is not None and job.pca_components > len(model.posture_pca[1]):
         raise InputError(
             job.source,
@@ -327,7 +332,9 @@ def run_job(job: MorphJob) -> Motion:
             name=f"{job.method} morph of {', '.join(p.stem for p in job.prototypes)}",
         )
     except ValueError as exc:  # what is left depends on the weights: a warp or a duration they break
-        raise InputError(job.source, job.where(key), extrapolate_hint(str(exc), job.source == "command line")) from None
+        raise InputError(
+            job.source, job.where(key), extrapolate_hint(_detail(exc), job.source == "command line")
+        ) from None
     if job.out is not None:
         write_bvh(result, job.out)  # atomic: a killed run leaves the old file or the new one
     return result

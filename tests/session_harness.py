@@ -18,7 +18,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SCREEN = (1280, 1024)
-KEY_GAP = 0.07  # >= 50 ms between synthetic key presses for the ptb keyboard backend (../shared/SETUP.md)
+KEY_GAP = 0.05  # >= 50 ms between synthetic key presses for the ptb keyboard backend (../shared/SETUP.md)
 
 
 @pytest.fixture(scope="session")

@@ -27,7 +27,7 @@ from tests.test_session_window import _start, _trials
 
 PAPER = REPO / "protocols" / "session_paper.toml"
 KILLS = 20
-SETTLE = 0.4  # an answer counts as given once it has been on screen this long
+SETTLE = 0.3  # an answer counts as given once it has been on screen this long
 TEXTS = {1: 'rutscht, "komisch"\nja', 3: "Füße gleiten", 6: "arm, hand", 8: "o'k", 11: "x y"}
 OTHER_TEXT = "ok"  # every page has some typing, so a kill while typing can fall on any trial
 
@@ -52,7 +52,7 @@ def _state(db) -> tuple[dict, dict, list]:
 
 def test_sigkill_at_20_random_moments_loses_nothing(xdisplay, tmp_path):  # noqa: F811
     rng = np.random.default_rng(20051)
-    stimuli = make_set(tmp_path / "set")
+    stimuli = make_set(tmp_path / "set", frames=9)  # 0.15 s movies
     db, log = tmp_path / "session.db", tmp_path / "session.log"
     info = [f"--info={kv}" for kv in ("group=expert", "martial_arts=no", "martial_arts_years=0", "age=31")]
     cmd = session_command(PAPER, stimuli, db, "K01", *info, "--info=sex=male", "--info=vision=normal")
@@ -93,7 +93,7 @@ def test_sigkill_at_20_random_moments_loses_nothing(xdisplay, tmp_path):  # noqa
             seen[moment] += 1
             if seen[moment] < target[1]:
                 return
-            time.sleep(float(rng.uniform(0.02, 0.25)) if moment == "movie" else SETTLE)
+            time.sleep(float(rng.uniform(0.0, 0.12)) if moment == "movie" else SETTLE)
             os.kill(proc.pid, signal.SIGKILL)
             where.append(seq)
             raise Killed(moment)

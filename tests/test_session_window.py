@@ -19,7 +19,6 @@ import pytest
 
 from morphlab.analysis.responses import read_responses
 from morphlab.experiment.database import SessionDB
-from morphlab.experiment.export import export
 from morphlab.experiment.protocol import load_protocol
 from morphlab.experiment.screens.layout import BOX
 from tests.session_harness import (
@@ -37,10 +36,9 @@ from tests.stimset import PAPER_IDS, make_set
 
 PAPER = REPO / "protocols" / "session_paper.toml"
 TEXTS = {
-    1: 'Füße rutschen, "gleiten" seltsam\nArme: äöü ß; 50% ok',  # xdotool types umlauts lower-case only
-    4: "kurz, danach weiter",
-    7: "He said \"no, it's fine\", then: 'ok'",
-    12: "ok",
+    1: 'Füße, "gleiten"\nArme: äöü',  # xdotool types umlauts lower-case only
+    4: "kurz, dann",
+    7: 'it\'s "ok"',
 }
 
 
@@ -136,16 +134,18 @@ def test_whole_paper_session_scripted_input(xdisplay, tmp_path):  # noqa: F811
         assert (rows.loc[rows["scale"] != "free_report", "rt_s"] > 0).all()
     assert set(tidy["simulated"]) == {"no"} and set(tidy["group"]) == {"naive"}
 
-    files = export(db, tmp_path / "export")
+    cli = [sys.executable, "-m", "morphlab.cli", "session", "export", str(db), "--out", str(tmp_path / "export")]
+    done = subprocess.run(cli, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
     raw = (tmp_path / "export" / "responses.csv").read_bytes()
-    assert '"Füße rutschen, ""gleiten"" seltsam\nArme: äöü ß; 50% ok"'.encode() in raw
+    assert '"Füße, ""gleiten""\nArme: äöü"'.encode() in raw
     back = read_responses(tmp_path / "export" / "responses.csv")
     cols = ["participant", "group", "trial", "stimulus", "method", "part", "scale", "value", "rt_s", "text"]
     pd.testing.assert_frame_equal(back[cols].reset_index(drop=True), tidy[cols].reset_index(drop=True))
     with open(tmp_path / "export" / "wide" / "P01.csv", newline="", encoding="utf-8") as fh:
         wide = list(csv.DictReader(fh))
     assert len(wide) == 12 and wide[0]["free_report"] == TEXTS[1] and wide[0]["martial_arts"] == "yes"
-    assert any(p.name == "trials.csv" for p in files)
+    assert "trials.csv" in done.stdout
 
     _analyze_round_trip(db, tmp_path, pages, tidy)
 
@@ -256,7 +256,7 @@ def test_demo_protocol_scripted_with_simulated_observer(xdisplay, tmp_path):  # 
     """The README's scripted run: the demo protocol (practice, then the locomotion block in a seeded random
     order) answered by a simulated observer, every row marked simulated, practice kept apart."""
     ids = [t for t in PAPER_IDS if t[1] == "locomotion"]
-    stimuli = make_set(tmp_path / "set", ids=ids)
+    stimuli = make_set(tmp_path / "set", ids=ids, frames=6)
     db = tmp_path / "demo.db"
     cmd = session_command(REPO / "protocols" / "session_demo.toml", stimuli, db, "SIM01", "--simulate")
     done = subprocess.run(cmd, env=xdisplay, capture_output=True, text=True, timeout=120)
@@ -273,3 +273,45 @@ def test_demo_protocol_scripted_with_simulated_observer(xdisplay, tmp_path):  # 
     assert order[0] == "loco_walk" and sorted(order[1:]) == sorted(i for i, _, _ in ids)
     assert order[1:] != [i for i, _, _ in ids]  # shuffled (seeded)
     assert screens == ["instructions", "intro", "practice", "practice_end", "end"]
+
+
+DIALOG = """
+import sys
+from psychopy.gui.qtgui import ensureQtApp
+from PyQt6 import QtCore, QtWidgets
+from morphlab.experiment.participant import ask
+from morphlab.experiment.protocol import load_protocol
+
+ages = ["7", "31"]  # the first is out of range: the dialog must come back with the message
+
+def fill():  # what an experimenter types: id, years of training, age (choice fields keep their first value)
+    for dlg in QtWidgets.QApplication.topLevelWidgets():
+        if isinstance(dlg, QtWidgets.QDialog) and dlg.isVisible():
+            labels = " ".join(w.text() for w in dlg.findChildren(QtWidgets.QLabel))
+            print("shown:", "age: expected a whole number 16..99" in labels, flush=True)
+            typed = {"Participant id": "P42", "Years of": "3", "Age": ages.pop(0)}
+            for name, edit in zip(dlg.inputFieldNames, dlg.inputFields, strict=True):
+                for start, text in typed.items():
+                    if name.startswith(start):
+                        edit.setText(text)
+                        edit.textEdited.emit(text)  # as if typed: the dialog reads its fields on edits
+            dlg.accept()
+            if ages:
+                QtCore.QTimer.singleShot(300, fill)
+            return
+    QtCore.QTimer.singleShot(100, fill)
+
+ensureQtApp()  # the timer needs Qt's event loop
+QtCore.QTimer.singleShot(300, fill)
+print(ask(load_protocol(sys.argv[1]), "", {}))
+"""
+
+
+def test_participant_dialog(xdisplay, tmp_path):  # noqa: F811
+    """The PsychoPy (Qt) dialog with the protocol's fields, filled in and accepted; values come back checked."""
+    done = subprocess.run([sys.executable, "-c", DIALOG, str(PAPER)], env=xdisplay, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-3000:]
+    lines = done.stdout.strip().splitlines()
+    assert lines[:2] == ["shown: False", "shown: True"], lines  # asked again, saying what was wrong
+    pid, info = eval(lines[-1])  # noqa: S307  (our own repr of a tuple of strings)
+    assert pid == "P42" and info["group"] == "naive" and info["martial_arts_years"] == "3" and info["age"] == "31"

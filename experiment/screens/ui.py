@@ -143,7 +143,7 @@ class Screen:
 
     def measure_refresh(self) -> float | None:
         """The display's measured refresh rate in Hz, or None when flips are not regular."""
-        return self.win.getActualFrameRate(nIdentical=20, nMaxFrames=120, nWarmUpFrames=10, threshold=1)
+        return self.win.getActualFrameRate(nIdentical=10, nMaxFrames=80, nWarmUpFrames=10, threshold=1)
 
     def close(self) -> None:
         self.win.close()

@@ -1,6 +1,7 @@
 """Benchmark: read a long BVH and compute every joint's world position, against pybvh; time CMU AMC too.
 
-Run: .venv/bin/python benchmarks/bench_load_fk.py   (MORPHLAB_MOCAP_DIR points at the mocap folder, default ../shared/mocap)
+Run: .venv/bin/python benchmarks/bench_load_fk.py
+(MORPHLAB_MOCAP_DIR points at the mocap folder, default ../shared/mocap)
 Prints the best of several warm repeats for each side and the ratio morphlab / pybvh (goal <= 1.0).
 """
 

@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-from morphlab.errors import InputError
-
 MAX_POWER = 1_000_000  # = analysis.power.MAX_SIMS (not imported: `morphlab --help` stays free of numpy)
 
 
@@ -76,21 +74,17 @@ def _run(args) -> int:
     def note(line: str) -> None:
         print(f"morphlab analyze: {line}", file=sys.stderr)
 
-    try:
-        data = simulate_study(args.seed) if args.simulate else args.data
-        path = analyze(
-            args.plan,
-            data,
-            args.out,
-            coding=args.coding,
-            metrics=args.metrics,
-            power_sims=args.power,
-            seed=args.seed,
-            force=args.force,
-            log=note,
-        )
-    except InputError as exc:
-        print(f"morphlab analyze: {exc}", file=sys.stderr)
-        return 2
+    data = simulate_study(args.seed) if args.simulate else args.data
+    path = analyze(
+        args.plan,
+        data,
+        args.out,
+        coding=args.coding,
+        metrics=args.metrics,
+        power_sims=args.power,
+        seed=args.seed,
+        force=args.force,
+        log=note,
+    )
     print(f"report: {path}")
     return 0

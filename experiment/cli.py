@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-from morphlab.errors import InputError
-
 
 def register(jobs) -> None:
     p = jobs.add_parser(
@@ -60,13 +58,9 @@ def register(jobs) -> None:
 def _run(args) -> int:
     from morphlab.experiment.session import prepare, run
 
-    try:
-        prep = prepare(
-            args.protocol, args.stimuli, args.db, args.participant, args.info, args.resume, args.simulate, args.seed
-        )
-    except InputError as exc:
-        print(f"morphlab session: {exc}", file=sys.stderr)
-        return 2
+    prep = prepare(
+        args.protocol, args.stimuli, args.db, args.participant, args.info, args.resume, args.simulate, args.seed
+    )
     if prep is None:
         print("morphlab session: cancelled in the participant dialog; nothing stored", file=sys.stderr)
         return 1
@@ -83,11 +77,7 @@ def _run(args) -> int:
 def _export(args) -> int:
     from morphlab.experiment.export import export
 
-    try:
-        paths = export(args.db, args.out, args.force)
-    except InputError as exc:
-        print(f"morphlab session export: {exc}", file=sys.stderr)
-        return 2
+    paths = export(args.db, args.out, args.force)
     for p in paths:
         print(p)
     return 0

@@ -10,6 +10,7 @@ import argparse
 import sys
 
 from morphlab.analysis import cli as analysis_cli
+from morphlab.errors import InputError
 from morphlab.experiment import cli as experiment_cli
 from morphlab.stimuli import cli as stimuli_cli
 
@@ -43,6 +44,11 @@ class Parser(argparse.ArgumentParser):
     """argparse with its usage errors on one line (exit code 2), like every other bad-input error of morphlab;
     the usage itself is one --help away. Subcommand parsers are of this class too (argparse copies it)."""
 
+    def set_defaults(self, **kwargs):
+        if "run" in kwargs:  # the command's name, for its error messages (see main)
+            kwargs.setdefault("command", self.prog)
+        super().set_defaults(**kwargs)
+
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
@@ -64,8 +70,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; bad input anywhere in it (InputError) is one line on stderr and exit code 2."""
     args = build_parser().parse_args(argv)
-    return int(args.run(args) or 0)
+    try:
+        return int(args.run(args) or 0)
+    except InputError as exc:
+        print(f"{args.command}: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

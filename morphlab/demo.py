@@ -8,7 +8,6 @@ sheet) from the built-in locomotion protocol.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -17,7 +16,6 @@ import pandas as pd
 
 from morphlab.analysis.run import analyze
 from morphlab.analysis.simulate import simulate_study
-from morphlab.errors import InputError
 from morphlab.output import RunFolder
 from morphlab.resources import protocol_file
 from morphlab.stimuli.core.motion import Motion, forward_kinematics
@@ -63,11 +61,7 @@ def demo_analysis(out_dir: str | Path, seed: int = 0, power_sims: int = 10_000, 
 def run(args) -> int:
     """The demo into a "demo" run folder (morphlab.output.RunFolder): new, empty or an earlier demo's, whose files
     it replaces; other content needs --force. Exit code 2 (one line on stderr) if the folder cannot be used."""
-    try:
-        folder = RunFolder(args.out, "demo", args.force)
-    except InputError as exc:
-        print(f"morphlab demo: {exc}", file=sys.stderr)
-        return 2
+    folder = RunFolder(args.out, "demo", args.force)
     code = _chain(folder)
     if code == 0:
         folder.finish()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import re
-import sys
 
 HELP = argparse.RawDescriptionHelpFormatter
 # argparse takes a value such as "-0.5,1.5" for an option name (only "-0.5" passes as a negative number), so
@@ -112,61 +111,57 @@ def _morph(args) -> int:
     )
     from morphlab.stimuli.morph.schedule import constant, ramp
 
+    if args.protocol:
+        job = read_morph_protocol(args.protocol)
+    elif args.prototype:
+        job = MorphJob(tuple(resolve_path(f) for f in args.prototype))
+    else:
+        raise InputError("command line", None, "expected a protocol file or --prototype files")
+    if args.prototype and args.protocol:
+        job = replace(job, prototypes=tuple(resolve_path(f) for f in args.prototype))
+    if args.segmentation:
+        job = replace(job, segmentations=tuple(resolve_path(f) for f in args.segmentation))
+    if args.method is not None:
+        if args.method not in METHODS:
+            raise InputError("--method", None, f"expected one of {', '.join(METHODS)}, found {args.method!r}")
+        job = replace(job, method=args.method)
+    if args.weights is not None and args.ramp is not None:
+        raise InputError("command line", None, "expected --weights or --ramp, not both")
     try:
-        if args.protocol:
-            job = read_morph_protocol(args.protocol)
-        elif args.prototype:
-            job = MorphJob(tuple(resolve_path(f) for f in args.prototype))
-        else:
-            raise InputError("command line", None, "expected a protocol file or --prototype files")
-        if args.prototype and args.protocol:
-            job = replace(job, prototypes=tuple(resolve_path(f) for f in args.prototype))
-        if args.segmentation:
-            job = replace(job, segmentations=tuple(resolve_path(f) for f in args.segmentation))
-        if args.method is not None:
-            if args.method not in METHODS:
-                raise InputError("--method", None, f"expected one of {', '.join(METHODS)}, found {args.method!r}")
-            job = replace(job, method=args.method)
-        if args.weights is not None and args.ramp is not None:
-            raise InputError("command line", None, "expected --weights or --ramp, not both")
-        try:
-            if args.weights is not None:
-                job = replace(job, schedule=constant(parse_weights(args.weights), args.extrapolate))
-            if args.ramp is not None:
-                start, sep, end = args.ramp.partition(":")
-                if not sep:
-                    raise InputError("--ramp", None, f"expected START:END such as 1,0:0,1, found {args.ramp!r}")
-                job = replace(
-                    job, schedule=ramp(parse_weights(start, "--ramp"), parse_weights(end, "--ramp"), args.extrapolate)
-                )
-        except ArgumentError as exc:  # the engine's check of the weights, said with the option
-            option = "--weights" if args.weights is not None else "--ramp"
-            raise InputError(option, None, extrapolate_hint(exc.detail, command_line=True)) from None
-        for key, attr, what, ok in NUMBERS:
-            value = getattr(args, attr)
-            if value is not None:
-                if not ok(value):
-                    option = f"--{key.replace('_', '-')}"
-                    raise InputError(option, None, f"expected {what}, found {value!r}{memory_note(key, value)}")
-                job = replace(job, **{attr: value})
-        if args.reference is not None:
-            ref = int(args.reference) if args.reference.isascii() and args.reference.isdecimal() else args.reference
-            if ref != "average" and not (isinstance(ref, int) and ref < len(job.prototypes)):
-                raise InputError(
-                    "--reference",
-                    None,
-                    f"expected average or a prototype index 0 .. {len(job.prototypes) - 1}, found {args.reference!r}",
-                )
-            job = replace(job, reference=ref)
-        if args.out is not None:
-            inputs = (*job.prototypes, *job.segmentations, *([args.protocol] if args.protocol else []))
-            job = replace(job, out=check_output_file(args.out, "--out", inputs, (".bvh",)))
-        if job.out is None:
-            raise InputError(args.protocol or "command line", "out", "expected an output file (--out)")
-        motion = run_job(job)
-    except InputError as exc:
-        print(f"morphlab stimuli morph: {exc}", file=sys.stderr)
-        return 2
+        if args.weights is not None:
+            job = replace(job, schedule=constant(parse_weights(args.weights), args.extrapolate))
+        if args.ramp is not None:
+            start, sep, end = args.ramp.partition(":")
+            if not sep:
+                raise InputError("--ramp", None, f"expected START:END such as 1,0:0,1, found {args.ramp!r}")
+            job = replace(
+                job, schedule=ramp(parse_weights(start, "--ramp"), parse_weights(end, "--ramp"), args.extrapolate)
+            )
+    except ArgumentError as exc:  # the engine's check of the weights, said with the option
+        option = "--weights" if args.weights is not None else "--ramp"
+        raise InputError(option, None, extrapolate_hint(exc.detail, command_line=True)) from None
+    for key, attr, what, ok in NUMBERS:
+        value = getattr(args, attr)
+        if value is not None:
+            if not ok(value):
+                option = f"--{key.replace('_', '-')}"
+                raise InputError(option, None, f"expected {what}, found {value!r}{memory_note(key, value)}")
+            job = replace(job, **{attr: value})
+    if args.reference is not None:
+        ref = int(args.reference) if args.reference.isascii() and args.reference.isdecimal() else args.reference
+        if ref != "average" and not (isinstance(ref, int) and ref < len(job.prototypes)):
+            raise InputError(
+                "--reference",
+                None,
+                f"expected average or a prototype index 0 .. {len(job.prototypes) - 1}, found {args.reference!r}",
+            )
+        job = replace(job, reference=ref)
+    if args.out is not None:
+        inputs = (*job.prototypes, *job.segmentations, *([args.protocol] if args.protocol else []))
+        job = replace(job, out=check_output_file(args.out, "--out", inputs, (".bvh",)))
+    if job.out is None:
+        raise InputError(args.protocol or "command line", "out", "expected an output file (--out)")
+    motion = run_job(job)
     print(f"wrote {job.out}: {motion.name}, {motion.n_frames} frames at {motion.fps:g} Hz ({motion.duration:.2f} s)")
     return 0
 
@@ -251,11 +246,10 @@ def _validate(args) -> int:
                     cutoff_hz=args.cutoff,
                 )
             )
-    except InputError as exc:
-        if isinstance(exc, ArgumentError) and exc.source == "validate" and exc.where in options:
-            exc = InputError(options[exc.where], None, exc.detail)
-        print(f"morphlab stimuli validate: {exc}", file=sys.stderr)
-        return 2
+    except ArgumentError as exc:  # validate()'s own arguments are this command's options
+        if exc.source == "validate" and exc.where in options:
+            raise InputError(options[exc.where], None, exc.detail) from None
+        raise
     for r in results:
         print("\n" + format_table(r))
     with run:
@@ -305,24 +299,19 @@ def _overrides(args) -> dict:
 
 def _build(args) -> int:
     """Build the set; exit code 2 on bad input (one line on stderr)."""
-    from morphlab.errors import InputError
     from morphlab.stimuli.render.build import build_set
     from morphlab.stimuli.render.preview import contact_sheet
 
-    try:
-        manifest = build_set(
-            args.protocol,
-            args.out,
-            force=args.force,
-            jobs=args.jobs,
-            scheduler=args.scheduler,
-            progress=not args.no_progress,
-            overrides=_overrides(args),
-        )
-        sheet = contact_sheet(args.out) if args.sheet else None
-    except InputError as exc:
-        print(f"morphlab stimuli build: {exc}", file=sys.stderr)
-        return 2
+    manifest = build_set(
+        args.protocol,
+        args.out,
+        force=args.force,
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        progress=not args.no_progress,
+        overrides=_overrides(args),
+    )
+    sheet = contact_sheet(args.out) if args.sheet else None
     print(f"wrote {len(manifest['stimuli'])} stimuli and manifest.json to {args.out}" + (f"; {sheet}" if sheet else ""))
     return 0
 
@@ -352,31 +341,27 @@ def _render(args) -> int:
     """Render one motion; exit code 2 on bad input."""
     from pathlib import Path
 
-    from morphlab.errors import InputError, load_toml
+    from morphlab.errors import load_toml
     from morphlab.output import check_output_file
     from morphlab.resources import resolve_input
     from morphlab.stimuli.io.load import load_motion
     from morphlab.stimuli.render.movie import render_movie
     from morphlab.stimuli.render.settings import render_settings
 
-    try:
-        table = dict(load_toml(args.settings).get("render", {})) if args.settings else {}
-        table |= _overrides(args)
-        if args.style:
-            table["style"] = args.style
-        if args.fps is not None:
-            table["fps"] = args.fps
-        out = Path(args.out)
-        table["format"] = "mp4" if out.suffix.lower() == ".mp4" else "png"
-        settings = render_settings(table, args.settings or "command line")
-        source = resolve_input(args.motion)
-        if table["format"] == "mp4":
-            check_output_file(out, "--out", inputs=[source], suffixes=(".mp4",))
-        motion = load_motion(source)
-        info = render_movie(motion, settings, out)
-    except InputError as exc:
-        print(f"morphlab stimuli render: {exc}", file=sys.stderr)
-        return 2
+    table = dict(load_toml(args.settings).get("render", {})) if args.settings else {}
+    table |= _overrides(args)
+    if args.style:
+        table["style"] = args.style
+    if args.fps is not None:
+        table["fps"] = args.fps
+    out = Path(args.out)
+    table["format"] = "mp4" if out.suffix.lower() == ".mp4" else "png"
+    settings = render_settings(table, args.settings or "command line")
+    source = resolve_input(args.motion)
+    if table["format"] == "mp4":
+        check_output_file(out, "--out", inputs=[source], suffixes=(".mp4",))
+    motion = load_motion(source)
+    info = render_movie(motion, settings, out)
     print(
         f"wrote {out}: {info.frames} frames at {info.fps:g} fps ({info.duration_s:.2f} s), {info.width}x{info.height}"
     )
@@ -401,12 +386,8 @@ def _preview(args) -> int:
     from morphlab.errors import InputError
     from morphlab.stimuli.render.preview import contact_sheet
 
-    try:
-        if args.frames < 1:
-            raise InputError("--frames", None, f"expected at least 1, found {args.frames}")
-        path = contact_sheet(args.folder, args.out, args.frames)
-    except InputError as exc:
-        print(f"morphlab stimuli preview: {exc}", file=sys.stderr)
-        return 2
+    if args.frames < 1:
+        raise InputError("--frames", None, f"expected at least 1, found {args.frames}")
+    path = contact_sheet(args.folder, args.out, args.frames)
     print(f"wrote {path}")
     return 0

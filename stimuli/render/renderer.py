@@ -1,7 +1,8 @@
 """Offscreen rendering of a Figure with pyrender: one context, one renderer and one scene per movie.
 
-The scene is built once (meshes uploaded once); each frame only moves nodes (parts, camera, the shadow
-square) and draws. Per-frame cost on a software renderer was measured, not guessed (benchmarks/
+The scene is built once (meshes uploaded once); each frame replaces the figure's vertices (render/skin.py:
+the parts merged into one mesh, so one draw per pass instead of one per part), moves the camera and the
+shadow square, and draws. Per-frame cost on a software renderer was measured, not guessed (benchmarks/
 bench_render.py), and pyrender 0.1.45's offscreen path is changed where it spends time without benefit here:
 
 - its shader is a PBR shader with a 3x3 percentage-closer filter of 36 shadow-map reads per pixel; morphlab's
@@ -25,11 +26,12 @@ from morphlab.stimuli.render.camera import camera_poses, direction, look_at, ref
 from morphlab.stimuli.render.figure import UP, Figure
 from morphlab.stimuli.render.platform import load_pyrender, open_platform
 from morphlab.stimuli.render.settings import RenderSettings
+from morphlab.stimuli.render.skin import skins
 
 SHADERS = Path(__file__).parent / "shaders"
 FLOOR_MARGIN = 30.0  # m of floor beyond the figure's path on every side
-TEXTURE_TILE_PX = 64
 FLOOR = "floor"  # node name
+FLOOR_LINE = 1 / 16  # grid: line width, in tiles
 
 
 def linear(srgb) -> np.ndarray:
@@ -60,18 +62,45 @@ def _renderer_class(platform: str):
             super().set_uniform(name, value, unsigned)
 
     class Programs(ShaderProgramCache):
-        def get_program(self, *args, **kwargs):
-            program = super().get_program(*args, **kwargs)
+        """Programs with morphlab's defines (the floor's pattern) besides pyrender's."""
+
+        def __init__(self, defines: dict):
+            super().__init__(shader_dir=str(SHADERS))
+            self.defines = defines
+
+        def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
+            program = super().get_program(
+                vertex_shader, fragment_shader, geometry_shader, {**(defines or {}), **self.defines}
+            )
             program.__class__ = Program
             return program
 
     class Renderer(pyrender.Renderer):
-        def __init__(self, width: int, height: int, samples: int, shadow_size: int):
+        def __init__(self, width: int, height: int, samples: int, shadow_size: int, defines: dict):
             super().__init__(width, height)
-            self._program_cache = Programs(shader_dir=str(SHADERS))
+            self._program_cache = Programs(defines)
             self.samples, self.shadow_size = samples, shadow_size
             self.shadow_view: np.ndarray | None = None  # (V, P) of the shadow square, set per frame
             self._buffers: list[int] = []
+
+        def replace_vertices(self, primitive, data: np.ndarray) -> None:
+            """Overwrite the vertex buffer of a primitive already in the context (same size and layout)."""
+            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, primitive._buffers[0])
+            GL.glBufferSubData(GL.GL_ARRAY_BUFFER, 0, data.nbytes, data)
+
+        def shadow_map(self, size: int):
+            """A size x size depth texture, filtered, lit (1) outside; pyrender's is 2048 square, read texel by
+            texel. After upload, compare_depth makes it compare."""
+            sampler = pyrender.Sampler(magFilter=GL.GL_LINEAR, minFilter=GL.GL_LINEAR, wrapS=GL.GL_CLAMP_TO_BORDER,
+                                       wrapT=GL.GL_CLAMP_TO_BORDER)  # fmt: skip
+            return pyrender.Texture(width=size, height=size, source_channels="D", data_format=GL.GL_FLOAT,
+                                    sampler=sampler)  # fmt: skip
+
+        def compare_depth(self, texture) -> None:
+            """Make a depth texture a shadow sampler: one filtered lookup compares four texels (hardware PCF)."""
+            GL.glBindTexture(GL.GL_TEXTURE_2D, texture._texid)
+            GL.glTexParameteri(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_COMPARE_MODE, GL.GL_COMPARE_REF_TO_TEXTURE)
+            GL.glTexParameteri(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_COMPARE_FUNC, GL.GL_LEQUAL)
 
         def _configure_main_framebuffer(self):
             if self._main_fb is not None:
@@ -122,9 +151,10 @@ def _renderer_class(platform: str):
                 GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
                 GL.glBlitFramebuffer(0, 0, w, h, 0, 0, w, h, GL.GL_COLOR_BUFFER_BIT, GL.GL_NEAREST)
             GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
-            data = GL.glReadPixels(0, 0, w, h, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE)
-            rgba = np.frombuffer(data, np.uint8).reshape(h, w, 4)
-            return np.ascontiguousarray(rgba[::-1, :, :3]), None
+            GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+            data = GL.glReadPixels(0, 0, w, h, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
+            # GL's rows run bottom-up; reversing whole rows is a plain copy (dropping alpha in numpy was 4 ms)
+            return np.frombuffer(data, np.uint8).reshape(h, w, 3)[::-1].copy(), None
 
         def _configure_shadow_mapping_viewport(self, light, flags):
             super()._configure_shadow_mapping_viewport(light, flags)
@@ -166,7 +196,7 @@ class MovieRenderer:
         try:
             self._pyrender = load_pyrender(settings.platform)
             self._renderer = _renderer_class(settings.platform)(
-                settings.width, settings.height, settings.samples, settings.light.shadow_size
+                settings.width, settings.height, settings.samples, settings.light.shadow_size, floor_defines(settings)
             )
             self._build()
         except BaseException:
@@ -176,23 +206,22 @@ class MovieRenderer:
     def _build(self) -> None:
         pr, st, fig = self._pyrender, self.settings, self.figure
         self.scene = pr.Scene(bg_color=[*st.background, 1.0], ambient_light=np.full(3, st.light.ambient))
-        materials = {}
-        for name in set(fig.colors):
-            color = linear(getattr(st.colors, name))
-            if name == "dots":  # self-lit dots: no shading
-                materials[name] = pr.MetallicRoughnessMaterial(baseColorFactor=[0, 0, 0, 1], emissiveFactor=color)
-            else:
-                materials[name] = pr.MetallicRoughnessMaterial(
-                    baseColorFactor=[*color, 1.0], metallicFactor=0.0, roughnessFactor=1.0
+        # the figure as one mesh per shading kind (render/skin.py): matte parts coloured per vertex, glowing dots
+        kinds = {name: "glow" if name == "dots" else "matte" for name in fig.colors}
+        self._skins = []
+        for kind, skin in skins(fig, {n: linear(getattr(st.colors, n)) for n in kinds}, kinds).items():
+            if kind == "glow":  # self-lit dots: no shading
+                material = pr.MetallicRoughnessMaterial(
+                    baseColorFactor=[0, 0, 0, 1], emissiveFactor=linear(st.colors.dots)
                 )
-        self._parts = []
-        meshes: dict[int, object] = {}
-        for k, (mesh, color) in enumerate(zip(fig.meshes, fig.colors, strict=True)):
-            # one GPU mesh per distinct geometry; a node per part (dots share one mesh but hide one by one)
-            key = id(mesh) if fig.visible.all() else k
-            if key not in meshes:
-                meshes[key] = pr.Mesh.from_trimesh(mesh, material=materials[color], smooth=True)
-            self._parts.append(self.scene.add(meshes[key], pose=fig.poses[0, k]))
+            else:
+                material = pr.MetallicRoughnessMaterial(baseColorFactor=np.ones(4), metallicFactor=0.0,
+                                                        roughnessFactor=1.0)  # fmt: skip
+            v = skin.vertices(fig.poses[0], fig.visible[0])
+            prim = pr.Primitive(positions=v[:, :3], normals=v[:, 3:6], color_0=v[:, 6:], indices=skin.faces,
+                                material=material)  # fmt: skip
+            self.scene.add(pr.Mesh([prim]))
+            self._skins.append((prim, skin))
         if st.floor.pattern != "none":
             self.scene.add(self._floor(), name=FLOOR)
         self._cameras = camera_poses(fig, st.camera)
@@ -206,7 +235,7 @@ class MovieRenderer:
         towards = direction(ref, st.camera.azimuth + st.light.azimuth, st.light.elevation)  # to the light
         light = pr.DirectionalLight(color=np.ones(3), intensity=st.light.intensity)
         if st.light.shadows:
-            light._generate_shadow_texture(st.light.shadow_size)  # pyrender would make it 2048 square
+            light.shadow_texture = self._renderer.shadow_map(st.light.shadow_size)
             self._flags |= pr.RenderFlags.SHADOWS_DIRECTIONAL
         self._towards = towards
         self.scene.add(light, pose=look_at(towards, np.zeros(3)))
@@ -214,6 +243,10 @@ class MovieRenderer:
         self._shadow_p = pr.OrthographicCamera(
             xmag=ext, ymag=ext, znear=0.1, zfar=4 * ext + 20.0
         ).get_projection_matrix()
+        self._platform.make_current()
+        self._renderer._update_context(self.scene, self._flags)  # upload once; frames only replace vertices
+        if st.light.shadows:
+            self._renderer.compare_depth(light.shadow_texture)
 
     def _floor(self):
         pr, fl, fig = self._pyrender, self.settings.floor, self.figure
@@ -221,32 +254,27 @@ class MovieRenderer:
         hi = fig.focus.max(axis=0) + FLOOR_MARGIN
         y = fig.floor if fl.height == "auto" else fl.height
         corners = np.array([[lo[0], y, lo[2]], [hi[0], y, lo[2]], [hi[0], y, hi[2]], [lo[0], y, hi[2]]])
-        uv = corners[:, [0, 2]] / (2 * fl.tile)  # the texture holds 2 x 2 tiles
         prim = self._pyrender.Primitive(
             positions=corners,
             normals=np.tile(UP, (4, 1)),
-            texcoord_0=uv,
+            texcoord_0=corners[:, [0, 2]] / fl.tile,  # the pattern is the shader's (floor_defines)
             indices=np.array([[0, 2, 1], [0, 3, 2]]),
-            material=pr.MetallicRoughnessMaterial(
-                baseColorTexture=pr.Texture(source=floor_texture(fl.pattern, fl.colors), source_channels="RGB"),
-                metallicFactor=0.0,
-                roughnessFactor=1.0,
-            ),
+            material=pr.MetallicRoughnessMaterial(metallicFactor=0.0, roughnessFactor=1.0),
         )
         return pr.Mesh([prim])
 
     def frame(self, k: int) -> np.ndarray:
         """Frame k as an (height, width, 3) uint8 RGB image."""
         fig = self.figure
-        for node, pose, seen in zip(self._parts, fig.poses[k], fig.visible[k], strict=True):
-            node.mesh.is_visible = bool(seen)
-            self.scene.set_pose(node, pose)
+        self._platform.make_current()
+        for prim, skin in self._skins:
+            v = skin.vertices(fig.poses[k], fig.visible[k])  # the layout of prim's vertex buffer
+            self._renderer.replace_vertices(prim, v)
         self.scene.set_pose(self._camera, self._cameras[k])
         if self.settings.light.shadows:
             centre = fig.focus[k] + 0.9 * UP
             eye = centre + (2 * self.settings.light.shadow_extent + 10.0) * self._towards
             self._renderer.shadow_view = (np.linalg.inv(look_at(eye, centre)), self._shadow_p)
-        self._platform.make_current()
         color, _ = self._renderer.render(self.scene, self._flags)
         return color
 
@@ -269,14 +297,9 @@ class MovieRenderer:
         self.close()
 
 
-def floor_texture(pattern: str, colors) -> np.ndarray:
-    """(2T, 2T, 3) uint8, linear: 2 x 2 checker tiles, or a grid of light tiles with dark lines."""
-    a, b = (np.round(linear(c) * 255).astype(np.uint8) for c in colors)
-    t = TEXTURE_TILE_PX
-    i = np.arange(2 * t)
-    if pattern == "checker":
-        dark = ((i[:, None] // t) + (i[None, :] // t)) % 2 == 1
-    else:
-        line = (i % t < 2) | (i % t >= t - 2)
-        dark = line[:, None] | line[None, :]
-    return np.where(dark[..., None], b, a)
+def floor_defines(settings: RenderSettings) -> dict:
+    """The floor's pattern for the shader (render/shaders/mesh.frag): pattern, linear colours, line width."""
+    fl = settings.floor
+    light, dark = (f"vec3({', '.join(f'{v:.6f}' for v in linear(c))})" for c in fl.colors)
+    return {"FLOOR_CHECKER": int(fl.pattern == "checker"), "FLOOR_LIGHT": light, "FLOOR_DARK": dark,
+            "FLOOR_LINE": f"{FLOOR_LINE:.6f}"}  # fmt: skip

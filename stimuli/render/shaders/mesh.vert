@@ -8,6 +8,10 @@ layout(location = NORMAL_LOC) in vec3 normal;
 #ifdef TEXCOORD_0_LOC
 layout(location = TEXCOORD_0_LOC) in vec2 texcoord_0;
 #endif
+#ifdef COLOR_0_LOC
+layout(location = COLOR_0_LOC) in vec4 color_0;  // the figure's parts, merged into one mesh (render/skin.py)
+out vec4 vertex_color;
+#endif
 layout(location = INST_M_LOC) in mat4 inst_m;
 
 #ifdef DIRECTIONAL_LIGHT_SHADOWS
@@ -16,7 +20,7 @@ struct DirectionalLight {
     vec3 direction;
     vec3 color;
     float intensity;
-    sampler2D shadow_map;
+    sampler2DShadow shadow_map;
     mat4 light_matrix;
 };
 uniform DirectionalLight directional_lights[MAX_DIRECTIONAL_LIGHTS];
@@ -27,7 +31,6 @@ uniform mat4 M;
 uniform mat4 V;
 uniform mat4 P;
 
-out vec3 frag_position;
 out vec3 frag_normal;
 #ifdef TEXCOORD_0_LOC
 out vec2 uv_0;
@@ -37,7 +40,6 @@ void main()
 {
     mat4 model = M * inst_m;
     vec4 world = model * vec4(position, 1.0);
-    frag_position = world.xyz;
 #ifdef NORMAL_LOC
     frag_normal = mat3(model) * normal;
 #else
@@ -45,6 +47,9 @@ void main()
 #endif
 #ifdef TEXCOORD_0_LOC
     uv_0 = texcoord_0;
+#endif
+#ifdef COLOR_0_LOC
+    vertex_color = color_0;
 #endif
 #ifdef DIRECTIONAL_LIGHT_SHADOWS
     light_position = (directional_lights[0].light_matrix * world).xyz * 0.5 + 0.5;

@@ -1,0 +1,65 @@
+"""A Figure's rigid parts merged into one vertex array per shading kind, posed per frame in numpy.
+
+A renderer pays a fixed cost for every draw (pyrender's Python bookkeeping, about 0.3 ms per primitive and pass
+on a CPU), so the 17 parts of an avatar drawn one by one cost more than their pixels. Merged, the whole
+figure is one draw per pass; each frame its vertices are moved here (one gather and one matrix product, about
+0.1 ms for the avatar's 4,000 vertices) and uploaded once. A part not seen in a frame collapses to a point,
+which draws nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from morphlab.stimuli.render.figure import Figure
+
+
+@dataclass(frozen=True, eq=False)
+class Skin:
+    """Parts ``parts`` of a figure as one mesh: part-local vertices, normals and colours, triangle indices.
+
+    ``part[v]`` is the index (into the figure's parts) that vertex v moves with.
+    """
+
+    parts: np.ndarray
+    part: np.ndarray
+    positions: np.ndarray
+    normals: np.ndarray
+    colors: np.ndarray
+    faces: np.ndarray
+
+    def vertices(self, poses: np.ndarray, visible: np.ndarray) -> np.ndarray:
+        """(V, 10) float32 rows of world position, normal and RGBA colour, for one frame's (N, 4, 4) poses and
+        (N,) visibility: the layout of a pyrender vertex buffer with normals and colours."""
+        m = poses[self.parts] * visible[self.parts, None, None]
+        r, t = m[self.part, :3, :3], m[self.part, :3, 3]
+        out = np.empty((len(self.part), 10), np.float32)
+        out[:, :3] = np.einsum("vij,vj->vi", r, self.positions) + t
+        out[:, 3:6] = np.einsum("vij,vj->vi", r, self.normals)
+        out[:, 6:] = self.colors
+        return out
+
+
+def skins(figure: Figure, colors: dict[str, np.ndarray], kind: dict[str, str]) -> dict[str, Skin]:
+    """One Skin per shading kind (``kind[color name]``), its vertices coloured RGBA ``colors[color name]``."""
+    groups: dict[str, list[int]] = {}
+    for i, name in enumerate(figure.colors):
+        groups.setdefault(kind[name], []).append(i)
+    out = {}
+    for k, parts in groups.items():
+        meshes = [figure.meshes[i] for i in parts]
+        sizes = [len(m.vertices) for m in meshes]
+        starts = np.cumsum([0, *sizes[:-1]])
+        out[k] = Skin(
+            parts=np.array(parts),
+            part=np.repeat(np.arange(len(parts)), sizes),
+            positions=np.concatenate([m.vertices for m in meshes]),
+            normals=np.concatenate([m.vertex_normals for m in meshes]),
+            colors=np.concatenate(
+                [np.tile([*colors[figure.colors[i]], 1.0], (n, 1)) for i, n in zip(parts, sizes, strict=True)]
+            ),
+            faces=np.concatenate([m.faces + s for m, s in zip(meshes, starts, strict=True)]),
+        )
+    return out

@@ -18,6 +18,7 @@ from morphlab.stimuli.render.movie import render_movie
 from morphlab.stimuli.render.platform import load_pyrender
 from morphlab.stimuli.render.renderer import MovieRenderer
 from morphlab.stimuli.render.settings import render_settings
+from morphlab.stimuli.render.skin import skins
 
 W, H = 160, 120
 FRONT = {"camera": {"mode": "fixed", "reference": "world", "azimuth": 0, "elevation": 5, "distance": 4.0,
@@ -57,6 +58,95 @@ def test_known_pose_figure_floor_and_shadow(pose):
     feet = rows[-1]
     assert r.max() >= feet - 0.1 * H and r.min() > rows[0] + 0.3 * (feet - rows[0])  # ... at the feet's level
     assert np.abs(c - (cols[0] + cols[-1]) / 2).max() < 0.4 * W
+
+
+def test_skin_moves_every_part_rigidly(pose):
+    """The merged mesh of a frame is each part's own mesh moved by its pose (trimesh as the reference)."""
+    fig = point_lights(pose, "joints")
+    fig = replace(
+        fig, meshes=avatar(pose).meshes[:3] + fig.meshes[3:], colors=("skin", "shirt", "dots") + fig.colors[3:]
+    )
+    colors = {"skin": np.array([1.0, 0.5, 0.0]), "shirt": np.array([0.0, 0.2, 1.0]), "dots": np.ones(3)}
+    kinds = {"skin": "matte", "shirt": "matte", "dots": "glow"}
+    merged = skins(fig, colors, kinds)
+    assert sorted(merged) == ["glow", "matte"]
+    seen = fig.visible[1].copy()
+    seen[4] = False
+    for skin in merged.values():
+        v = skin.vertices(fig.poses[1], seen)
+        assert v.dtype == np.float32 and v.shape == (len(skin.part), 10)
+        start = 0
+        for k, i in enumerate(skin.parts):
+            mesh = fig.meshes[i].copy()
+            rows = slice(start, start + len(mesh.vertices))
+            assert (skin.part[rows] == k).all()
+            assert np.isin(skin.faces, np.arange(rows.start, rows.stop)).all(axis=1).sum() == len(mesh.faces)
+            if seen[i]:
+                mesh.apply_transform(fig.poses[1, i])
+                assert np.allclose(v[rows, :3], mesh.vertices, atol=1e-5)
+                assert np.allclose(v[rows, 3:6], mesh.vertex_normals, atol=1e-4)
+            else:  # a hidden part collapses to a point: its triangles have no area
+                assert np.ptp(v[rows, :3], axis=0).max() == 0
+            assert np.allclose(v[rows, 6:], [*colors[fig.colors[i]], 1.0])
+            start = rows.stop
+        assert start == len(skin.part)
+
+
+def _pixels(points, settings, fig):
+    """(row, col) of world points in frame 0, by a pinhole camera at the renderer's camera pose."""
+    from morphlab.stimuli.render.camera import camera_poses
+
+    cam = np.linalg.inv(camera_poses(fig, settings.camera)[0])
+    c = points @ cam[:3, :3].T + cam[:3, 3]
+    f = 0.5 * settings.height / np.tan(np.radians(settings.camera.fov) / 2)
+    return 0.5 * settings.height + f * c[:, 1] / c[:, 2], 0.5 * settings.width - f * c[:, 0] / c[:, 2]
+
+
+@pytest.mark.parametrize("pattern", ["checker", "grid"])
+def test_floor_pattern_lies_on_the_floor_tiles(pose, pattern):
+    """Tiles where floor(x) + floor(z) is odd are dark (checker); lines run along the tile borders (grid)."""
+    camera = {"mode": "fixed", "reference": "world", "elevation": 50, "distance": 3.0, "fov": 40}
+    table = {"width": 320, "height": 240, "light": {"shadows": False}, "floor": {"pattern": pattern, "tile": 0.5},
+             "camera": camera}  # fmt: skip
+    settings = render_settings(table, "test")
+    fig = avatar(pose)
+    with MovieRenderer(fig, settings) as r:
+        img = r.frame(0).astype(float).sum(-1)
+    with MovieRenderer(fig, replace(settings, floor=replace(settings.floor, pattern="none"))) as r:
+        plain = r.frame(0).astype(float)
+    body = ndimage.binary_dilation(np.abs(plain - plain[0, 0]).sum(-1) > 0, iterations=3)
+    k = np.arange(-6, 7)
+    x, z = (a.ravel() for a in np.meshgrid(k, k))
+    if pattern == "checker":
+        groups = {"dark": (x + z) % 2 == 1, "light": (x + z) % 2 == 0}
+        points = np.stack([x + 0.5, np.zeros_like(x), z + 0.5], axis=1) * 0.5
+    else:
+        groups = {"dark": np.arange(len(x)) % 2 == 0, "light": np.arange(len(x)) % 2 == 1}
+        u = np.where(groups["dark"], x, x + 0.5)  # dark: on a border line; light: a tile's centre
+        points = np.stack([u, np.zeros_like(x), z + 0.5], axis=1) * 0.5
+    points[:, 1] = fig.floor
+    rows, cols = (np.round(a).astype(int) for a in _pixels(points, settings, fig))
+    inside = (rows >= 0) & (rows < 240) & (cols >= 0) & (cols < 320)
+    inside[inside] &= ~body[rows[inside], cols[inside]]
+    darkest = ndimage.minimum_filter(img, size=3)  # a grid line a few pixels wide passes within a pixel
+    values = {
+        g: v[rows[m & inside], cols[m & inside]] for (g, m), v in zip(groups.items(), (darkest, img), strict=True)
+    }
+    assert min(len(v) for v in values.values()) >= 10
+    assert values["dark"].max() < values["light"].min() - 60
+
+
+def test_distant_floor_is_filtered_not_aliased(pose):
+    """Near the horizon many tiles fall in one pixel: the box-filtered pattern shows their mean, not noise."""
+    table = {"width": 320, "height": 240, "light": {"shadows": False}, "background": [0.0, 0.0, 1.0],
+             "camera": {"elevation": 2, "target_height": 0.5}}  # fmt: skip
+    img = _frame(pose, table).astype(float)
+    plain = _frame(pose, {**table, "floor": {"pattern": "none"}}).astype(float)
+    sky = (plain == plain[0, 0]).all(-1)  # neither the figure nor (in img) the floor
+    floor_rows = np.flatnonzero((~sky | (img[..., 2] - img[..., 0] < 100)).all(axis=1))  # no sky seen
+    far = img[floor_rows[:6]].sum(-1)[sky[floor_rows[:6]]]
+    near = img[-10:].sum(-1)[sky[-10:]]
+    assert len(far) > 1000 and far.std() < 0.2 * near.std()
 
 
 def test_point_lights_show_one_dot_per_point(pose):

@@ -98,7 +98,7 @@ def _morph(args) -> int:
 
     from morphlab.errors import ArgumentError, InputError
     from morphlab.output import check_output_file
-    from morphlab.stimuli.morph.methods import METHODS
+    from morphlab.stimuli.morph.defaults import METHOD_NAMES
     from morphlab.stimuli.morph.protocol import (
         NUMBERS,
         MorphJob,
@@ -122,8 +122,8 @@ def _morph(args) -> int:
     if args.segmentation:
         job = replace(job, segmentations=tuple(resolve_path(f) for f in args.segmentation))
     if args.method is not None:
-        if args.method not in METHODS:
-            raise InputError("--method", None, f"expected one of {', '.join(METHODS)}, found {args.method!r}")
+        if args.method not in METHOD_NAMES:
+            raise InputError("--method", None, f"expected one of {', '.join(METHOD_NAMES)}, found {args.method!r}")
         job = replace(job, method=args.method)
     if args.weights is not None and args.ramp is not None:
         raise InputError("command line", None, "expected --weights or --ramp, not both")

@@ -6,6 +6,7 @@ Why each value was chosen is said where it is used (morph.methods, morph.corresp
 
 from __future__ import annotations
 
+METHOD_NAMES = ("hstmm-constant", "hstmm-constant-notw", "hstmm-continuous", "hstmm-continuous-notw", "pca")
 DEFAULT_METHOD = "hstmm-continuous"
 DEFAULT_STEPS = 200  # correspondence samples per primitive (the paper's)
 PCA_VARIANCE = 0.99  # share of the posture variance the PCA method keeps by default

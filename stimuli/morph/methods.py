@@ -89,6 +89,7 @@ from morphlab.stimuli.morph.defaults import (
     DEFAULT_STEPS,
     DEFAULT_SUBSTEPS,
     INTEGRATE_GROUPS,
+    METHOD_NAMES,
     MISALIGNMENT_WARNING,
     PAPER_LITERAL,
     PCA_VARIANCE,
@@ -871,13 +872,19 @@ def _pca(model: MorphModel, schedule: Schedule, pca_components: int | None = Non
     return grid.clock, values, w_steps, _step_durations(model, grid, w_steps)
 
 
-METHODS: dict[str, Callable] = {
-    "hstmm-constant": lambda m, s, **o: _hstmm_constant(m, s, True, **o),
-    "hstmm-constant-notw": lambda m, s, **o: _hstmm_constant(m, s, False, **o),
-    "hstmm-continuous": lambda m, s, **o: continuous_combination(m, s, True, **o),
-    "hstmm-continuous-notw": lambda m, s, **o: continuous_combination(m, s, False, **o),
-    "pca": lambda m, s, **o: _pca(m, s, **o),
-}
+METHODS: dict[str, Callable] = dict(
+    zip(
+        METHOD_NAMES,
+        (
+            lambda m, s, **o: _hstmm_constant(m, s, True, **o),
+            lambda m, s, **o: _hstmm_constant(m, s, False, **o),
+            lambda m, s, **o: continuous_combination(m, s, True, **o),
+            lambda m, s, **o: continuous_combination(m, s, False, **o),
+            lambda m, s, **o: _pca(m, s, **o),
+        ),
+        strict=True,
+    )
+)
 
 
 def _as_schedule(schedule, n_prototypes: int) -> Schedule:

@@ -33,7 +33,13 @@ from morphlab.errors import ArgumentError, InputError, load_toml
 from morphlab.output import check_output_file, inside
 from morphlab.resources import resolve_input as resolve_path  # a job's path: mocap:<path> or relative to base
 from morphlab.stimuli.core.motion import MAX_FPS, Motion, rate_problem
-from morphlab.stimuli.morph.defaults import DEFAULT_LAMBDA, DEFAULT_METHOD, DEFAULT_REFERENCE, DEFAULT_STEPS
+from morphlab.stimuli.morph.defaults import (
+    DEFAULT_LAMBDA,
+    DEFAULT_METHOD,
+    DEFAULT_REFERENCE,
+    DEFAULT_STEPS,
+    METHOD_NAMES,
+)
 from morphlab.stimuli.morph.schedule import Schedule, constant, per_primitive, piecewise, ramp
 
 SCHEDULES = ("weights", "per_primitive", "ramp", "piecewise")
@@ -209,8 +215,6 @@ def parse_weights(text: str, source: str = "--weights") -> list[float]:
 
 def read_morph_protocol(path: str | Path) -> MorphJob:
     """Read and validate a morph protocol (see module docstring)."""
-    from morphlab.stimuli.morph.methods import METHODS
-
     path = Path(path)
     table = load_toml(path).get("morph")
     if not isinstance(table, dict):
@@ -230,8 +234,8 @@ def read_morph_protocol(path: str | Path) -> MorphJob:
             f"expected one segmentation file or one per prototype ({len(protos)}), found {table.get('segmentation')!r}",
         )
     method = table.get("method", DEFAULT_METHOD)
-    if method not in METHODS:
-        raise InputError(path, "morph.method", f"expected one of {', '.join(METHODS)}, found {method!r}")
+    if method not in METHOD_NAMES:
+        raise InputError(path, "morph.method", f"expected one of {', '.join(METHOD_NAMES)}, found {method!r}")
     out = table.get("out")
     base = path.parent
     if out is not None:  # confined: a protocol must not write anywhere on the disk

@@ -36,6 +36,7 @@ from pathlib import Path
 
 from morphlab.errors import InputError
 from morphlab.output import write_bytes, write_text
+from morphlab.stimuli.render.files import output_digest, part_path, remove, sha256_file
 from morphlab.stimuli.render.protocol import Stimulus, StimulusSet, read_set_protocol
 
 FORMAT = "morphlab.stimulus-set/1"
@@ -73,12 +74,6 @@ def code_hash() -> str:
     return h.hexdigest()
 
 
-def _sha(path: Path) -> str:
-    from morphlab.stimuli.render.movie import sha256_file
-
-    return sha256_file(path)
-
-
 def _canonical(doc) -> bytes:
     return json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
 
@@ -95,8 +90,8 @@ class Task:
 
 def _inputs(sset: StimulusSet) -> dict:
     return {
-        "sources": [{"path": str(p), "sha256": _sha(p)} for p in sset.morph.prototypes],
-        "segmentations": [{"path": str(p), "sha256": _sha(p)} for p in sset.morph.segmentations],
+        "sources": [{"path": str(p), "sha256": sha256_file(p)} for p in sset.morph.prototypes],
+        "segmentations": [{"path": str(p), "sha256": sha256_file(p)} for p in sset.morph.segmentations],
     }
 
 
@@ -258,20 +253,18 @@ def _check_folder(folder: Path, force: bool) -> None:
 
 def _store(folder: Path, entry: dict) -> None:
     """Write a movie a distributed worker returned (atomically; a PNG folder frame by frame, then renamed)."""
-    from morphlab.stimuli.render.movie import _part, _remove
-
     data = entry.pop("_data")
     target = folder / entry["file"]
     target.parent.mkdir(parents=True, exist_ok=True)
     if isinstance(data, bytes):
         write_bytes(target, data)
         return
-    part = _part(target)
-    _remove(part)
+    part = part_path(target)
+    remove(part)
     part.mkdir()
     for name, blob in data.items():
         (part / name).write_bytes(blob)
-    _remove(target)
+    remove(target)
     os.replace(part, target)
 
 
@@ -282,7 +275,7 @@ def _manifest(sset: StimulusSet, sw: dict, entries: list[dict], complete: bool) 
         "content_hash": h,
         "created": datetime.now(UTC).replace(microsecond=0).isoformat(),
         "protocol": sset.source.name,
-        "protocol_sha256": _sha(sset.source),
+        "protocol_sha256": sha256_file(sset.source),
         "software": sw,
         "complete": complete,
         "stimuli": entries,
@@ -325,7 +318,6 @@ def build_set(
     """
     from tqdm import tqdm
 
-    from morphlab.stimuli.render.movie import _part, _remove, output_digest
     from morphlab.stimuli.render.settings import render_settings
 
     folder = Path(out)
@@ -354,7 +346,7 @@ def build_set(
             if output_digest(folder / s.file) == prev.get("sha256"):
                 entries[s.id] = prev
                 continue
-        _remove(_part(folder / s.file))  # left by an interrupted build
+        remove(part_path(folder / s.file))  # left by an interrupted build
         tasks.append(Task(s, sset.morph, h, inputs))
 
     def save(complete: bool) -> dict:

@@ -7,10 +7,7 @@ and renamed when complete, so an interrupted render never leaves a movie that lo
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
 import os
-import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -21,6 +18,7 @@ from morphlab.errors import InputError
 from morphlab.stimuli.core.motion import MarkerMotion, Motion
 from morphlab.stimuli.core.ops import resample_fps
 from morphlab.stimuli.render.figure import Figure, avatar, point_lights
+from morphlab.stimuli.render.files import folder_digest, part_path, remove, sha256_file
 from morphlab.stimuli.render.settings import RenderSettings
 
 
@@ -57,18 +55,6 @@ def figure_for(motion: Motion | MarkerMotion, settings: RenderSettings) -> Figur
     if settings.style == "points":
         return point_lights(moving, settings.points, settings.dot_size)
     return avatar(moving)
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _part(out: Path) -> Path:
-    return out.with_name(f".{out.name}.part")
 
 
 def _mp4_writer(path: Path, settings: RenderSettings):
@@ -115,8 +101,8 @@ def render_movie(
 
     out = Path(out)
     figure = figure_for(motion, settings)
-    part = _part(out)
-    _remove(part)
+    part = part_path(out)
+    remove(part)
     try:
         with MovieRenderer(figure, settings) as renderer:
             if settings.format == "mp4":
@@ -136,37 +122,12 @@ def render_movie(
                     iio.imwrite(part / f"frame_{k:05d}.png", renderer.frame(k))
                     if progress:
                         progress(k + 1, figure.n_frames)
-        digest = sha256_file(part) if settings.format == "mp4" else _folder_digest(part)
+        digest = sha256_file(part) if settings.format == "mp4" else folder_digest(part)
         if part.is_dir():
-            _remove(out)
+            remove(out)
         os.replace(part, out)
     except BaseException:
-        _remove(part)
+        remove(part)
         raise
     n = figure.n_frames
     return MovieInfo(n, settings.fps, n / settings.fps, settings.width, settings.height, digest)
-
-
-def _folder_digest(folder: Path) -> str:
-    """SHA-256 over the frames' names and SHA-256s, in order."""
-    h = hashlib.sha256()
-    for p in sorted(folder.iterdir()):
-        h.update(f"{p.name} {sha256_file(p)}\n".encode())
-    return h.hexdigest()
-
-
-def output_digest(path: Path) -> str | None:
-    """The SHA-256 of a written movie (file or PNG folder), None when it is missing."""
-    if path.is_file():
-        return sha256_file(path)
-    if path.is_dir():
-        return _folder_digest(path)
-    return None
-
-
-def _remove(path: Path) -> None:
-    if path.is_dir():
-        shutil.rmtree(path, ignore_errors=True)
-    else:
-        with contextlib.suppress(FileNotFoundError):
-            path.unlink()

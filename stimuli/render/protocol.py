@@ -36,6 +36,7 @@ import numpy as np
 
 from morphlab.errors import InputError, load_toml
 from morphlab.output import inside
+from morphlab.stimuli.morph.defaults import METHOD_NAMES
 from morphlab.stimuli.morph.protocol import MorphJob, read_morph_protocol, schedule_from_table
 from morphlab.stimuli.morph.schedule import Schedule, constant
 from morphlab.stimuli.render.settings import RenderSettings, render_settings
@@ -54,7 +55,7 @@ class Stimulus:
 
     id: str
     block: str
-    method: str  # one of METHODS, or "prototype"
+    method: str  # one of METHOD_NAMES, or "prototype"
     prototype: int | None  # the prototype's index for a prototype movie
     schedule: Schedule | None  # None: equal weights
     schedule_table: dict  # the schedule as written (for the manifest)
@@ -129,8 +130,6 @@ def read_set_protocol(path: str | Path, out: str | Path | None = None) -> Stimul
         Naming the file and field: unknown fields or methods, weights that do not fit, missing prototype or
         segmentation files, bad durations, movie paths outside the folder, bad rendering parameters.
     """
-    from morphlab.stimuli.morph.methods import METHODS
-
     path = Path(path)
     doc = load_toml(path)
     unknown = sorted(set(doc) - TOP)
@@ -157,12 +156,12 @@ def read_set_protocol(path: str | Path, out: str | Path | None = None) -> Stimul
     for k, v in (("block", block), ("prefix", prefix)):
         if not isinstance(v, str) or not _ID.match(v):
             raise InputError(path, f"stimuli.{k}", f"expected a name of letters, digits, '_', '-', found {v!r}")
-    methods = table.get("methods", list(METHODS))
+    methods = table.get("methods", list(METHOD_NAMES))
     if not isinstance(methods, list) or not all(isinstance(m, str) for m in methods):
         raise InputError(path, "stimuli.methods", f"expected a list of method names, found {methods!r}")
     for m in methods:
-        if m not in METHODS:
-            raise InputError(path, "stimuli.methods", f"expected methods among {', '.join(METHODS)}, found {m!r}")
+        if m not in METHOD_NAMES:
+            raise InputError(path, "stimuli.methods", f"expected methods among {', '.join(METHOD_NAMES)}, found {m!r}")
     names = table.get("prototype_names", [p.stem for p in morph.prototypes])
     if not isinstance(names, list) or len(names) not in (0, n) or not all(isinstance(s, str) for s in names):
         raise InputError(
@@ -218,8 +217,6 @@ def read_set_protocol(path: str | Path, out: str | Path | None = None) -> Stimul
 
 
 def _stimulus(t, where, path, n, block, file, duration, render, out) -> Stimulus:
-    from morphlab.stimuli.morph.methods import METHODS
-
     if not isinstance(t, dict):
         raise InputError(path, where, f"expected a table, found {t!r}")
     bad = sorted(set(t) - STIMULUS_FIELDS)
@@ -231,9 +228,9 @@ def _stimulus(t, where, path, n, block, file, duration, render, out) -> Stimulus
     if not isinstance(sid, str) or not _ID.match(sid):
         raise InputError(path, f"{where}.id", f"expected an id of letters, digits, '_', '-', found {sid!r}")
     method = t.get("method")
-    if method not in (*METHODS, PROTOTYPE):
+    if method not in (*METHOD_NAMES, PROTOTYPE):
         raise InputError(
-            path, f"{where}.method", f"expected one of {', '.join(METHODS)}, {PROTOTYPE}, found {method!r}"
+            path, f"{where}.method", f"expected one of {', '.join(METHOD_NAMES)}, {PROTOTYPE}, found {method!r}"
         )
     proto = None
     if method == PROTOTYPE:

@@ -1,6 +1,7 @@
 """Rendering speed: frames per second of render, encode and the whole pipeline, as ratios to the movie's rate.
 
     python benchmarks/bench_render.py [--frames 120] [--sizes 640x480,1280x720] [--platform egl] [--set]
+                                      [--protocol protocols/stimuli_kata.toml ...]
 
 The motion is the built-in walk at the movie rate (60 fps). Side by side in the same run: the way many labs
 make such movies in Python today, a matplotlib 3-D stick figure of the same joints written with matplotlib's
@@ -8,7 +9,9 @@ FFMpegWriter (imageio-ffmpeg's ffmpeg). Rows:
 - render: frames drawn and read back (one renderer, one scene; after a first frame that compiles shaders);
 - encode: H.264 encoding of already rendered frames (imageio-ffmpeg, crf 18);
 - pipeline: render_movie end to end (figure, context, render, encode, rename);
-- --set: the built-in locomotion set (7 movies) built with --jobs 2, aggregate movie frames per second.
+- --set: the built-in locomotion set (7 movies) built with --jobs 2, aggregate movie frames per second, from the
+  call to the finished manifest (worker start-up included);
+- --protocol: the same for a study's set protocol at its own settings (e.g. the kata and locomotion sets).
 A ratio of 1.0 is real time. The same script runs unchanged on a GPU machine (NVIDIA EGL).
 """
 
@@ -96,10 +99,19 @@ def matplotlib_peer(motion, width: int, height: int, tmp: Path) -> tuple[float, 
     return drawn, written
 
 
-def bench_set(size: tuple[int, int], tmp: Path) -> tuple[int, float]:
+def bench_set(protocol: Path, out: Path, overrides: dict | None = None) -> tuple[int, float]:
+    """(movie frames, seconds) of building a set protocol with --jobs 2 into a new folder."""
+    from morphlab.stimuli.render.build import build_set
+
+    t = time.perf_counter()
+    doc = build_set(protocol, out, jobs=2, progress=False, overrides=overrides)
+    return sum(e["frames"] for e in doc["stimuli"]), time.perf_counter() - t
+
+
+def builtin_set(tmp: Path) -> Path:
+    """The built-in locomotion set protocol with its motions written beside it."""
     from morphlab.resources import protocol_file
     from morphlab.stimuli import write_bvh
-    from morphlab.stimuli.render.build import build_set
     from morphlab.stimuli.render.demo_set import PROTOCOL, SEGMENTATIONS
 
     for name in (PROTOCOL, *SEGMENTATIONS):
@@ -108,10 +120,7 @@ def bench_set(size: tuple[int, int], tmp: Path) -> tuple[int, float]:
     (tmp / "motions").mkdir(exist_ok=True)
     for name, m in builtin_prototypes().items():
         write_bvh(m, tmp / "motions" / f"loco_{name}.bvh")
-    t = time.perf_counter()
-    doc = build_set(tmp / PROTOCOL, tmp / "set", jobs=2, progress=False,
-                    overrides={"width": size[0], "height": size[1]})  # fmt: skip
-    return sum(e["frames"] for e in doc["stimuli"]), time.perf_counter() - t
+    return tmp / PROTOCOL
 
 
 def main() -> None:
@@ -120,6 +129,7 @@ def main() -> None:
     ap.add_argument("--sizes", default="640x480,1280x720")
     ap.add_argument("--platform", default="egl", choices=("egl", "osmesa"))
     ap.add_argument("--set", action="store_true", help="also build the built-in locomotion set with --jobs 2")
+    ap.add_argument("--protocol", action="append", default=[], help="also build this set protocol with --jobs 2")
     args = ap.parse_args()
     motion = trim(resample_fps(builtin_prototypes()["walk"], FPS), 0, args.frames)
     load = os.getloadavg()[0]
@@ -153,8 +163,13 @@ def main() -> None:
             print(f"  peer      {'matplotlib 3-D stick, draw':28s} {_rate(args.frames, drawn)}")
             print(f"  peer      {'matplotlib + FFMpegWriter':28s} {_rate(args.frames, written)}")
             if args.set:
-                n, seconds = bench_set((w, h), tmp / f"set{w}")
+                n, seconds = bench_set(builtin_set(tmp / f"set{w}"), tmp / f"set{w}" / "out", {"width": w, "height": h})
                 print(f"  set       {'built-in locomotion, --jobs 2':28s} {_rate(n, seconds)}  ({n} frames)")
+        if args.protocol:
+            print("\nset protocols at their own settings, --jobs 2")
+        for protocol in map(Path, args.protocol):
+            n, seconds = bench_set(protocol, tmp / protocol.stem)
+            print(f"  set       {protocol.name:28s} {_rate(n, seconds)}  ({n} frames in {seconds:.1f} s)")
     print(f"\nload average after the run: {os.getloadavg()[0]:.1f} (other processes share the CPU)")
 
 

@@ -37,7 +37,7 @@ from pathlib import Path
 from morphlab.errors import InputError
 from morphlab.output import write_bytes, write_text
 from morphlab.stimuli.render.files import output_digest, part_path, remove, sha256_file
-from morphlab.stimuli.render.protocol import Stimulus, StimulusSet, read_set_protocol
+from morphlab.stimuli.render.protocol import SetProtocol, Stimulus, read_set_protocol
 
 FORMAT = "morphlab.stimulus-set/1"
 MANIFEST = "manifest.json"
@@ -88,14 +88,14 @@ class Task:
     inputs: dict  # sources, segmentations: [{path, sha256}]
 
 
-def _inputs(sset: StimulusSet) -> dict:
+def _inputs(sset: SetProtocol) -> dict:
     return {
         "sources": [{"path": str(p), "sha256": sha256_file(p)} for p in sset.morph.prototypes],
         "segmentations": [{"path": str(p), "sha256": sha256_file(p)} for p in sset.morph.segmentations],
     }
 
 
-def _content_hash(s: Stimulus, sset: StimulusSet, inputs: dict, sw: dict, code: str) -> str:
+def _content_hash(s: Stimulus, sset: SetProtocol, inputs: dict, sw: dict, code: str) -> str:
     m = sset.morph
     doc = {
         "format": FORMAT,
@@ -268,7 +268,7 @@ def _store(folder: Path, entry: dict) -> None:
     os.replace(part, target)
 
 
-def _manifest(sset: StimulusSet, sw: dict, entries: list[dict], complete: bool) -> dict:
+def _manifest(sset: SetProtocol, sw: dict, entries: list[dict], complete: bool) -> dict:
     h = hashlib.sha256("".join(e["content_hash"] for e in entries).encode()).hexdigest()
     return {
         "format": FORMAT,
@@ -323,7 +323,7 @@ def build_set(
     folder = Path(out)
     sset = read_set_protocol(protocol, folder)
     if overrides:
-        sset = StimulusSet(
+        sset = SetProtocol(
             sset.source,
             sset.morph,
             tuple(
@@ -371,6 +371,20 @@ def build_set(
     return save(complete=True)
 
 
+def _quick_exit() -> None:
+    """In a worker: skip the interpreter's teardown when it ends (0.5 s with the numeric stack and Mesa loaded,
+    which the build would wait for); its movies are closed and renamed when each task returns."""
+    import atexit
+    import sys
+
+    def leave():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
+
+    atexit.register(leave)
+
+
 def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, progress: bool):
     """Manifest entries as the tasks finish (any order)."""
     if not tasks:
@@ -395,7 +409,8 @@ def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, prog
     import multiprocessing
 
     # spawn: a fresh interpreter per worker (no forked GL or numba state)
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=spawn, initializer=_quick_exit) as pool:
         futures = [
             pool.submit(task_entry, t, str(folder / t.stimulus.file), (1 + k % jobs) if progress else None)
             for k, t in enumerate(tasks)

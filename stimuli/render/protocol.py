@@ -73,7 +73,9 @@ class Stimulus:
 
 
 @dataclass(frozen=True)
-class StimulusSet:
+class SetProtocol:
+    """A stimulus set to build, as its protocol says (a set already built is experiment.stimset.StimulusSet)."""
+
     source: Path
     morph: MorphJob
     stimuli: tuple[Stimulus, ...]
@@ -110,7 +112,7 @@ def _file(value, source, where: str, sid: str, out: Path | None) -> str:
     return full.relative_to(base.resolve()).as_posix()
 
 
-def read_set_protocol(path: str | Path, out: str | Path | None = None) -> StimulusSet:
+def read_set_protocol(path: str | Path, out: str | Path | None = None) -> SetProtocol:
     """Read and check a stimulus-set protocol (see the module docstring).
 
     Parameters
@@ -122,7 +124,7 @@ def read_set_protocol(path: str | Path, out: str | Path | None = None) -> Stimul
 
     Returns
     -------
-    StimulusSet
+    SetProtocol
 
     Raises
     ------
@@ -213,7 +215,7 @@ def read_set_protocol(path: str | Path, out: str | Path | None = None) -> Stimul
             raise InputError(path, "stimuli", f"expected every stimulus to have its own {what}, found {dup!r} twice")
     if not stimuli:
         raise InputError(path, "stimuli", "expected at least one stimulus (methods, prototype_names or [[stimulus]])")
-    return StimulusSet(path, morph, tuple(stimuli))
+    return SetProtocol(path, morph, tuple(stimuli))
 
 
 def _stimulus(t, where, path, n, block, file, duration, render, out) -> Stimulus:

@@ -6,7 +6,9 @@ shadow square, and draws. Per-frame cost on a software renderer was measured, no
 bench_render.py), and pyrender 0.1.45's offscreen path is changed where it spends time without benefit here:
 
 - its shader is a PBR shader with a 3x3 percentage-closer filter of 36 shadow-map reads per pixel; morphlab's
-  matte shader (render/shaders) reads four;
+  matte shader (render/shaders) makes one filtered depth comparison (four texels, GL_TEXTURE_COMPARE_MODE);
+- a textured floor is sampled through mipmaps, which on a CPU cost more than the rest of the shading; here the
+  shader computes the checker or grid and box-filters it analytically (floor_defines);
 - the directional shadow map covers the whole scene (our floor is tens of metres), 2048 texels square;
   here it covers a square of ``shadow_extent`` around the figure, ``shadow_size`` texels;
 - it always multisamples 4x and reads back depth too (and converts it to metres in numpy); here the

@@ -3,7 +3,7 @@
 A renderer pays a fixed cost for every draw (pyrender's Python bookkeeping, about 0.3 ms per primitive and pass
 on a CPU), so the 17 parts of an avatar drawn one by one cost more than their pixels. Merged, the whole
 figure is one draw per pass; each frame its vertices are moved here (one gather and one matrix product, about
-0.1 ms for the avatar's 4,000 vertices) and uploaded once. A part not seen in a frame collapses to a point,
+0.6 ms for the avatar's 4,800 vertices) and uploaded once. A part not seen in a frame collapses to a point,
 which draws nothing.
 """
 

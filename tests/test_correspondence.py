@@ -5,12 +5,12 @@ import pytest
 
 from morphlab.stimuli.morph.correspondence import (
     average_reference,
-    check_weights,
     combine,
     correspond,
     sample,
     smooth_warp,
 )
+from morphlab.stimuli.morph.schedule import check_weights
 
 
 def smooth_signal(n=200, d=12, seed=0):

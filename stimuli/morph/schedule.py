@@ -19,9 +19,35 @@ from dataclasses import dataclass
 import numpy as np
 
 from morphlab.errors import ArgumentError
-from morphlab.stimuli.morph.correspondence import check_weights
 
 KINDS = ("constant", "per_primitive", "ramp", "piecewise")
+
+
+def check_weights(
+    w: np.ndarray, extrapolate: bool = False, tol: float = 1e-6, function: str = "check_weights", argument: str = "w"
+) -> np.ndarray:
+    """Validate convex weights (..., P): sum 1 along the last axis, each in [0, 1] unless extrapolate; an
+    ArgumentError names `function` and `argument` otherwise."""
+    try:
+        w = np.asarray(w, dtype=float)
+    except (TypeError, ValueError):
+        raise ArgumentError(function, argument, f"expected weights as numbers, found {type(w).__name__}") from None
+    if w.ndim == 0 or w.shape[-1] == 0 or not np.all(np.isfinite(w)):
+        raise ArgumentError(function, argument, f"weights must be finite numbers, one per prototype, got {w!r}")
+    rows = w.reshape(-1, w.shape[-1])
+    off = np.flatnonzero(np.abs(rows.sum(axis=1) - 1.0) > tol)
+    out = np.flatnonzero(np.any((rows < -tol) | (rows > 1 + tol), axis=1)) if not extrapolate else []
+    for bad, rule in (
+        (off, "must sum to 1 (convex combination)"),
+        (out, "must lie in [0, 1] (pass extrapolate=True to allow extrapolation)"),
+    ):
+        if len(bad):
+            k = bad[0]
+            which = f"weight vector {k} of {len(rows)}" if len(rows) > 1 else "weights"
+            raise ArgumentError(
+                function, argument, f"weights {rule}; {which} {rows[k].tolist()} sum to {rows[k].sum():.6g}"
+            )
+    return w
 
 
 @dataclass(frozen=True, eq=False)

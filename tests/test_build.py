@@ -155,16 +155,23 @@ def test_jobs_and_local_cluster_give_the_same_manifest(inputs, tmp_path, built):
     assert _without_created(parallel) == _without_created(built[1])
 
 
-def test_parallel_build_leaves_the_numeric_stack_to_the_workers(inputs, tmp_path):
-    """With --jobs 2 the main process only checks, hashes and writes the manifest: importing the renderer or the
-    morph engine there delayed the workers' start by 1.5-2.5 s."""
+@pytest.mark.parametrize(
+    "jobs, unused",
+    [
+        # with --jobs 2 the main process only checks, hashes and writes the manifest: importing the renderer or the
+        # morph engine there delayed the workers' start by 1.5-2.5 s
+        (2, "pyrender OpenGL trimesh numba scipy.spatial scipy.signal scipy.stats"),
+        # a worker's task (here in the main process): scipy.signal and scipy.stats took 0.7 s of its start-up
+        (1, "scipy.signal scipy.stats"),
+    ],
+)
+def test_build_imports_only_what_it_uses(inputs, tmp_path, jobs, unused):
     script = (
         "import sys\n"
         "from morphlab.stimuli.render.build import build_set\n"
-        "doc = build_set(sys.argv[1], sys.argv[2], jobs=2, progress=False)\n"
+        f"doc = build_set(sys.argv[1], sys.argv[2], jobs={jobs}, progress=False)\n"
         "assert doc['complete'] and len(doc['stimuli']) == 4\n"
-        "heavy = ('pyrender', 'OpenGL', 'trimesh', 'numba', 'scipy.signal', 'scipy.stats')\n"
-        "print(' '.join(m for m in heavy if m in sys.modules))\n"
+        f"print(' '.join(m for m in {unused.split()!r} if m in sys.modules))\n"
     )
     run = subprocess.run([sys.executable, "-c", script, str(_protocol(inputs)), str(tmp_path / "set")],
                          capture_output=True, text=True)  # fmt: skip

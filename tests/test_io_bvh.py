@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from morphlab.errors import ArgumentError
 from morphlab.stimuli.core.motion import Motion, MotionFormatError, forward_kinematics
-from morphlab.stimuli.core.quaternion import euler_to_quat, quat_conj, quat_mul
+from morphlab.stimuli.core.quaternion import euler_to_quat, quat_conj, quat_mul, quat_to_matrix
 from morphlab.stimuli.io import format_bvh, load_motion, parse_bvh, read_bvh, write_bvh
 from morphlab.stimuli.io.units import figure_span
 from tests.motion_errors import assert_reported
@@ -222,6 +222,13 @@ def test_euler_to_quat_equals_scipy_for_every_order():
     for order in ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX", "XYX", "ZXZ", "X", "Y", "ZX", "YZ"]:
         a = angles[:, : len(order)]
         assert same_rotations(euler_to_quat(a, order), Rotation.from_euler(order, a, degrees=True).as_quat(), 1e-12)
+
+
+def test_quat_to_matrix_equals_scipy():
+    q = Rotation.random(500, random_state=4).as_quat().reshape(5, 100, 4)
+    mats = quat_to_matrix(q)
+    assert mats.shape == (5, 100, 3, 3)
+    np.testing.assert_allclose(mats.reshape(-1, 3, 3), Rotation.from_quat(q.reshape(-1, 4)).as_matrix(), atol=1e-14)
 
 
 def test_writer_extends_a_channel_layout_that_cannot_hold_the_motion():

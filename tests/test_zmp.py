@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from morphlab.stimuli.core.derivatives import savgol_window, smooth_derivatives
+from morphlab.stimuli.core.derivatives import _f3db, savgol, savgol_window, smooth_derivatives
 from morphlab.stimuli.core.motion import Motion
 from morphlab.stimuli.example import example_skeleton
 from morphlab.stimuli.physics.body_model import body_model, body_state
@@ -138,6 +138,25 @@ def test_differentiator_is_exact_for_cubics_and_cuts_off_noise():
     assert np.std(smooth_derivatives(fast, FPS, 6.0)[0][20:-20]) < 0.1 * np.std(fast)
     assert np.std(smooth_derivatives(slow, FPS, 6.0)[0][20:-20]) > 0.9 * np.std(slow)
     assert savgol_window(120.0, 6.0) > savgol_window(120.0, 12.0) >= 5
+
+
+def test_savgol_equals_scipy_signal_edges_included():
+    from scipy.signal import freqz, savgol_coeffs, savgol_filter
+
+    rng = np.random.default_rng(5)
+    for window in (1, 3, 5, 9, 23, 61):
+        for poly in range(min(4, window)):
+            for deriv in range(3):
+                x = rng.normal(size=(window + 11, 3, 2)).cumsum(axis=0)
+                got = savgol(x, window, poly, deriv, delta=0.01)
+                ref = savgol_filter(x, window, poly, deriv=deriv, delta=0.01, axis=0, mode="interp")
+                np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+    # the -3 dB points behind savgol_window, against scipy's frequency response
+    for half in (2, 11, 64):
+        for deriv in range(3):
+            w, h = freqz(savgol_coeffs(2 * half + 1, 3, deriv=deriv, use="conv"), worN=2048)
+            below = np.flatnonzero(np.abs(h)[1:] / w[1:] ** deriv < 2**-0.5)
+            assert _f3db(half, 3, deriv) == pytest.approx(w[1 + below[0]] / np.pi, abs=1e-12)
 
 
 def test_angular_momentum_rate_has_the_gyroscopic_term_of_a_spin_about_an_oblique_axis():

@@ -9,6 +9,10 @@ cutoff_hz (computed from the filter coefficients). One window for all orders wou
 smoothing (k = 0) has its -3 dB point at 6 Hz (23 frames at 120 Hz) passes only 79 % of a 3 Hz acceleration
 and has its acceleration cut-off at 3.6 Hz; per order, position, velocity and acceleration share one
 bandwidth (at 120 Hz and 6 Hz: 23, 27 and 15 frames), as after a low-pass filter and exact differentiation.
+
+The filter is written out here (least squares over each window; the edges as scipy.signal.savgol_filter's
+mode='interp') rather than taken from scipy.signal, whose import costs 0.7 s (it loads scipy.stats): a third
+of a render worker's start-up (render/build.py). Tests check it against scipy.signal.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from scipy.signal import freqz, savgol_coeffs, savgol_filter
+from numpy.lib.stride_tricks import sliding_window_view
 
 from morphlab.errors import ArgumentError
 
@@ -28,9 +32,37 @@ POLYORDER = 3
 _EXACT_HALF = 64
 
 
+def _fit(half: int, polyorder: int, deriv: int) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares over a window of 2 * half + 1 samples: (polyorder + 1, window) polynomial coefficients of
+    the samples, and (window, polyorder + 1) the deriv-th derivative (per sample^deriv) of each power at each
+    sample. Their product is the derivative of the fitted polynomial; its middle row, the filter."""
+    t = np.arange(-half, half + 1, dtype=float)
+    powers = np.arange(polyorder + 1)
+    fit = np.linalg.pinv(t[:, None] ** powers)
+    lowered = np.maximum(powers - deriv, 0)
+    falling = np.array([math.perm(p, deriv) for p in powers], dtype=float)  # p! / (p - deriv)!, 0 for p < deriv
+    return fit, falling * t[:, None] ** lowered
+
+
+def savgol(x: np.ndarray, window: int, polyorder: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
+    """Savitzky-Golay filter (or deriv-th derivative, per delta^deriv) along axis 0 of x, the first and last
+    window // 2 samples from the polynomial fitted to the first and last window (scipy's mode='interp').
+    window: odd, <= len(x); polyorder < window."""
+    half = window // 2
+    fit, slope = _fit(half, polyorder, deriv)
+    flat = x.reshape(len(x), -1)
+    out = np.empty_like(flat, dtype=float)
+    out[half : len(x) - half] = sliding_window_view(flat, window, axis=0) @ (slope[half] @ fit)
+    out[:half] = slope[:half] @ (fit @ flat[:window])
+    out[len(x) - half :] = slope[half + 1 :] @ (fit @ flat[len(x) - window :])
+    return (out / delta**deriv).reshape(x.shape)
+
+
 def _f3db(half: int, polyorder: int, deriv: int, points: int = 2048) -> float:
     """-3 dB point, as a fraction of the Nyquist frequency, of the k-th derivative filter against (j w)^k."""
-    w, h = freqz(savgol_coeffs(2 * half + 1, polyorder, deriv=deriv, use="conv"), worN=points)
+    fit, slope = _fit(half, polyorder, deriv)
+    h = np.fft.rfft(slope[half] @ fit, 2 * points)[:points]  # the response at w = pi * k / points
+    w = np.pi * np.arange(points) / points
     ratio = np.abs(h)[1:] / w[1:] ** deriv  # against |(j w)^k|, per sample^k
     low = np.flatnonzero(ratio < 2**-0.5)
     return w[1 + low[0]] / np.pi if len(low) else 1.0
@@ -85,7 +117,7 @@ def smooth_derivatives(x: np.ndarray, fps: float, cutoff_hz: float = 6.0, orders
         if window < 1 or k > poly:  # too short for this order (a single frame: no motion)
             out.append(x.copy() if k == 0 else np.zeros_like(x))
             continue
-        out.append(savgol_filter(x, window, poly, deriv=k, delta=1.0 / fps, axis=0, mode="interp"))
+        out.append(savgol(x, window, poly, deriv=k, delta=1.0 / fps))
     if missing.any():
         for o in out:
             o[missing] = np.nan

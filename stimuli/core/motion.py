@@ -23,10 +23,9 @@ from dataclasses import dataclass, field, replace
 from numbers import Real
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from morphlab.errors import ArgumentError, InputError
-from morphlab.stimuli.core.quaternion import quat_mul
+from morphlab.stimuli.core.quaternion import quat_mul, quat_to_matrix
 
 UP_AXIS = 1  # index of the vertical axis (Y)
 MIN_FPS, MAX_FPS = 1.0, 10_000.0  # Hz, see the module docstring
@@ -333,7 +332,7 @@ def forward_kinematics(motion: Motion) -> Pose:
     quat[0] = local[0]
     for j in range(1, n):
         quat[j] = quat_mul(quat[sk.parents[j]], local[j])
-    mats = Rotation.from_quat(quat.reshape(-1, 4)).as_matrix().reshape(n, f, 3, 3)
+    mats = quat_to_matrix(quat)
     pos = np.empty((n, f, 3))
     pos[0] = motion.root_positions
     for j in range(1, n):

@@ -36,6 +36,19 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return quat_mul(quat_mul(q, qv), quat_conj(q))[..., :3]
 
 
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4)."""
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+        ],
+        axis=-1,
+    ).reshape(q.shape[:-1] + (3, 3))  # fmt: skip
+
+
 def euler_to_quat(angles_deg: np.ndarray, order: str) -> np.ndarray:
     """Quaternions of intrinsic Euler rotations (order e.g. 'ZXY', angles (..., len(order)) in degrees).
 

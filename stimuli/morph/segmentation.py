@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from scipy.signal import find_peaks
 from scipy.spatial.transform import Rotation
 
 from morphlab.errors import ArgumentError, InputError
@@ -166,6 +165,9 @@ def key_events(
     x = np.asarray(signals, dtype=float)
     if x.ndim != 2 or len(x) < 3:
         raise ArgumentError("key_events", "signals", f"signals must be (frames >= 3, k), got shape {x.shape}")
+    # imported here: scipy.signal takes 0.7 s to import, and morphing with segmentation files never needs it
+    from scipy.signal import find_peaks
+
     smooth = smooth_derivatives(x, fps, cutoff_hz, orders=(0,))[0]
     lo, hi = np.percentile(smooth, [5, 95], axis=0)
     spread = np.maximum(hi - lo, 1e-9)

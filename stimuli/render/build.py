@@ -371,18 +371,22 @@ def build_set(
     return save(complete=True)
 
 
-def _quick_exit() -> None:
-    """In a worker: skip the interpreter's teardown when it ends (0.5 s with the numeric stack and Mesa loaded,
-    which the build would wait for); its movies are closed and renamed when each task returns."""
+def _worker_start(raster_threads: int) -> None:
+    """In a worker, before it renders: the software renderer's threads, and no interpreter teardown."""
     import atexit
     import sys
 
-    def leave():
+    # Mesa's llvmpipe draws with one thread per core by default; with a worker per core those threads only
+    # contend: drawing in the worker's own thread ("0") took 12 instead of 16 ms of CPU per 640x480 frame
+    # (1.5-2 s of the 10 s locomotion set). GPU drivers ignore it; a value set by the user is kept.
+    os.environ.setdefault("LP_NUM_THREADS", str(raster_threads))
+
+    def leave():  # teardown takes 0.5 s with the numeric stack and Mesa loaded, and the build would wait for it
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(0)
 
-    atexit.register(leave)
+    atexit.register(leave)  # a task's movie is closed and renamed before the task returns
 
 
 def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, progress: bool):
@@ -410,7 +414,9 @@ def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, prog
 
     # spawn: a fresh interpreter per worker (no forked GL or numba state)
     spawn = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=spawn, initializer=_quick_exit) as pool:
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    threads = cores // jobs if cores >= 2 * jobs else 0  # "0": draw in the worker's thread
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=spawn, initializer=_worker_start, initargs=(threads,)) as pool:
         futures = [
             pool.submit(task_entry, t, str(folder / t.stimulus.file), (1 + k % jobs) if progress else None)
             for k, t in enumerate(tasks)

@@ -416,7 +416,8 @@ def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, prog
     spawn = multiprocessing.get_context("spawn")
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     threads = cores // jobs if cores >= 2 * jobs else 0  # "0": draw in the worker's thread
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=spawn, initializer=_worker_start, initargs=(threads,)) as pool:
+    start = {"initializer": _worker_start, "initargs": (threads,)}
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=spawn, **start) as pool:
         futures = [
             pool.submit(task_entry, t, str(folder / t.stimulus.file), (1 + k % jobs) if progress else None)
             for k, t in enumerate(tasks)

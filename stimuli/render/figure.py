@@ -16,6 +16,7 @@ C3D file; a marker not seen in a frame is hidden there).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cache
 
 import numpy as np
 import trimesh
@@ -97,20 +98,21 @@ def capsule(length: float, r0: float, r1: float, cap0: float | None = None, cap1
     z = np.concatenate([-cap0 * np.cos(t), [0.0, length], length + cap1 * np.cos(t[::-1])])
     r = np.concatenate([r0 * np.sin(t), [r0, r1], r1 * np.sin(t[::-1])])
     phi = np.linspace(0.0, 2 * np.pi, around, endpoint=False)
-    ring = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
-    verts = [[0.0, 0.0, -cap0]]
-    verts += [[*(ri * ring[k]), zi] for zi, ri in zip(z, r, strict=True) for k in range(around)]
-    verts.append([0.0, 0.0, length + cap1])
+    rings_xyz = np.concatenate(
+        [r[:, None, None] * np.stack([np.cos(phi), np.sin(phi)], axis=-1), np.repeat(z[:, None, None], around, 1)],
+        axis=-1,
+    )
+    verts = np.vstack([[0.0, 0.0, -cap0], rings_xyz.reshape(-1, 3), [0.0, 0.0, length + cap1]])
     n, last = len(z), len(z) * around + 1
-    faces = [[0, 1 + (k + 1) % around, 1 + k] for k in range(around)]
-    for i in range(n - 1):
-        a, b = 1 + i * around, 1 + (i + 1) * around
-        for k in range(around):
-            k1 = (k + 1) % around
-            faces += [[a + k, a + k1, b + k1], [a + k, b + k1, b + k]]
-    b = 1 + (n - 1) * around
-    faces += [[b + k, b + (k + 1) % around, last] for k in range(around)]
-    return trimesh.Trimesh(np.array(verts), np.array(faces), process=True)
+    k = np.arange(around)
+    k1 = (k + 1) % around
+    a = 1 + np.arange(n - 1)[:, None] * around  # first vertex of each ring but the last
+    b = a + around
+    bands = np.stack([np.stack([a + k, a + k1, b + k1], -1), np.stack([a + k, b + k1, b + k], -1)], axis=2)
+    top = 1 + (n - 1) * around
+    faces = np.vstack([np.stack([np.zeros(around, int), 1 + k1, 1 + k], -1), bands.reshape(-1, 3),
+                       np.stack([top + k, top + k1, np.full(around, last)], -1)])  # fmt: skip
+    return trimesh.Trimesh(verts, faces, process=True)
 
 
 def _scaled(mesh: trimesh.Trimesh, sx: float, sy: float, sz: float = 1.0) -> trimesh.Trimesh:
@@ -119,8 +121,14 @@ def _scaled(mesh: trimesh.Trimesh, sx: float, sy: float, sz: float = 1.0) -> tri
     return out
 
 
+@cache
+def _sphere() -> trimesh.Trimesh:
+    """The unit sphere the ellipsoids are scaled from (each a copy: trimesh builds one in 1 ms)."""
+    return trimesh.creation.uv_sphere(radius=1.0, count=[14, 18])
+
+
 def _ellipsoid(a: float, b: float, c: float, centre=(0.0, 0.0, 0.0)) -> trimesh.Trimesh:
-    m = _scaled(trimesh.creation.uv_sphere(radius=1.0, count=[14, 18]), a, b, c)
+    m = _scaled(_sphere(), a, b, c)
     m.apply_translation(centre)
     return m
 

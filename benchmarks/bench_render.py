@@ -1,7 +1,7 @@
 """Rendering speed: frames per second of render, encode and the whole pipeline, as ratios to the movie's rate.
 
     python benchmarks/bench_render.py [--frames 120] [--sizes 640x480,1280x720] [--platform egl] [--set]
-                                      [--protocol protocols/stimuli_kata.toml ...]
+                                      [--protocol protocols/stimuli_kata.toml ...] [--repeat 5]
 
 The motion is the built-in walk at the movie rate (60 fps). Side by side in the same run: the way many labs
 make such movies in Python today, a matplotlib 3-D stick figure of the same joints written with matplotlib's
@@ -11,7 +11,8 @@ FFMpegWriter (imageio-ffmpeg's ffmpeg). Rows:
 - pipeline: render_movie end to end (figure, context, render, encode, rename);
 - --set: the built-in locomotion set (7 movies) built with --jobs 2, aggregate movie frames per second, from the
   call to the finished manifest (worker start-up included);
-- --protocol: the same for a study's set protocol at its own settings (e.g. the kata and locomotion sets).
+- --protocol: the same for a study's set protocol at its own settings (e.g. the kata and locomotion sets);
+  --repeat N builds each N times and prints the median and the range (a shared machine's speed varies).
 A ratio of 1.0 is real time. The same script runs unchanged on a GPU machine (NVIDIA EGL).
 """
 
@@ -130,6 +131,7 @@ def main() -> None:
     ap.add_argument("--platform", default="egl", choices=("egl", "osmesa"))
     ap.add_argument("--set", action="store_true", help="also build the built-in locomotion set with --jobs 2")
     ap.add_argument("--protocol", action="append", default=[], help="also build this set protocol with --jobs 2")
+    ap.add_argument("--repeat", type=int, default=1, help="builds of each --protocol set (median and range)")
     args = ap.parse_args()
     motion = trim(resample_fps(builtin_prototypes()["walk"], FPS), 0, args.frames)
     load = os.getloadavg()[0]
@@ -168,8 +170,13 @@ def main() -> None:
         if args.protocol:
             print("\nset protocols at their own settings, --jobs 2")
         for protocol in map(Path, args.protocol):
-            n, seconds = bench_set(protocol, tmp / protocol.stem)
-            print(f"  set       {protocol.name:28s} {_rate(n, seconds)}  ({n} frames in {seconds:.1f} s)")
+            runs = [bench_set(protocol, tmp / f"{protocol.stem}{k}") for k in range(args.repeat)]
+            n, times = runs[0][0], sorted(seconds for _, seconds in runs)
+            spread = ""
+            if len(times) > 1:
+                spread = f", {n / times[-1] / FPS:.2f}x .. {n / times[0] / FPS:.2f}x over {len(times)} builds"
+            print(f"  set       {protocol.name:28s} {_rate(n, float(np.median(times)))}  ({n} frames in "
+                  f"{np.median(times):.1f} s{spread})")  # fmt: skip
     print(f"\nload average after the run: {os.getloadavg()[0]:.1f} (other processes share the CPU)")
 
 

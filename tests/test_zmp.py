@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from morphlab.stimuli.core.derivatives import _f3db, savgol, savgol_window, smooth_derivatives
+from morphlab.stimuli.core.derivatives import _f3db, _savgol, savgol_window, smooth_derivatives
 from morphlab.stimuli.core.motion import Motion
 from morphlab.stimuli.example import example_skeleton
 from morphlab.stimuli.physics.body_model import body_model, body_state
@@ -148,7 +148,7 @@ def test_savgol_equals_scipy_signal_edges_included():
         for poly in range(min(4, window)):
             for deriv in range(3):
                 x = rng.normal(size=(window + 11, 3, 2)).cumsum(axis=0)
-                got = savgol(x, window, poly, deriv, delta=0.01)
+                got = _savgol(x, window, poly, deriv, delta=0.01)
                 ref = savgol_filter(x, window, poly, deriv=deriv, delta=0.01, axis=0, mode="interp")
                 np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
     # the -3 dB points behind savgol_window, against scipy's frequency response

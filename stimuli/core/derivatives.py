@@ -44,7 +44,7 @@ def _fit(half: int, polyorder: int, deriv: int) -> tuple[np.ndarray, np.ndarray]
     return fit, falling * t[:, None] ** lowered
 
 
-def savgol(x: np.ndarray, window: int, polyorder: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
+def _savgol(x: np.ndarray, window: int, polyorder: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
     """Savitzky-Golay filter (or deriv-th derivative, per delta^deriv) along axis 0 of x, the first and last
     window // 2 samples from the polynomial fitted to the first and last window (scipy's mode='interp').
     window: odd, <= len(x); polyorder < window."""
@@ -117,7 +117,7 @@ def smooth_derivatives(x: np.ndarray, fps: float, cutoff_hz: float = 6.0, orders
         if window < 1 or k > poly:  # too short for this order (a single frame: no motion)
             out.append(x.copy() if k == 0 else np.zeros_like(x))
             continue
-        out.append(savgol(x, window, poly, deriv=k, delta=1.0 / fps))
+        out.append(_savgol(x, window, poly, deriv=k, delta=1.0 / fps))
     if missing.any():
         for o in out:
             o[missing] = np.nan

@@ -84,6 +84,8 @@ def _renderer_class(platform: str):
             self.samples, self.shadow_size = samples, shadow_size
             self.shadow_view: np.ndarray | None = None  # (V, P) of the shadow square, set per frame
             self._buffers: list[int] = []
+            self._programs: dict = {}  # (primitive id, flags, program flags) -> its program
+            self._nodes = None  # the scene's mesh nodes in drawing order
 
         def replace_vertices(self, primitive, data: np.ndarray) -> None:
             """Overwrite the vertex buffer of a primitive already in the context (same size and layout)."""
@@ -163,6 +165,19 @@ def _renderer_class(platform: str):
             data = GL.glReadPixels(0, 0, w, h, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
             # GL's rows run bottom-up; reversing whole rows is a plain copy (dropping alpha in numpy was 4 ms)
             return np.frombuffer(data, np.uint8).reshape(h, w, 3)[::-1].copy(), None
+
+        def _get_primitive_program(self, primitive, flags, program_flags):
+            # once per primitive and pass: pyrender rebuilds the defines and the cache key on every draw
+            key = (id(primitive), flags, program_flags)
+            if key not in self._programs:
+                self._programs[key] = super()._get_primitive_program(primitive, flags, program_flags)
+            return self._programs[key]
+
+        def _sorted_mesh_nodes(self, scene):
+            # all opaque, so the order is only the depth test's: pyrender sorts by camera distance on every pass
+            if self._nodes is None:
+                self._nodes = super()._sorted_mesh_nodes(scene)
+            return self._nodes
 
         def _configure_shadow_mapping_viewport(self, light, flags):
             super()._configure_shadow_mapping_viewport(light, flags)

@@ -9,8 +9,9 @@ bench_render.py), and pyrender 0.1.45's offscreen path is changed where it spend
   matte shader (render/shaders) makes one filtered depth comparison (four texels, GL_TEXTURE_COMPARE_MODE);
 - a textured floor is sampled through mipmaps, which on a CPU cost more than the rest of the shading; here the
   shader computes the checker or grid and box-filters it analytically (floor_defines);
-- the directional shadow map covers the whole scene (our floor is tens of metres), 2048 texels square;
-  here it covers a square of ``shadow_extent`` around the figure, ``shadow_size`` texels;
+- the directional shadow map covers the whole scene (our floor is tens of metres), 2048 float texels square;
+  here it covers a square of ``shadow_extent`` around the figure, ``shadow_size`` 16-bit texels;
+- it looks up each primitive's shader program and sorts the nodes on every draw; here once per movie;
 - it always multisamples 4x and reads back depth too (and converts it to metres in numpy); here the
   sample count is a setting (0 renders straight to the target size) and only colour is read.
 

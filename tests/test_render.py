@@ -16,7 +16,7 @@ from morphlab.stimuli.core.ops import trim
 from morphlab.stimuli.render.figure import avatar, point_lights
 from morphlab.stimuli.render.movie import render_movie
 from morphlab.stimuli.render.platform import load_pyrender
-from morphlab.stimuli.render.renderer import MovieRenderer
+from morphlab.stimuli.render.renderer import MovieRenderer, RenderContext
 from morphlab.stimuli.render.settings import render_settings
 from morphlab.stimuli.render.skin import skins
 
@@ -217,6 +217,33 @@ def test_movie_decodes_to_declared_frames_size_and_rate(tmp_path, pose):
     assert [p.name for p in tmp_path.iterdir()] == ["m.mp4"]  # no temporary file left
     frames = render_movie(walk, replace(settings, format="png"), tmp_path / "frames")
     assert frames.frames == 7 and len(list((tmp_path / "frames").glob("frame_*.png"))) == 7
+
+
+def test_a_shared_context_renders_each_movie_as_its_own():
+    """Movies drawn one after another with one RenderContext (as a build's worker does) get the frames that their
+    own contexts give, and each leaves nothing behind in it."""
+    settings = render_settings({"width": W, "height": H, **FRONT}, "test")
+    walk, limp = (trim(m, 0, 2) for m in builtin_prototypes().values())
+    movies = [
+        (point_lights(limp), replace(settings, style="points")),
+        (avatar(walk), settings),
+        (avatar(limp), settings),
+    ]
+    own = []
+    for fig, st in movies:
+        with MovieRenderer(fig, st) as r:
+            own.append(r.frame(1))
+    shared = RenderContext(settings)
+    try:
+        for (fig, st), expected in zip(movies, own, strict=True):
+            with MovieRenderer(fig, st, shared) as r:
+                assert np.array_equal(r.frame(1), expected)
+            assert shared.renderer._meshes == set() and shared.renderer._shadow_textures == set()
+        with pytest.raises(InputError, match="context"):  # made for other settings
+            MovieRenderer(movies[1][0], replace(settings, width=2 * W), shared)
+    finally:
+        shared.close()
+    assert shared.renderer is None and shared.platform is None
 
 
 def test_failed_render_leaves_no_movie(tmp_path, monkeypatch):

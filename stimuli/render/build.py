@@ -27,6 +27,7 @@ import json
 import math
 import os
 import tempfile
+import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
@@ -158,6 +159,29 @@ def _motion(task: Task):
     return motion, validate(motion, prototypes).metrics
 
 
+_held = threading.local()  # .context: this thread's RenderContext, kept for its next movie
+
+
+def _render_context(settings):
+    """This thread's open RenderContext for these render settings: a worker renders movie after movie at one size,
+    and opening EGL and compiling the shaders took 0.1 s of each. One is kept (a worker process releases it when
+    it ends, a local build at its end, a dask worker thread when it next needs another one)."""
+    from morphlab.stimuli.render.renderer import RenderContext, context_key
+
+    held = getattr(_held, "context", None)
+    if held is None or held.key != context_key(settings):
+        _release_context()
+        _held.context = RenderContext(settings)
+    return _held.context
+
+
+def _release_context() -> None:
+    """Close this thread's kept RenderContext, if any."""
+    held, _held.context = getattr(_held, "context", None), None
+    if held is not None:
+        held.close()
+
+
 def run_task(task: Task, out: str | None, position: int | None = None) -> dict:
     """Morph, validate, render one stimulus; its manifest entry.
 
@@ -187,11 +211,11 @@ def run_task(task: Task, out: str | None, position: int | None = None) -> dict:
         if out is None:
             with tempfile.TemporaryDirectory() as tmp:
                 target = Path(tmp) / Path(s.file).name
-                info = render_movie(motion, s.render, target, progress)
+                info = render_movie(motion, s.render, target, progress, _render_context(s.render))
                 data = target.read_bytes() if target.is_file() else {p.name: p.read_bytes() for p in target.iterdir()}
         else:
             Path(out).parent.mkdir(parents=True, exist_ok=True)
-            info = render_movie(motion, s.render, out, progress)
+            info = render_movie(motion, s.render, out, progress, _render_context(s.render))
             data = None
     finally:
         if bar is not None:
@@ -407,8 +431,11 @@ def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, prog
                 yield fut.result()
         return
     if jobs == 1:
-        for t in tasks:
-            yield run_task(t, str(folder / t.stimulus.file), 1 if progress else None)
+        try:
+            for t in tasks:
+                yield run_task(t, str(folder / t.stimulus.file), 1 if progress else None)
+        finally:
+            _release_context()
         return
     import multiprocessing
 

@@ -11,6 +11,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,6 +21,9 @@ from morphlab.stimuli.core.ops import resample_fps
 from morphlab.stimuli.render.figure import Figure, avatar, point_lights
 from morphlab.stimuli.render.files import folder_digest, part_path, remove, sha256_file
 from morphlab.stimuli.render.settings import RenderSettings
+
+if TYPE_CHECKING:  # the renderer (pyrender, OpenGL) loads only when a movie is rendered
+    from morphlab.stimuli.render.renderer import RenderContext
 
 
 @dataclass(frozen=True)
@@ -80,6 +84,7 @@ def render_movie(
     settings: RenderSettings,
     out: str | Path,
     progress: Callable[[int, int], None] | None = None,
+    context: RenderContext | None = None,
 ) -> MovieInfo:
     """Render a motion to ``out`` (an .mp4 file, or a folder of PNG frames when settings.format is "png").
 
@@ -92,6 +97,9 @@ def render_movie(
         The movie file (mp4) or folder (png); replaced only once complete.
     progress : callable, optional
         Called with (frames done, frames in all) after each frame.
+    context : RenderContext, optional
+        An open context for these settings to render with and keep open (render/renderer.py); by default one is
+        opened and closed for this movie.
 
     Returns
     -------
@@ -104,7 +112,7 @@ def render_movie(
     part = part_path(out)
     remove(part)
     try:
-        with MovieRenderer(figure, settings) as renderer:
+        with MovieRenderer(figure, settings, context) as renderer:
             if settings.format == "mp4":
                 writer = _mp4_writer(part, settings)
                 try:

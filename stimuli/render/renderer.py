@@ -1,4 +1,5 @@
-"""Offscreen rendering of a Figure with pyrender: one context, one renderer and one scene per movie.
+"""Offscreen rendering of a Figure with pyrender: one scene per movie, in a RenderContext (the OpenGL context and
+a renderer with its compiled shaders) that the movie opens, or that a build's worker keeps for its next movie.
 
 The scene is built once (meshes uploaded once); each frame replaces the figure's vertices (render/skin.py:
 the parts merged into one mesh, so one draw per pass instead of one per part), moves the camera and the
@@ -15,7 +16,8 @@ bench_render.py), and pyrender 0.1.45's offscreen path is changed where it spend
 - it always multisamples 4x and reads back depth too (and converts it to metres in numpy); here the
   sample count is a setting (0 renders straight to the target size) and only colour is read.
 
-Everything GL is released when the MovieRenderer closes, also after an error.
+A movie's GL objects are released when its MovieRenderer closes, also after an error; a context, when its
+owner closes it (a MovieRenderer closes the one it opened).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from morphlab.errors import ArgumentError
 from morphlab.stimuli.render.camera import camera_poses, direction, look_at, reference_direction
 from morphlab.stimuli.render.figure import UP, Figure
 from morphlab.stimuli.render.platform import load_pyrender, open_platform
@@ -87,6 +90,11 @@ def _renderer_class(platform: str):
             self._buffers: list[int] = []
             self._programs: dict = {}  # (primitive id, flags, program flags) -> its program
             self._nodes = None  # the scene's mesh nodes in drawing order
+
+        def clear_scene(self) -> None:
+            """Release the last scene's meshes and textures (shadow map included), keep the shaders and buffers."""
+            self._update_context(pyrender.Scene(), pyrender.RenderFlags.NONE)
+            self._programs, self._nodes = {}, None  # keyed by primitive ids, which later objects may reuse
 
         def replace_vertices(self, primitive, data: np.ndarray) -> None:
             """Overwrite the vertex buffer of a primitive already in the context (same size and layout)."""
@@ -201,8 +209,47 @@ def _renderer_class(platform: str):
     return Renderer
 
 
+def context_key(settings: RenderSettings) -> tuple:
+    """What a RenderContext is made for: platform, frame size, samples, shadow map size, the floor's shader code."""
+    s = settings
+    return (s.platform, s.width, s.height, s.samples, s.light.shadow_size, *sorted(floor_defines(s).items()))
+
+
+class RenderContext:
+    """An OpenGL context and a renderer with its compiled shaders, for the settings of context_key: the movies of a
+    build reuse one (opening EGL and compiling the shaders took about 0.1 s per movie). Its owner closes it."""
+
+    def __init__(self, settings: RenderSettings):
+        self.key = context_key(settings)
+        self.platform = open_platform(settings.platform, settings.width, settings.height)
+        self.renderer = None
+        try:
+            self.pyrender = load_pyrender(settings.platform)
+            self.renderer = _renderer_class(settings.platform)(
+                settings.width, settings.height, settings.samples, settings.light.shadow_size, floor_defines(settings)
+            )
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        """Release the renderer's GL objects and the context (safe to call twice)."""
+        renderer, self.renderer = self.renderer, None
+        platform, self.platform = self.platform, None
+        try:
+            if renderer is not None and platform is not None:
+                platform.make_current()
+                renderer.delete()
+        finally:
+            if platform is not None:
+                platform.delete_context()
+
+
 class MovieRenderer:
     """Renders the frames of one Figure with one settings; use as a context manager (releases GL resources).
+
+    context: a RenderContext for these settings to draw with, kept open at the end (this movie's meshes and
+    shadow map are released); by default the MovieRenderer opens its own and closes it.
 
     Examples
     --------
@@ -214,14 +261,15 @@ class MovieRenderer:
     (48, 64, 3)
     """
 
-    def __init__(self, figure: Figure, settings: RenderSettings):
+    def __init__(self, figure: Figure, settings: RenderSettings, context: RenderContext | None = None):
         self.figure, self.settings = figure, settings
-        self._platform = open_platform(settings.platform, settings.width, settings.height)
+        if context is not None and context.key != context_key(settings):
+            raise ArgumentError("MovieRenderer", "context", "expected a RenderContext made for these settings "
+                                "(platform, size, samples, shadow map, floor), found one made for others")  # fmt: skip
+        self._own = context is None
+        ctx = self._context = RenderContext(settings) if context is None else context
+        self._platform, self._pyrender, self._renderer = ctx.platform, ctx.pyrender, ctx.renderer
         try:
-            self._pyrender = load_pyrender(settings.platform)
-            self._renderer = _renderer_class(settings.platform)(
-                settings.width, settings.height, settings.samples, settings.light.shadow_size, floor_defines(settings)
-            )
             self._build()
         except BaseException:
             self.close()
@@ -303,16 +351,15 @@ class MovieRenderer:
         return color
 
     def close(self) -> None:
-        """Release the renderer's GL objects and the context (safe to call twice)."""
-        renderer, self._renderer = getattr(self, "_renderer", None), None
-        platform, self._platform = getattr(self, "_platform", None), None
-        try:
-            if renderer is not None and platform is not None:
-                platform.make_current()
-                renderer.delete()
-        finally:
-            if platform is not None:
-                platform.delete_context()
+        """Release this movie's GL objects, and the context unless it was given (safe to call twice)."""
+        context, self._context = self._context, None
+        if context is None:
+            return
+        if self._own:
+            context.close()
+        elif context.renderer is not None:
+            context.platform.make_current()
+            context.renderer.clear_scene()
 
     def __enter__(self) -> MovieRenderer:
         return self

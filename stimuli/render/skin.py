@@ -3,7 +3,7 @@
 A renderer pays a fixed cost for every draw (pyrender's Python bookkeeping, about 0.3 ms per primitive and pass
 on a CPU), so the 17 parts of an avatar drawn one by one cost more than their pixels. Merged, the whole
 figure is one draw per pass; each frame its vertices are moved here (one gather and one matrix product, about
-0.6 ms for the avatar's 4,800 vertices) and uploaded once. A part not seen in a frame collapses to a point,
+0.4 ms for the avatar's 4,800 vertices) and uploaded once. A part not seen in a frame collapses to a point,
 which draws nothing.
 """
 
@@ -18,7 +18,8 @@ from morphlab.stimuli.render.figure import Figure
 
 @dataclass(frozen=True, eq=False)
 class Skin:
-    """Parts ``parts`` of a figure as one mesh: part-local vertices, normals and colours, triangle indices.
+    """Parts ``parts`` of a figure as one mesh: part-local vertices, normals and colours (float32, as uploaded),
+    triangle indices.
 
     ``part[v]`` is the index (into the figure's parts) that vertex v moves with.
     """
@@ -33,11 +34,11 @@ class Skin:
     def vertices(self, poses: np.ndarray, visible: np.ndarray) -> np.ndarray:
         """(V, 10) float32 rows of world position, normal and RGBA colour, for one frame's (N, 4, 4) poses and
         (N,) visibility: the layout of a pyrender vertex buffer with normals and colours."""
-        m = poses[self.parts] * visible[self.parts, None, None]
-        r, t = m[self.part, :3, :3], m[self.part, :3, 3]
+        # each vertex's [R | t], gathered in float32 (half the bytes of a float64 fancy-index gather: 0.4 vs 0.7 ms)
+        m = np.take((poses[self.parts, :3] * visible[self.parts, None, None]).astype(np.float32), self.part, axis=0)
         out = np.empty((len(self.part), 10), np.float32)
-        out[:, :3] = np.einsum("vij,vj->vi", r, self.positions) + t
-        out[:, 3:6] = np.einsum("vij,vj->vi", r, self.normals)
+        out[:, :3] = np.einsum("vij,vj->vi", m[:, :, :3], self.positions) + m[:, :, 3]
+        out[:, 3:6] = np.einsum("vij,vj->vi", m[:, :, :3], self.normals)
         out[:, 6:] = self.colors
         return out
 
@@ -55,11 +56,11 @@ def skins(figure: Figure, colors: dict[str, np.ndarray], kind: dict[str, str]) -
         out[k] = Skin(
             parts=np.array(parts),
             part=np.repeat(np.arange(len(parts)), sizes),
-            positions=np.concatenate([m.vertices for m in meshes]),
-            normals=np.concatenate([m.vertex_normals for m in meshes]),
+            positions=np.concatenate([m.vertices for m in meshes]).astype(np.float32),
+            normals=np.concatenate([m.vertex_normals for m in meshes]).astype(np.float32),
             colors=np.concatenate(
                 [np.tile([*colors[figure.colors[i]], 1.0], (n, 1)) for i, n in zip(parts, sizes, strict=True)]
-            ),
+            ).astype(np.float32),
             faces=np.concatenate([m.faces + s for m, s in zip(meshes, starts, strict=True)]),
         )
     return out

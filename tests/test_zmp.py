@@ -146,8 +146,8 @@ def test_savgol_equals_scipy_signal_edges_included():
     rng = np.random.default_rng(5)
     for window in (1, 3, 5, 9, 23, 61):
         for poly in range(min(4, window)):
-            for deriv in range(3):
-                x = rng.normal(size=(window + 11, 3, 2)).cumsum(axis=0)
+            for deriv, frames in ((0, window), (1, window + 11), (2, window + 11)):  # a window as long as x too
+                x = rng.normal(size=(frames, 3, 2)).cumsum(axis=0)
                 got = _savgol(x, window, poly, deriv, delta=0.01)
                 ref = savgol_filter(x, window, poly, deriv=deriv, delta=0.01, axis=0, mode="interp")
                 np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())

@@ -155,6 +155,24 @@ def test_jobs_and_local_cluster_give_the_same_manifest(inputs, tmp_path, built):
     assert _without_created(parallel) == _without_created(built[1])
 
 
+def test_a_failed_movie_releases_the_kept_context(inputs, tmp_path, monkeypatch):
+    """A worker keeps its render context for the next movie, but not after a movie failed in it."""
+    from morphlab.stimuli.render import build, renderer
+
+    sset = read_set_protocol(_protocol(inputs), tmp_path / "set")
+    task = build.Task(sset.stimuli[0], sset.morph, "x", build._inputs(sset))
+    build.run_task(task, str(tmp_path / "set" / "a.mp4"))
+    assert build._held.context is not None  # kept
+
+    def broken(self, k):
+        raise RuntimeError("interrupted")
+
+    monkeypatch.setattr(renderer.MovieRenderer, "frame", broken)
+    with pytest.raises(RuntimeError):
+        build.run_task(task, str(tmp_path / "set" / "b.mp4"))
+    assert build._held.context is None
+
+
 @pytest.mark.parametrize(
     "jobs, unused",
     [

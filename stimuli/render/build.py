@@ -207,15 +207,22 @@ def run_task(task: Task, out: str | None, position: int | None = None) -> dict:
             bar.total = total
             bar.update(done - bar.n)
 
+    def render(target):
+        try:
+            return render_movie(motion, s.render, target, progress, _render_context(s.render))
+        except BaseException:
+            _release_context()  # a movie that failed may leave its context in any state
+            raise
+
     try:
         if out is None:
             with tempfile.TemporaryDirectory() as tmp:
                 target = Path(tmp) / Path(s.file).name
-                info = render_movie(motion, s.render, target, progress, _render_context(s.render))
+                info = render(target)
                 data = target.read_bytes() if target.is_file() else {p.name: p.read_bytes() for p in target.iterdir()}
         else:
             Path(out).parent.mkdir(parents=True, exist_ok=True)
-            info = render_movie(motion, s.render, out, progress, _render_context(s.render))
+            info = render(out)
             data = None
     finally:
         if bar is not None:

@@ -13,7 +13,8 @@ FFMpegWriter (imageio-ffmpeg's ffmpeg). Rows:
   call to the finished manifest (worker start-up included);
 - --protocol: the same for a study's set protocol at its own settings (e.g. the kata and locomotion sets);
   --repeat N builds each N times and prints the median and the range (a shared machine's speed varies).
-A ratio of 1.0 is real time. The same script runs unchanged on a GPU machine (NVIDIA EGL).
+A ratio of 1.0 is real time; the host's speed (a fixed pure-Python loop) is printed before and after, since a
+shared machine's speed varies. The same script runs unchanged on a GPU machine (NVIDIA EGL).
 """
 
 from __future__ import annotations
@@ -39,6 +40,16 @@ FPS = 60.0
 def _rate(n: int, seconds: float) -> str:
     fps = n / seconds
     return f"{fps:7.1f} fps  {fps / FPS:5.2f}x"
+
+
+def host_speed(seconds: float = 1.0) -> float:
+    """Rounds per second of a fixed pure-Python loop: how fast this (possibly shared) CPU is right now, so that
+    runs on one machine at different times can be told apart."""
+    t, rounds = time.perf_counter(), 0
+    while time.perf_counter() - t < seconds:
+        sum(i * i for i in range(1000))
+        rounds += 1
+    return rounds / (time.perf_counter() - t)
 
 
 def bench_renderer(figure, settings, n: int) -> float:
@@ -135,6 +146,7 @@ def main() -> None:
     args = ap.parse_args()
     motion = trim(resample_fps(builtin_prototypes()["walk"], FPS), 0, args.frames)
     load = os.getloadavg()[0]
+    print(f"host speed {host_speed():.0f} loop rounds/s before the run (see host_speed)")
     print(f"{os.cpu_count()} cores, load average {load:.1f} before the run; {args.frames} frames at {FPS:g} fps; "
           f"ratio = frames per second / {FPS:g}")  # fmt: skip
     figures = {"avatar": avatar(motion), "points": point_lights(motion)}
@@ -177,7 +189,8 @@ def main() -> None:
                 spread = f", {n / times[-1] / FPS:.2f}x .. {n / times[0] / FPS:.2f}x over {len(times)} builds"
             print(f"  set       {protocol.name:28s} {_rate(n, float(np.median(times)))}  ({n} frames in "
                   f"{np.median(times):.1f} s{spread})")  # fmt: skip
-    print(f"\nload average after the run: {os.getloadavg()[0]:.1f} (other processes share the CPU)")
+    print(f"\nload average after the run: {os.getloadavg()[0]:.1f} (other processes share the CPU); "
+          f"host speed {host_speed():.0f} loop rounds/s")  # fmt: skip
 
 
 if __name__ == "__main__":

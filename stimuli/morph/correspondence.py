@@ -37,7 +37,7 @@ from morphlab.stimuli.morph.defaults import (
     DEFAULT_SMOOTH,
     DEFAULT_SUBSTEPS,
 )
-from morphlab.stimuli.morph.schedule import check_weights
+from morphlab.stimuli.morph.schedule import check_weights, float_array
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,7 +123,7 @@ def correspond(
     >>> bool(np.abs(c.X).max() < 0.05)
     True
     """
-    x_p, x_r = _floats("correspond", "x_p", x_p), _floats("correspond", "x_r", x_r)
+    x_p, x_r = float_array("correspond", "x_p", x_p), float_array("correspond", "x_r", x_r)
     if x_p.ndim != 2 or x_p.shape != x_r.shape or len(x_p) < 2:
         raise ArgumentError(
             "correspond",
@@ -134,7 +134,7 @@ def correspond(
     if isinstance(lam, bool) or not isinstance(lam, (int, float, np.integer, np.floating)) or not lam >= 0:
         raise ArgumentError("correspond", "lam", f"expected a number >= 0, found {lam!r}")
     d = x_p.shape[1]
-    w = np.ones(d) if weights is None else _floats("correspond", "weights", weights)
+    w = np.ones(d) if weights is None else float_array("correspond", "weights", weights)
     if w.shape != (d,) or not np.all(w >= 0) or not np.all(np.isfinite(w)):
         raise ArgumentError("correspond", "weights", f"expected {d} finite non-negative numbers, found {w!r}")
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
@@ -150,7 +150,7 @@ def correspond(
     if isinstance(smooth, bool) or not isinstance(smooth, (int, float, np.integer, np.floating)) or not smooth >= 0:
         raise ArgumentError("correspond", "smooth", f"expected a number >= 0, found {smooth!r}")
     if anchors is not None:
-        anchors = _floats("correspond", "anchors", anchors)
+        anchors = float_array("correspond", "anchors", anchors)
         if anchors.ndim != 2 or anchors.shape[1] != 2:
             raise ArgumentError("correspond", "anchors", f"expected (K, 2) sample pairs, found shape {anchors.shape}")
     a, b, norms = _centred(x_p, x_r, np.sqrt(w))
@@ -329,14 +329,6 @@ def _smooth(warp, kernel):
             s += kernel[t + r] * v
         out[i] = s
     return out
-
-
-def _floats(function: str, argument: str, x) -> np.ndarray:
-    """x as a contiguous float array; ArgumentError naming the argument where it holds no numbers."""
-    try:
-        return np.ascontiguousarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise ArgumentError(function, argument, f"expected an array of numbers, found {type(x).__name__}") from None
 
 
 def combine(x_r: np.ndarray, corrs: Sequence[Correspondence], w: np.ndarray, extrapolate: bool = False) -> np.ndarray:

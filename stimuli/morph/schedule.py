@@ -23,15 +23,20 @@ from morphlab.errors import ArgumentError
 KINDS = ("constant", "per_primitive", "ramp", "piecewise")
 
 
+def float_array(function: str, argument: str, x) -> np.ndarray:
+    """x as a contiguous float array; ArgumentError naming the argument where it holds no numbers."""
+    try:
+        return np.ascontiguousarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ArgumentError(function, argument, f"expected an array of numbers, found {type(x).__name__}") from None
+
+
 def check_weights(
     w: np.ndarray, extrapolate: bool = False, tol: float = 1e-6, function: str = "check_weights", argument: str = "w"
 ) -> np.ndarray:
     """Validate convex weights (..., P): sum 1 along the last axis, each in [0, 1] unless extrapolate; an
     ArgumentError names `function` and `argument` otherwise."""
-    try:
-        w = np.asarray(w, dtype=float)
-    except (TypeError, ValueError):
-        raise ArgumentError(function, argument, f"expected weights as numbers, found {type(w).__name__}") from None
+    w = float_array(function, argument, w)
     if w.ndim == 0 or w.shape[-1] == 0 or not np.all(np.isfinite(w)):
         raise ArgumentError(function, argument, f"weights must be finite numbers, one per prototype, got {w!r}")
     rows = w.reshape(-1, w.shape[-1])

@@ -24,4 +24,7 @@ fi
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -c constraints.txt -e '.[test]'
+# byte-compile the project's own modules, as pip does for installed packages: where PYTHONDONTWRITEBYTECODE is set,
+# each process (every worker of a stimulus build) would otherwise compile them again, 0.13 s of a worker's start
+.venv/bin/python -m compileall -q morphlab stimuli experiment analysis >/dev/null
 echo "morphlab is set up in $(pwd)/.venv"

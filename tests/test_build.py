@@ -19,7 +19,7 @@ from morphlab.stimuli.render.build import FORMAT, MANIFEST, build_set
 from morphlab.stimuli.render.protocol import read_set_protocol
 
 KEYS = {"id", "block", "method", "file", "sha256", "content_hash", "fps", "frames", "duration_s", "width", "height",
-        "schedule", "sources", "render", "metrics"}  # fmt: skip
+        "schedule", "sources", "render", "renderer", "metrics"}  # fmt: skip
 PROTOCOL = """
 [morph]
 prototypes = ["walk.bvh", "limp.bvh"]
@@ -89,6 +89,8 @@ def test_manifest_is_complete_and_verifiable(built):
     assert json.loads((out / MANIFEST).read_text()) == doc
     joined = "".join(e["content_hash"] for e in doc["stimuli"])
     assert doc["content_hash"] == hashlib.sha256(joined.encode()).hexdigest()
+    assert len({e["renderer"] for e in doc["stimuli"]}) == 1  # e.g. "llvmpipe (LLVM 15.0.6, 256 bits); 4.5 ..."
+    assert doc["stimuli"][0]["renderer"].split("; ")[1][0].isdigit()  # renderer; OpenGL version
     for e in doc["stimuli"]:
         assert KEYS <= set(e)
         assert _sha(out / e["file"]) == e["sha256"]
@@ -171,6 +173,27 @@ def test_a_failed_movie_releases_the_kept_context(inputs, tmp_path, monkeypatch)
     with pytest.raises(RuntimeError):
         build.run_task(task, str(tmp_path / "set" / "b.mp4"))
     assert build._held.context is None
+
+
+def test_a_worker_shares_one_morph_preparation_among_the_stimuli_of_a_set(inputs, tmp_path):
+    """Loaded prototypes and the morph model are kept for the next stimulus with the same inputs: a changed input
+    file (its SHA-256) or morph option gets its own; a local build lets it go at the end."""
+    from dataclasses import replace
+
+    from morphlab.stimuli.render import build
+
+    proto = _protocol(inputs)
+    sset = read_set_protocol(proto, tmp_path / "set")
+    given = build._inputs(sset)
+    a, b = (build.Task(s, sset.morph, "x", given) for s in sset.stimuli[:2])
+    first = build._prepared(a)
+    assert build._prepared(b) is first
+    changed = {**given, "sources": [{**given["sources"][0], "sha256": "0" * 64}, *given["sources"][1:]]}
+    second = build._prepared(replace(a, inputs=changed))
+    assert second is not first
+    assert build._prepared(replace(a, inputs=changed, morph=replace(sset.morph, steps=50))) is not second
+    build_set(proto, tmp_path / "local", progress=False)
+    assert build._held.prepared is None
 
 
 @pytest.mark.parametrize(

@@ -385,3 +385,21 @@ def test_eq4_refuses_weights_that_outpace_the_timing_and_corresponding_times_do_
         synthesize(kata_model, "hstmm-continuous", fast, combination="eq4")
     for method in ("hstmm-continuous", "hstmm-continuous-notw", "hstmm-constant"):
         assert synthesize(kata_model, method, fast).n_frames > 0
+
+
+def test_jobs_that_share_one_preparation_morph_as_each_alone(mocap_dir, monkeypatch):
+    """A stimulus set's movies share one prepare_job result (render/build.py): morphing from it gives each
+    method exactly its own job's result, and no morph changes it for the next."""
+    from morphlab.stimuli.morph.protocol import prepare_job, run_job
+    from morphlab.stimuli.render.protocol import read_set_protocol
+
+    monkeypatch.setenv("MORPHLAB_MOCAP_DIR", str(mocap_dir))
+    sset = read_set_protocol(REPO / "protocols" / "stimuli_locomotion.toml", Path("unused"))
+    jobs = [s.job(sset.morph) for s in sset.stimuli]
+    assert {j.method for j in jobs} == set(METHODS)
+    shared = prepare_job(sset.morph)
+    alone = [run_job(j) for j in jobs]
+    together = [run_job(j, shared) for j in jobs] + [run_job(jobs[0], shared)]
+    for a, b in zip(alone + alone[:1], together, strict=True):
+        assert np.array_equal(a.root_positions, b.root_positions) and np.array_equal(a.rotations, b.rotations)
+        assert a.fps == b.fps and a.skeleton.names == b.skeleton.names

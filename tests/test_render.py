@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import os
 import subprocess
 import sys
 from dataclasses import replace
@@ -219,6 +221,24 @@ def test_movie_decodes_to_declared_frames_size_and_rate(tmp_path, pose):
     assert frames.frames == 7 and len(list((tmp_path / "frames").glob("frame_*.png"))) == 7
 
 
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs 2 or more cores to compare with one")
+def test_a_movie_is_byte_identical_on_one_core_and_on_all(tmp_path):
+    """x264 and llvmpipe size their thread pools by the cores a process may use; the movie must not depend on it
+    (a dask cluster's machines, a build's workers)."""
+    from morphlab.stimuli import write_bvh
+
+    write_bvh(trim(builtin_prototypes()["walk"], 0, 120), tmp_path / "walk.bvh")
+    shas = []
+    for cores in (os.sched_getaffinity(0), {min(os.sched_getaffinity(0))}):
+        out = tmp_path / f"walk{len(cores)}.mp4"
+        cmd = [sys.executable, "-m", "morphlab.cli", "stimuli", "render", str(tmp_path / "walk.bvh"), "--size",
+               "320x240", "--fps", "60", "--out", str(out)]  # fmt: skip
+        run = subprocess.run(cmd, capture_output=True, text=True, preexec_fn=lambda c=cores: os.sched_setaffinity(0, c))
+        assert run.returncode == 0, run.stderr[-2000:]
+        shas.append(hashlib.sha256(out.read_bytes()).hexdigest())
+    assert shas[0] == shas[1]
+
+
 def test_a_shared_context_renders_each_movie_as_its_own():
     """Movies drawn one after another with one RenderContext (as a build's worker does) get the frames that their
     own contexts give, and each leaves nothing behind in it."""
@@ -261,6 +281,31 @@ def test_failed_render_leaves_no_movie(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("source", ["builtin walk", "hachaj_kata_pairs/pinian_nidan.bvh"])
+def test_the_fitted_shadow_square_holds_the_whole_figure_in_every_frame(mocap_dir, source):
+    """shadow_extent "auto": no vertex of the figure, in any frame, lies outside the shadow square seen from the
+    light (it would cast no shadow), and the square is not much larger than the figure needs."""
+    from morphlab.stimuli.core.ops import resample_fps
+    from morphlab.stimuli.io.load import load_motion
+    from morphlab.stimuli.render.renderer import SHADOW_CENTRE, SHADOW_MARGIN, shadow_extent
+
+    motion = builtin_prototypes()["walk"] if source == "builtin walk" else load_motion(mocap_dir / source)
+    fig = avatar(resample_fps(motion, 10))
+    (skin,) = skins(fig, {n: np.ones(3) for n in fig.colors}, {n: "matte" for n in fig.colors}).values()
+    verts = np.stack([skin.vertices(fig.poses[k], fig.visible[k])[:, :3] for k in range(fig.n_frames)])
+    rel = verts - (fig.focus + SHADOW_CENTRE * np.array([0.0, 1.0, 0.0]))[:, None]
+    rng = np.random.default_rng(1)
+    for towards in [np.array([0.0, 1.0, 0.0]), *rng.normal(size=(4, 3)) * [1, 0, 1] + [0, 1.2, 0]]:
+        t = towards / np.linalg.norm(towards)
+        e1 = np.cross(t, [1.0, 0.0, 0.0] if abs(t[0]) < 0.9 else [0.0, 0.0, 1.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(t, e1)
+        ext = shadow_extent(fig, towards)
+        across = np.maximum(np.abs(rel @ e1), np.abs(rel @ e2))  # the square's own coordinates, any rotation
+        assert across.max() <= ext - SHADOW_MARGIN + 1e-9
+        assert ext < 1.5 * np.hypot(rel @ e1, rel @ e2).max() + SHADOW_MARGIN  # tight: bounding spheres only
+
+
 @pytest.mark.parametrize(
     "table, field",
     [
@@ -270,6 +315,8 @@ def test_failed_render_leaves_no_movie(tmp_path, monkeypatch):
         ({"style": "stick"}, "render.style"),
         ({"camera": {"fov": 0}}, "render.camera.fov"),
         ({"light": {"shadow_size": 1000}}, "render.light.shadow_size"),
+        ({"light": {"shadow_extent": "wide"}}, "render.light.shadow_extent"),
+        ({"light": {"shadow_extent": 0}}, "render.light.shadow_extent"),
         ({"floor": {"colors": [[1, 1, 1]]}}, "render.floor.colors"),
         ({"colour": [1, 1, 1]}, "render.colour"),
     ],

@@ -268,26 +268,33 @@ def read_morph_protocol(path: str | Path) -> MorphJob:
     return job
 
 
-def run_job(job: MorphJob) -> Motion:
-    """Load the prototypes and segmentations, morph, and write BVH to job.out when set.
+@dataclass(frozen=True, eq=False)
+class Prepared:
+    """What a job's morph starts from and what depends on neither its method nor its weights: the loaded
+    prototypes, their primitive count and the morph model (methods.build_model). Jobs that share prototypes,
+    segmentations, steps, fps, lambda and reference can share one (a stimulus set's movies do)."""
 
-    Errors name the job's source and the field (or option) they concern."""
-    from morphlab.stimuli.io.bvh import write_bvh
+    prototypes: tuple[Motion, ...]
+    primitives: int
+    model: object  # methods.MorphModel
+
+
+def prepare_job(job: MorphJob) -> Prepared:
+    """Load the prototypes and segmentations of a job, segment, and build the morph model.
+
+    Errors name the job's source and the field they concern."""
     from morphlab.stimuli.io.load import load_motion
-    from morphlab.stimuli.morph.methods import build_model, synthesize
+    from morphlab.stimuli.morph.methods import build_model
     from morphlab.stimuli.morph.segmentation import KATA_JOINTS, segment_like
     from morphlab.stimuli.morph.segmentation_file import read_segmentation
 
-    if job.out is not None:
-        inputs = (*job.prototypes, *job.segmentations) + ((job.source,) if job.source != "command line" else ())
-        check_output_file(job.out, job.where("out"), inputs, (".bvh",))
     protos = [load_motion(p) for p in job.prototypes]
     for p, m in zip(job.prototypes, protos, strict=True):
         if not isinstance(m, Motion):
             raise InputError(p, None, "expected a skeletal motion (.bvh or .amc); marker files cannot be morphed")
     check_job_size(job, protos)
     files = [read_segmentation(s) for s in job.segmentations]
-    # one file may be the template of the first prototype only; a count mismatch is reported below
+    # one file may be the template of the first prototype only; a count mismatch is reported by build_model
     for f, m in zip(files, protos, strict=False):
         f.check_motion(m)
     segs = None
@@ -301,7 +308,25 @@ def run_job(job: MorphJob) -> Motion:
             segs = [f.segmentation for f in files]
     except ValueError as exc:
         raise InputError(job.segmentations[0], "segmentation", _detail(exc)) from None
-    n = len(protos)
+    try:
+        model = build_model(protos, segs, steps=job.steps, fps=job.fps, lam=job.lam, reference=job.reference)
+    except ValueError as exc:
+        raise InputError(job.source, job.where("prototypes"), _detail(exc)) from None
+    return Prepared(tuple(protos), segs[0].n_primitives if segs else 1, model)
+
+
+def run_job(job: MorphJob, prepared: Prepared | None = None) -> Motion:
+    """Morph (from ``prepared``, prepare_job's result for this job's inputs, when given), and write BVH to
+    job.out when set.
+
+    Errors name the job's source and the field (or option) they concern."""
+    from morphlab.stimuli.io.bvh import write_bvh
+    from morphlab.stimuli.morph.methods import synthesize
+
+    if job.out is not None:
+        inputs = (*job.prototypes, *job.segmentations) + ((job.source,) if job.source != "command line" else ())
+        check_output_file(job.out, job.where("out"), inputs, (".bvh",))
+    n = len(job.prototypes)
     schedule = job.schedule or constant(np.full(n, 1.0 / n))
     key = {"constant": "weights"}.get(schedule.kind, schedule.kind)
     if schedule.n_prototypes != n:
@@ -310,17 +335,14 @@ def run_job(job: MorphJob) -> Motion:
             job.where(key),
             f"expected {n} weights per vector (one per prototype), found {schedule.n_prototypes}",
         )
-    primitives = segs[0].n_primitives if segs else 1
-    if schedule.kind == "per_primitive" and len(schedule.values) != primitives:
+    prepared = prepared or prepare_job(job)
+    model = prepared.model
+    if schedule.kind == "per_primitive" and len(schedule.values) != prepared.primitives:
         raise InputError(
             job.source,
             job.where(key),
-            f"expected {primitives} weight vectors (one per primitive), found {len(schedule.values)}",
+            f"expected {prepared.primitives} weight vectors (one per primitive), found {len(schedule.values)}",
         )
-    try:
-        model = build_model(protos, segs, steps=job.steps, fps=job.fps, lam=job.lam, reference=job.reference)
-    except ValueError as exc:
-        raise InputError(job.source, job.where("prototypes"), _detail(exc)) from None
     if job.method == "pca" and job.pca_components is not None and job.pca_components > len(model.posture_pca[1]):
         raise InputError(
             job.source,

@@ -13,7 +13,9 @@ manifest.json (format "morphlab.stimulus-set/1"), written atomically after every
     PNG folder), content_hash (of every input: the protocol's fields for it, the source and segmentation
     files' SHA-256, the morph options, the render parameters, the software versions and morphlab's own
     stimulus code), fps, frames, duration_s, width, height, schedule, sources [{path, sha256}],
-    segmentations [{path, sha256}], render, metrics, motion {frames, fps, duration_s, name}.
+    segmentations [{path, sha256}], render, renderer (the OpenGL renderer that drew it: frames of different
+    renderers may differ, so it is recorded though it is no input), metrics, motion {frames, fps, duration_s,
+    name}.
 
 A rebuild skips a stimulus whose content hash and movie are unchanged; ``force`` rebuilds all. Movies are
 renamed into place only when complete, so a build killed at any point and run again ends complete and
@@ -140,12 +142,12 @@ def _plain(x):
 def _motion(task: Task):
     """The stimulus' motion (its duration applied) and its validation metrics."""
     from morphlab.stimuli.core.ops import trim
-    from morphlab.stimuli.io.load import load_motion
     from morphlab.stimuli.morph.protocol import run_job
     from morphlab.stimuli.physics.validate import validate
 
     s = task.stimulus
-    motion = run_job(s.job(task.morph))
+    prepared = _prepared(task)
+    motion = run_job(s.job(task.morph), prepared)
     if s.duration is not None:
         frames = int(round(s.duration * motion.fps))
         if frames > motion.n_frames:
@@ -155,11 +157,26 @@ def _motion(task: Task):
                 f"expected at most the motion's {motion.duration:.3f} s, found {s.duration:g} s",
             )
         motion = trim(motion, 0, frames)
-    prototypes = [load_motion(p) for p in task.morph.prototypes]
-    return motion, validate(motion, prototypes).metrics
+    return motion, validate(motion, prepared.prototypes).metrics
 
 
-_held = threading.local()  # .context: this thread's RenderContext, kept for its next movie
+# this thread's .context: RenderContext and .prepared: (key, morph.protocol.Prepared), kept for its next movie
+_held = threading.local()
+
+
+def _prepared(task: Task):
+    """This thread's prepare_job result for the task's morph inputs: the stimuli of a set share the prototypes and
+    the morph model, which took 0.1 s of each locomotion task to load and build again. One is kept, for the same
+    files (by SHA-256) and the same morph options."""
+    from morphlab.stimuli.morph.protocol import prepare_job
+
+    m = task.morph
+    key = (m.source, m.prototypes, m.segmentations, m.steps, m.fps, m.lam, m.reference, _canonical(task.inputs))
+    held = getattr(_held, "prepared", None)
+    if held is None or held[0] != key:
+        _held.prepared = None  # the old one is freed before the next is built
+        _held.prepared = (key, prepare_job(m))
+    return _held.prepared[1]
 
 
 def _render_context(settings):
@@ -243,6 +260,7 @@ def run_task(task: Task, out: str | None, position: int | None = None) -> dict:
         "sources": task.inputs["sources"],
         "segmentations": task.inputs["segmentations"],
         "render": s.render.as_dict(),
+        "renderer": info.renderer,
         "metrics": _plain(metrics),
         "motion": {"name": motion.name, "frames": motion.n_frames, "fps": motion.fps, "duration_s": motion.duration},
     }
@@ -443,6 +461,7 @@ def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, prog
                 yield run_task(t, str(folder / t.stimulus.file), 1 if progress else None)
         finally:
             _release_context()
+            _held.prepared = None
         return
     import multiprocessing
 

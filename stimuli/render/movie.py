@@ -28,7 +28,8 @@ if TYPE_CHECKING:  # the renderer (pyrender, OpenGL) loads only when a movie is 
 
 @dataclass(frozen=True)
 class MovieInfo:
-    """What was written: frame count, rate, duration (frames / fps), size and the SHA-256 of the output."""
+    """What was written: frame count, rate, duration (frames / fps), size, the SHA-256 of the output and the
+    OpenGL renderer that drew it (RenderContext.renderer_name: frames of different renderers may differ)."""
 
     frames: int
     fps: float
@@ -36,6 +37,7 @@ class MovieInfo:
     width: int
     height: int
     sha256: str
+    renderer: str
 
 
 def _resample_markers(markers: MarkerMotion, fps: float) -> MarkerMotion:
@@ -61,6 +63,13 @@ def figure_for(motion: Motion | MarkerMotion, settings: RenderSettings) -> Figur
     return avatar(moving)
 
 
+# x264's output depends on its thread count, which it sets from the machine's cores unless told: a fixed count
+# makes every machine of a build (a dask cluster's, a GPU box) write the same bytes for the same frames. Three is
+# what it chooses on 2 cores. swscale's RGB -> YUV conversion is kept bit-exact for the same reason (its SIMD
+# paths round differently from one CPU to another).
+ENCODER_THREADS = 3
+
+
 def _mp4_writer(path: Path, settings: RenderSettings):
     import imageio_ffmpeg
 
@@ -72,8 +81,9 @@ def _mp4_writer(path: Path, settings: RenderSettings):
         pix_fmt_out="yuv420p",
         quality=None,
         macro_block_size=1,  # sizes are even already; never rescale
-        output_params=["-crf", str(settings.crf), "-preset", settings.preset, "-an", "-movflags", "+faststart",
-                       "-fflags", "+bitexact", "-map_metadata", "-1", "-f", "mp4"],
+        output_params=["-crf", str(settings.crf), "-preset", settings.preset, "-threads", str(ENCODER_THREADS),
+                       "-sws_flags", "+bitexact+accurate_rnd", "-an", "-movflags", "+faststart", "-fflags",
+                       "+bitexact", "-map_metadata", "-1", "-f", "mp4"],
     )  # fmt: skip
     writer.send(None)
     return writer
@@ -113,6 +123,7 @@ def render_movie(
     remove(part)
     try:
         with MovieRenderer(figure, settings, context) as renderer:
+            drawn_by = renderer.renderer_name
             if settings.format == "mp4":
                 writer = _mp4_writer(part, settings)
                 try:
@@ -138,4 +149,4 @@ def render_movie(
         remove(part)
         raise
     n = figure.n_frames
-    return MovieInfo(n, settings.fps, n / settings.fps, settings.width, settings.height, digest)
+    return MovieInfo(n, settings.fps, n / settings.fps, settings.width, settings.height, digest, drawn_by)

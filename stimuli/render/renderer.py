@@ -11,7 +11,8 @@ bench_render.py), and pyrender 0.1.45's offscreen path is changed where it spend
 - a textured floor is sampled through mipmaps, which on a CPU cost more than the rest of the shading; here the
   shader computes the checker or grid and box-filters it analytically (floor_defines);
 - the directional shadow map covers the whole scene (our floor is tens of metres), 2048 float texels square;
-  here it covers a square of ``shadow_extent`` around the figure, ``shadow_size`` 16-bit texels;
+  here it covers the smallest square around the figure that holds it in every frame (shadow_extent), in
+  ``shadow_size`` 16-bit texels (512: texels of 2-4 mm for a walk);
 - it looks up each primitive's shader program and sorts the nodes on every draw; here once per movie;
 - it always multisamples 4x and reads back depth too (and converts it to metres in numpy); here the
   sample count is a setting (0 renders straight to the target size) and only colour is read.
@@ -38,6 +39,8 @@ SHADERS = Path(__file__).parent / "shaders"
 FLOOR_MARGIN = 30.0  # m of floor beyond the figure's path on every side
 FLOOR = "floor"  # node name
 FLOOR_LINE = 1 / 16  # grid: line width, in tiles
+SHADOW_CENTRE = 0.9  # m above the figure's ground point: the centre of the shadow square
+SHADOW_MARGIN = 0.05  # m around the figure: the filtered lookup reads a texel beyond the edge
 
 
 def linear(srgb) -> np.ndarray:
@@ -217,7 +220,9 @@ def context_key(settings: RenderSettings) -> tuple:
 
 class RenderContext:
     """An OpenGL context and a renderer with its compiled shaders, for the settings of context_key: the movies of a
-    build reuse one (opening EGL and compiling the shaders took about 0.1 s per movie). Its owner closes it."""
+    build reuse one (opening EGL and compiling the shaders took about 0.1 s per movie). Its owner closes it.
+    renderer_name: the OpenGL renderer and version (e.g. "llvmpipe (LLVM 15.0.6, 256 bits); 4.5 (Core Profile)
+    Mesa 22.3.6"), which a manifest records, since frames drawn by different renderers may differ."""
 
     def __init__(self, settings: RenderSettings):
         self.key = context_key(settings)
@@ -228,6 +233,9 @@ class RenderContext:
             self.renderer = _renderer_class(settings.platform)(
                 settings.width, settings.height, settings.samples, settings.light.shadow_size, floor_defines(settings)
             )
+            from OpenGL import GL
+
+            self.renderer_name = "; ".join(GL.glGetString(n).decode() for n in (GL.GL_RENDERER, GL.GL_VERSION))
         except BaseException:
             self.close()
             raise
@@ -269,6 +277,7 @@ class MovieRenderer:
         self._own = context is None
         ctx = self._context = RenderContext(settings) if context is None else context
         self._platform, self._pyrender, self._renderer = ctx.platform, ctx.pyrender, ctx.renderer
+        self.renderer_name = ctx.renderer_name
         try:
             self._build()
         except BaseException:
@@ -311,7 +320,9 @@ class MovieRenderer:
             self._flags |= pr.RenderFlags.SHADOWS_DIRECTIONAL
         self._towards = towards
         self.scene.add(light, pose=look_at(towards, np.zeros(3)))
-        ext = st.light.shadow_extent
+        ext = self._shadow_extent = (
+            shadow_extent(fig, towards) if st.light.shadow_extent == "auto" else st.light.shadow_extent
+        )
         self._shadow_p = pr.OrthographicCamera(
             xmag=ext, ymag=ext, znear=0.1, zfar=4 * ext + 20.0
         ).get_projection_matrix()
@@ -344,8 +355,8 @@ class MovieRenderer:
             self._renderer.replace_vertices(prim, v)
         self.scene.set_pose(self._camera, self._cameras[k])
         if self.settings.light.shadows:
-            centre = fig.focus[k] + 0.9 * UP
-            eye = centre + (2 * self.settings.light.shadow_extent + 10.0) * self._towards
+            centre = fig.focus[k] + SHADOW_CENTRE * UP
+            eye = centre + (2 * self._shadow_extent + 10.0) * self._towards
             self._renderer.shadow_view = (np.linalg.inv(look_at(eye, centre)), self._shadow_p)
         color, _ = self._renderer.render(self.scene, self._flags)
         return color
@@ -366,6 +377,26 @@ class MovieRenderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def shadow_extent(fig: Figure, towards: np.ndarray) -> float:
+    """Half-width (m) of the smallest shadow square, centred as in MovieRenderer.frame, that holds every visible
+    part of the figure in every frame, seen from the light (towards it: ``towards``): each part's bounding sphere,
+    projected on the light's view plane, plus SHADOW_MARGIN. One value per movie, so that the shadow's texel size
+    does not change from frame to frame; a walk needs about 1 m, so the map's texels are 3-6 times finer than a
+    fixed square of a few metres would give."""
+    spheres = []
+    for mesh in fig.meshes:
+        v = np.asarray(mesh.vertices, float)
+        mid = 0.5 * (v.min(axis=0) + v.max(axis=0))
+        spheres.append((*mid, np.linalg.norm(v - mid, axis=1).max()))
+    mid, radius = np.array(spheres)[:, :3], np.array(spheres)[:, 3]
+    world = np.einsum("fnij,nj->fni", fig.poses[..., :3, :3], mid) + fig.poses[..., :3, 3]  # (F, N, 3)
+    d = world - (fig.focus + SHADOW_CENTRE * UP)[:, None]
+    t = towards / np.linalg.norm(towards)
+    across = np.linalg.norm(d - (d @ t)[..., None] * t, axis=-1) + radius
+    reach = across[fig.visible].max(initial=0.0)
+    return float(reach + SHADOW_MARGIN)
 
 
 def floor_defines(settings: RenderSettings) -> dict:

@@ -38,8 +38,9 @@
     intensity = 1.2
     ambient = 0.45
     shadows = true
-    shadow_size = 1024         # shadow map texels per side (power of two)
-    shadow_extent = 3.0        # m: half-width of the shadowed square around the figure
+    shadow_size = 512          # shadow map texels per side (power of two)
+    shadow_extent = "auto"     # m: half-width of the shadowed square around the figure, or "auto": the
+                               # smallest that holds the whole figure in every frame, seen from the light
 
 Defaults depend on the style: the points style has a black background, no floor and no shadows unless set.
 """
@@ -89,8 +90,8 @@ class Light:
     intensity: float = 1.2
     ambient: float = 0.45
     shadows: bool = True
-    shadow_size: int = 1024
-    shadow_extent: float = 3.0
+    shadow_size: int = 512
+    shadow_extent: float | str = "auto"
 
 
 @dataclass(frozen=True)
@@ -178,9 +179,9 @@ def _bool():
     return (lambda v: v if isinstance(v, bool) else None), "true or false"
 
 
-def _floor_height():
-    num = _number(-100, 100)[0]
-    return (lambda v: v if v == "auto" else num(v)), '"auto" or a height in m'
+def _auto(number, what: str):
+    """A number check that also accepts "auto"."""
+    return (lambda v: v if v == "auto" else number[0](v)), f'"auto" or {what} ({number[1]})'
 
 
 def _floor_colors():
@@ -223,7 +224,7 @@ CHECKS = {
         "pattern": _choice(PATTERNS),
         "tile": _number(0, 100, open_lo=True),
         "colors": _floor_colors(),
-        "height": _floor_height(),
+        "height": _auto(_number(-100, 100), "a height in m"),
     },
     "light": {
         "azimuth": _number(-360, 360),
@@ -232,7 +233,7 @@ CHECKS = {
         "ambient": _number(0, 10),
         "shadows": _bool(),
         "shadow_size": _power_of_two(),
-        "shadow_extent": _number(0, 1000, open_lo=True),
+        "shadow_extent": _auto(_number(0, 1000, open_lo=True), "a half-width in m"),
     },
     "colors": {name: _color() for name in ("shirt", "trousers", "skin", "shoes", "dots")},
 }

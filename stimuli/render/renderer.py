@@ -12,7 +12,7 @@ bench_render.py), and pyrender 0.1.45's offscreen path is changed where it spend
   shader computes the checker or grid and box-filters it analytically (floor_defines);
 - the directional shadow map covers the whole scene (our floor is tens of metres), 2048 float texels square;
   here it covers the smallest square around the figure that holds it in every frame (shadow_extent), in
-  ``shadow_size`` 16-bit texels (512: texels of 2-4 mm for a walk);
+  ``shadow_size`` 16-bit texels (512: texels of about 4 mm for a walk);
 - it looks up each primitive's shader program and sorts the nodes on every draw; here once per movie;
 - it always multisamples 4x and reads back depth too (and converts it to metres in numpy); here the
   sample count is a setting (0 renders straight to the target size) and only colour is read.
@@ -383,8 +383,8 @@ def shadow_extent(fig: Figure, towards: np.ndarray) -> float:
     """Half-width (m) of the smallest shadow square, centred as in MovieRenderer.frame, that holds every visible
     part of the figure in every frame, seen from the light (towards it: ``towards``): each part's bounding sphere,
     projected on the light's view plane, plus SHADOW_MARGIN. One value per movie, so that the shadow's texel size
-    does not change from frame to frame; a walk needs about 1 m, so the map's texels are 3-6 times finer than a
-    fixed square of a few metres would give."""
+    does not change from frame to frame. A walk needs about 1 m, a third of a fixed 3 m square: 512 texels over it
+    are finer (3.7 mm) than 1024 over 3 m (5.9 mm), and cost 1 ms less per 640x480 frame on a CPU."""
     spheres = []
     for mesh in fig.meshes:
         v = np.asarray(mesh.vertices, float)

@@ -18,6 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from morphlab.errors import InputError
 from morphlab.stimuli.core.motion import Motion, Skeleton
+from morphlab.stimuli.core.ops import smoothstep
 from morphlab.stimuli.morph.segmentation import Segmentation
 
 # Joint positions as fractions of body height, from Winter (2009, Fig. 4.1) anthropometry: hip joint
@@ -170,12 +171,6 @@ _PELVIS_YAW = np.radians(4)  # pelvic rotation at heel strike
 _ARM_DOWN, _ELBOW = np.radians(86), np.radians(20)  # arms hang from the T-pose; elbow flexion
 
 
-def _smoothstep(x):
-    """Quintic 0 -> 1 on [0, 1] with zero first and second derivatives at both ends."""
-    x = np.clip(x, 0.0, 1.0)
-    return x**3 * (10 - 15 * x + 6 * x**2)
-
-
 def _bump(s, a: int = 3, b: int = 3):
     """s^a (1-s)^b scaled to peak 1 (at a/(a+b)); zero with two derivatives at s = 0 and 1 for a, b >= 3."""
     s = np.clip(s, 0.0, 1.0)
@@ -185,7 +180,7 @@ def _bump(s, a: int = 3, b: int = 3):
 
 def _plateau(s, ramp: float, ramp_out: float | None = None):
     """0 -> 1 -> 0 over s in [0, 1], with C2 smoothsteps of width ramp (and ramp_out) at the ends."""
-    return _smoothstep(s / ramp) * _smoothstep((1 - s) / (ramp if ramp_out is None else ramp_out)) * (s > 0)
+    return smoothstep(s / ramp) * smoothstep((1 - s) / (ramp if ramp_out is None else ramp_out)) * (s > 0)
 
 
 def _hermite5(s, p0, v0, a0, p1, v1, a1):

@@ -107,3 +107,17 @@ def test_trim_and_errors():
         trim(m, 40, 20)
     with pytest.raises(ValueError, match="positive"):
         resample_fps(m, 0)
+
+
+def test_smoothstep_rises_from_0_to_1_with_flat_ends():
+    from morphlab.stimuli.core.ops import smoothstep
+
+    x = np.linspace(-0.5, 1.5, 2001)
+    y = smoothstep(x)
+    assert np.all(y[x <= 0] == 0) and np.all(y[x >= 1] == 1) and np.all(np.diff(y) >= 0)
+    assert np.allclose(y + smoothstep(1 - x), 1)  # point-symmetric about (0.5, 0.5)
+    h = 1e-4  # first and second derivatives vanish at both ends: a fade adds no jerk
+    for end in (0.0, 1.0):
+        d1 = (smoothstep(end + h) - smoothstep(end - h)) / (2 * h)
+        d2 = (smoothstep(end + h) - 2 * smoothstep(end) + smoothstep(end - h)) / h**2
+        assert abs(d1) < 1e-6 and abs(d2) < 1e-2  # a cubic smoothstep gives about 3

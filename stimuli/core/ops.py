@@ -1,4 +1,5 @@
-"""Operations on motions as plain functions: resampling in time, frame-rate conversion, trimming.
+"""Operations on motions as plain functions: resampling in time, frame-rate conversion, trimming; and the C2
+smoothstep that fades one motion into another.
 
 Frame k of a motion sits at time k / fps; a motion of F frames spans (F - 1) / fps seconds.
 """
@@ -96,3 +97,9 @@ def trim(motion: Motion, start: int = 0, stop: int | None = None) -> Motion:
     return replace(
         motion, root_positions=motion.root_positions[sl], rotations=motion.rotations[sl], joint_translations=jt
     )
+
+
+def smoothstep(x) -> np.ndarray:
+    """Quintic 0 -> 1 on [0, 1] (clipped outside) with zero first and second derivatives at both ends."""
+    x = np.clip(x, 0.0, 1.0)
+    return x**3 * (10 - 15 * x + 6 * x**2)

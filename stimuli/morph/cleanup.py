@@ -34,6 +34,7 @@ from scipy.spatial.transform import Rotation
 
 from morphlab.stimuli.core.joint_roles import find_roles
 from morphlab.stimuli.core.motion import UP_AXIS, Motion, forward_kinematics
+from morphlab.stimuli.core.ops import smoothstep
 from morphlab.stimuli.morph.defaults import CLEANUP_BLEND_S, CLEANUP_PASSES, CLEANUP_ROOT
 
 REACH = 0.999  # largest hip-ankle distance as a share of thigh + shank (or the motion's own, if longer)
@@ -128,7 +129,7 @@ def _pass(motion: Motion, blend_s: float, root: bool) -> tuple[Motion, CleanupRe
             drift = _drift(state.feet[a:b, leg], resting[a:b, leg], contacts.horizontal_speed[a:b, leg])
             corr = -(drift - np.median(drift, axis=0))
             shifts[leg, a:b] += corr
-            fade = _smoothstep(np.arange(1, blend + 1) / (blend + 1))[::-1]  # 1 -> 0 away from the interval
+            fade = smoothstep(np.arange(1, blend + 1) / (blend + 1))[::-1]  # 1 -> 0 away from the interval
             before = np.arange(a - blend, a)
             after = np.arange(b, b + blend)
             ok_b, ok_a = before >= 0, after < motion.n_frames
@@ -216,10 +217,6 @@ def _root_adjustment(pose, chains, targets: np.ndarray, active: np.ndarray, blen
             break
         delta = gaussian_filter1d(step, sigma, axis=0, mode="nearest")
     return delta
-
-
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    return x**3 * (10 - 15 * x + 6 * x**2)
 
 
 def _leg_ik(rotations, pose, sk, hip: int, knee: int, ankle: int, shift: np.ndarray, frames: np.ndarray) -> int:

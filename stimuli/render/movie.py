@@ -64,9 +64,9 @@ def figure_for(motion: Motion | MarkerMotion, settings: RenderSettings) -> Figur
 
 
 # x264's output depends on its thread count, which it sets from the machine's cores unless told: a fixed count
-# makes every machine of a build (a dask cluster's, a GPU box) write the same bytes for the same frames. Three is
+# makes every machine of a build (a dask cluster's, a GPU box) encode the same frames to the same bytes. Three is
 # what it chooses on 2 cores. swscale's RGB -> YUV conversion is kept bit-exact for the same reason (its SIMD
-# paths round differently from one CPU to another).
+# paths may round differently from one CPU to another).
 ENCODER_THREADS = 3
 
 

@@ -150,6 +150,9 @@ def main() -> None:
     print(f"{os.cpu_count()} cores, load average {load:.1f} before the run; {args.frames} frames at {FPS:g} fps; "
           f"ratio = frames per second / {FPS:g}")  # fmt: skip
     figures = {"avatar": avatar(motion), "points": point_lights(motion)}
+    with MovieRenderer(figures["points"], render_settings({"width": 64, "height": 48, "platform": args.platform},
+                                                          "bench")) as r:  # fmt: skip
+        print(f"OpenGL renderer: {r.renderer_name} (a GPU run must name the GPU here)")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for size in args.sizes.split(","):

@@ -270,12 +270,11 @@ def read_morph_protocol(path: str | Path) -> MorphJob:
 
 @dataclass(frozen=True, eq=False)
 class Prepared:
-    """What a job's morph starts from and what depends on neither its method nor its weights: the loaded
-    prototypes, their primitive count and the morph model (methods.build_model). Jobs that share prototypes,
-    segmentations, steps, fps, lambda and reference can share one (a stimulus set's movies do)."""
+    """What a job's morph starts from and what depends on neither its method nor its weights: the prototypes as
+    loaded (the model's own have their end sites made common) and the morph model (methods.build_model). Jobs
+    that share prototypes, segmentations, steps, fps, lambda and reference can share one (a set's movies do)."""
 
     prototypes: tuple[Motion, ...]
-    primitives: int
     model: object  # methods.MorphModel
 
 
@@ -312,7 +311,7 @@ def prepare_job(job: MorphJob) -> Prepared:
         model = build_model(protos, segs, steps=job.steps, fps=job.fps, lam=job.lam, reference=job.reference)
     except ValueError as exc:
         raise InputError(job.source, job.where("prototypes"), _detail(exc)) from None
-    return Prepared(tuple(protos), segs[0].n_primitives if segs else 1, model)
+    return Prepared(tuple(protos), model)
 
 
 def run_job(job: MorphJob, prepared: Prepared | None = None) -> Motion:
@@ -337,11 +336,11 @@ def run_job(job: MorphJob, prepared: Prepared | None = None) -> Motion:
         )
     prepared = prepared or prepare_job(job)
     model = prepared.model
-    if schedule.kind == "per_primitive" and len(schedule.values) != prepared.primitives:
+    if schedule.kind == "per_primitive" and len(schedule.values) != model.n_primitives:
         raise InputError(
             job.source,
             job.where(key),
-            f"expected {prepared.primitives} weight vectors (one per primitive), found {len(schedule.values)}",
+            f"expected {model.n_primitives} weight vectors (one per primitive), found {len(schedule.values)}",
         )
     if job.method == "pca" and job.pca_components is not None and job.pca_components > len(model.posture_pca[1]):
         raise InputError(

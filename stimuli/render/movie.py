@@ -19,7 +19,7 @@ from morphlab.errors import InputError
 from morphlab.stimuli.core.motion import MarkerMotion, Motion
 from morphlab.stimuli.core.ops import resample_fps
 from morphlab.stimuli.render.figure import Figure, avatar, point_lights
-from morphlab.stimuli.render.files import folder_digest, part_path, remove, sha256_file
+from morphlab.stimuli.render.files import output_digest, part_path, remove
 from morphlab.stimuli.render.settings import RenderSettings
 
 if TYPE_CHECKING:  # the renderer (pyrender, OpenGL) loads only when a movie is rendered
@@ -141,7 +141,7 @@ def render_movie(
                     iio.imwrite(part / f"frame_{k:05d}.png", renderer.frame(k))
                     if progress:
                         progress(k + 1, figure.n_frames)
-        digest = sha256_file(part) if settings.format == "mp4" else folder_digest(part)
+        digest = output_digest(part)
         if part.is_dir():
             remove(out)
         os.replace(part, out)

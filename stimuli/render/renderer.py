@@ -116,7 +116,7 @@ def _renderer_class(platform: str):
             """Make a depth texture a 16-bit shadow sampler: one filtered lookup compares four texels (hardware
             PCF)."""
             GL.glBindTexture(GL.GL_TEXTURE_2D, texture._texid)
-            # 16-bit depth: its steps, 1/65536 of the light's depth range (0.5 mm at the default extent), are 30x
+            # 16-bit depth: its steps, 1/65536 of the light's depth range (0.4 mm for a walk), are 30x
             # finer than the smallest shadow bias (mesh.frag), and half the bytes of pyrender's float map make the
             # lookups cheaper (0.7 ms per 640x480 frame on a CPU; the frames differ in a few shadow-edge pixels)
             GL.glTexImage2D(GL.GL_TEXTURE_2D, 0, GL.GL_DEPTH_COMPONENT16, texture.width, texture.height, 0,

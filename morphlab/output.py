@@ -11,6 +11,11 @@ Every command writes through this module:
   into a folder of an earlier run of the same kind, whose files (listed in the folder's index) it removes
   first; any other content is refused unless ``force``. The index says whether the run finished, so a
   half-finished run is never mistaken for a finished one.
+- ``Lock``: one process at a time on a folder (every ``RunFolder``) or a participant's session; the kernel
+  drops the lock of a process that dies, so a lock left by a run killed with SIGKILL is taken over.
+- ``connect_sqlite`` / ``sqlite_errors``: SQLite databases opened by their path (never a URI built from a
+  user's path) and their errors (corrupt, not a database, disk full, read-only) as one InputError naming the file.
+- ``os_errors``: an OSError while writing (a full disk, a read-only file system) as one InputError naming the file.
 - ``spreadsheet_safe`` / ``from_spreadsheet``: text cells of CSVs a lab opens in a spreadsheet, made safe
   from formula injection and back, so that the data stays verbatim.
 """
@@ -18,9 +23,12 @@ Every command writes through this module:
 from __future__ import annotations
 
 import contextlib
+import errno
+import fcntl
 import json
 import os
 import re
+import sqlite3
 import tempfile
 import uuid
 from collections.abc import Iterable, Iterator
@@ -31,6 +39,8 @@ from typing import IO
 from morphlab.errors import InputError
 
 INDEX = ".morphlab-run.json"
+LOCK = ".morphlab-run.lock"  # in a run folder: held by the run writing into it
+_RESERVED = {INDEX, LOCK}  # never a run's file, never foreign
 
 
 @contextlib.contextmanager
@@ -126,6 +136,114 @@ def inside(base: str | Path, path: str | Path, where: str, source: str | Path = 
     return full
 
 
+def _describe(exc: OSError) -> str:
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+        return "no space left on the device (the disk or the file-size limit is full)"
+    if exc.errno == errno.EROFS:
+        return "the file system is read-only"
+    return exc.strerror or str(exc)
+
+
+@contextlib.contextmanager
+def os_errors(path: str | Path, doing: str = "write") -> Iterator[None]:
+    """An OSError inside the block (a full disk, a read-only file system, a vanished folder) as one InputError:
+    "<path>: cannot write: no space left on the device". Whatever the block wrote atomically stays as it was."""
+    try:
+        yield
+    except OSError as exc:
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(path, None, f"cannot {doing}: {_describe(exc)}") from None
+
+
+class Lock:
+    """An exclusive lock held through the file ``path``, for one process at a time.
+
+    ``flock`` on the file: it conflicts between processes and between two Lock objects of one process, and the
+    kernel releases it when its holder dies, SIGKILL included. The holder removes the file when it releases the
+    lock; a file left by a killed holder is stale: nobody holds it, and the next ``acquire`` takes it over.
+    ``acquire`` never waits: it returns False while another holder has the lock.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path, self._fd = Path(path), None
+
+    def acquire(self) -> bool:
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                return False
+            except BaseException:
+                os.close(fd)
+                raise
+            try:  # the holder before may have removed the file between our open and our flock: lock the new one
+                if os.stat(self.path).st_ino == os.fstat(fd).st_ino:
+                    self._fd = fd
+                    return True
+            except FileNotFoundError:
+                pass
+            os.close(fd)
+
+    def release(self) -> None:
+        if self._fd is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.path)  # before the unlock, so that a waiting process sees the file gone
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> Lock:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def connect_sqlite(path: str | Path, where: str = "--db", *, readonly: bool = False, create: bool = False):
+    """An SQLite connection to the file ``path``, checked to be a readable database (InputError naming the file
+    otherwise). The file is opened by its absolute path, never as a URI, so ``%41`` or ``#`` in a name are
+    plain characters. ``readonly``: no statement may write (``PRAGMA query_only``); ``create``: a missing file
+    (in an existing folder) becomes a new database, else it is an error."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(where, None, f"expected an SQLite database file, found the folder {str(path)!r}")
+    if not path.exists():
+        if not create:
+            raise InputError(path, None, "database not found")
+        if not path.parent.is_dir():
+            raise InputError(where, None, f"expected a file in an existing folder, found {str(path)!r}")
+    with sqlite_errors(path):
+        con = sqlite3.connect(str(path.absolute()), timeout=30)
+        try:
+            if readonly:
+                con.execute("PRAGMA query_only = 1")
+            con.execute("SELECT count(*) FROM sqlite_master").fetchone()  # a file that is no database fails here
+        except BaseException:
+            con.close()
+            raise
+    return con
+
+
+@contextlib.contextmanager
+def sqlite_errors(path: str | Path) -> Iterator[None]:
+    """SQLite errors inside the block (not a database, corrupt, disk full, read-only, locked) as one InputError
+    naming the database file. A transaction the error interrupted is rolled back by SQLite: what was committed
+    before stays."""
+    try:
+        yield
+    except sqlite3.Error as exc:
+        text = str(exc)
+        if "not a database" in text or "malformed" in text:
+            text = f"not a readable SQLite database (truncated or corrupt?): {text}"
+        raise InputError(path, None, text) from None
+    except OSError as exc:
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(path, None, f"cannot use the database: {_describe(exc)}") from None
+
+
 class RunFolder:
     """An output folder owned by one run of one kind (e.g. "analyze"); see the module docstring.
 
@@ -136,7 +254,10 @@ class RunFolder:
     Construct it before the computation: the folder is checked (and created) at once, but the earlier run's
     files are removed, and the index is rewritten, only when the first file is registered, so a run that
     fails on bad input before writing anything leaves the earlier results as they were. ``inputs``: files the
-    run reads; one among the files the run would remove is refused (e.g. a motion validated with ``--force``).
+    run reads; one among the files the run would remove, or one that a file of the run would replace, is refused
+    (e.g. a motion validated with ``--force``). ``keep(name)`` makes an earlier run's file this run's without
+    removing it (a rebuild keeps the movies that did not change). The run holds the folder's lock (``LOCK``)
+    from the claim to the end of the ``with`` block: a second run into the folder is refused meanwhile.
     """
 
     def __init__(self, folder: str | Path, kind: str, force: bool = False, where: str = "--out", inputs: Iterable = ()):
@@ -146,8 +267,15 @@ class RunFolder:
         self.run_id = uuid.uuid4().hex[:12]
         self.started = datetime.now(UTC).replace(microsecond=0).isoformat()
         self.files: list[str] = []
+        self.inputs = [Path(i) for i in inputs]
         self._stale: list[str] | None = None  # the earlier files to remove when the run starts writing
-        self._claim(force, inputs)
+        self._owned: set[str] = set()  # the earlier run's files
+        self._lock = Lock(self.folder / LOCK)
+        try:
+            self._claim(force)
+        except BaseException:
+            self._lock.release()
+            raise
 
     # -- the index ------------------------------------------------------------------------------------------
     def _index(self) -> dict | None:
@@ -168,7 +296,7 @@ class RunFolder:
             doc["finished"] = datetime.now(UTC).replace(microsecond=0).isoformat()
         write_text(self.folder / INDEX, json.dumps(doc, indent=1) + "\n")
 
-    def _claim(self, force: bool, inputs: Iterable) -> None:
+    def _claim(self, force: bool) -> None:
         if self.folder.exists() and not self.folder.is_dir():
             raise InputError(self.where, None, f"expected a folder, found the file {str(self.folder)!r}")
         try:
@@ -179,8 +307,18 @@ class RunFolder:
             ) from None
         if not _writable(self.folder):
             raise InputError(self.where, None, f"expected a writable folder, {str(self.folder)!r} is not")
+        with os_errors(self.folder / LOCK, "lock the folder"):
+            if not self._lock.acquire():
+                raise InputError(
+                    self.where,
+                    None,
+                    f"another morphlab run is writing into {str(self.folder)!r}; wait until it ends or choose "
+                    "another folder",
+                )
         earlier = self._index()
-        present = {p.relative_to(self.folder).as_posix() for p in self.folder.rglob("*") if p.is_file()} - {INDEX}
+        present = {
+            p.relative_to(self.folder).as_posix() for p in self.folder.rglob("*") if p.is_file() and p.name != LOCK
+        } - {INDEX}
         if earlier is not None and earlier.get("kind") != self.kind and not force:
             raise InputError(
                 self.where,
@@ -201,10 +339,11 @@ class RunFolder:
                 f"{self.kind!r} run), found other files in {str(self.folder)!r}: "
                 f"{shown}; choose another folder or pass --force to replace them",
             )
+        self._owned = owned & present
         self._stale = sorted(present if force else owned)
-        stale = {(self.folder / name).resolve() for name in self._stale}
-        for given in inputs:  # an input among the files to remove would be lost
-            if Path(given).resolve() in stale:
+        stale = [(self.folder / name).resolve() for name in self._stale]
+        for given in self.inputs:  # an input among the files to remove would be lost
+            if any(_same_file(f, given) or f.is_relative_to(given.resolve()) for f in stale):
                 raise InputError(
                     self.where,
                     None,
@@ -226,9 +365,30 @@ class RunFolder:
         self._write_index(complete=False)
 
     # -- writing ---------------------------------------------------------------------------------------------
+    def target(self, name: str) -> Path:
+        """The path of ``name`` in the folder, checked: inside it, not the folder itself, not the index or the lock,
+        not one of the inputs (InputError otherwise). Registers nothing."""
+        target = inside(self.folder, name, self.where)
+        if target == self.folder.resolve() or target.name in _RESERVED and target.parent == self.folder.resolve():
+            raise InputError(self.where, None, f"expected a file name inside {str(self.folder)!r}, found {name!r}")
+        for given in self.inputs:
+            if _same_file(target, given) or target == given.resolve() or given.resolve().is_relative_to(target):
+                raise InputError(
+                    self.where, None, f"the output {name!r} would replace the input {str(given)!r}; choose another name"
+                )
+        return target
+
+    def keep(self, name: str) -> None:
+        """Make the earlier run's file ``name`` one of this run's, as it is (call before this run writes)."""
+        rel = self.target(name).relative_to(self.folder.resolve()).as_posix()
+        if rel not in self._owned or self._stale is None:
+            raise ValueError(f"keep({name!r}): not a file of the earlier run, or the run has begun writing")
+        self._stale.remove(rel)
+        self.files.append(rel)
+
     def path(self, name: str) -> Path:
         """The path of an output file of this run (folders created), registered in the index."""
-        target = inside(self.folder, name, self.where)
+        target = self.target(name)
         self._start()
         target.parent.mkdir(parents=True, exist_ok=True)
         self.files.append(target.relative_to(self.folder.resolve()).as_posix())
@@ -250,7 +410,9 @@ class RunFolder:
         demo's folder) as this run's, so that the next run of this kind replaces them too."""
         sub = inside(self.folder, name, self.where)
         self._start()
-        found = sorted(p.relative_to(self.folder.resolve()).as_posix() for p in sub.rglob("*") if p.is_file())
+        found = sorted(
+            p.relative_to(self.folder.resolve()).as_posix() for p in sub.rglob("*") if p.is_file() and p.name != LOCK
+        )
         self.files += found
         self._write_index(complete=False)
         return found
@@ -264,8 +426,11 @@ class RunFolder:
         self._write_index(complete=True)
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.finish()
+        try:
+            if exc_type is None:
+                self.finish()
+        finally:
+            self._lock.release()
 
 
 SPREADSHEET_TRIGGERS = ("=", "+", "-", "@", "\t", "\r", "\n")
@@ -301,13 +466,18 @@ def is_complete(folder: str | Path) -> bool:
 
 __all__ = [
     "INDEX",
+    "LOCK",
+    "Lock",
     "RunFolder",
     "atomic_open",
     "check_output_file",
+    "connect_sqlite",
     "from_spreadsheet",
     "inside",
     "is_complete",
+    "os_errors",
     "spreadsheet_safe",
+    "sqlite_errors",
     "write_bytes",
     "write_text",
 ]

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import os
+import sqlite3
+import subprocess
+import sys
 
 import pytest
 from hypothesis import given, settings
@@ -12,13 +15,18 @@ from hypothesis import strategies as st
 from morphlab.errors import InputError
 from morphlab.output import (
     INDEX,
+    LOCK,
+    Lock,
     RunFolder,
     atomic_open,
     check_output_file,
+    connect_sqlite,
     from_spreadsheet,
     inside,
     is_complete,
+    os_errors,
     spreadsheet_safe,
+    sqlite_errors,
     write_text,
 )
 
@@ -170,3 +178,99 @@ def test_temporary_files_of_a_killed_run_belong_to_it(tmp_path):
     (out / ".stray.csv.zz.part").write_text("half")  # not a file this run wrote: foreign
     with pytest.raises(InputError, match="other files"):
         RunFolder(out, "analyze")
+
+
+def test_a_second_run_into_a_folder_in_use_is_refused_and_the_lock_goes_with_the_run(tmp_path):
+    out = tmp_path / "run"
+    with RunFolder(out, "validate") as run:
+        run.write_text("a.csv", "1")
+        with pytest.raises(InputError, match="another morphlab run is writing into"):
+            RunFolder(out, "validate")
+        assert (out / LOCK).exists()
+    assert not (out / LOCK).exists()  # released and removed with the run
+    with RunFolder(out, "validate") as run:  # free again
+        run.write_text("b.csv", "2")
+
+
+def test_a_lock_left_by_a_killed_process_is_taken_over(tmp_path):
+    lock = tmp_path / "x.lock"
+    code = (
+        f"from morphlab.output import Lock; import os, signal; Lock({str(lock)!r}).acquire(); os.kill(os.getpid(), 9)"
+    )
+    subprocess.run([sys.executable, "-c", code])
+    assert lock.exists()  # the killed holder left its file
+    held = Lock(lock)
+    assert held.acquire() and not Lock(lock).acquire()
+    held.release()
+    assert not lock.exists() and Lock(lock).acquire()
+
+
+def test_outputs_never_replace_inputs_the_folder_or_its_index(tmp_path):
+    out = tmp_path / "run"
+    protocol = tmp_path / "p.toml"
+    protocol.write_text("x")
+    with RunFolder(out, "build", inputs=[protocol]) as run:
+        for name in ("x/..", ".", INDEX, LOCK, "../escape.csv", "../p.toml"):
+            with pytest.raises(InputError):
+                run.path(name)
+    source = out / "in.bvh"
+    source.write_text("x")
+    with pytest.raises(InputError, match="would be removed"):
+        RunFolder(out, "build", force=True, inputs=[source])  # --force would delete the input
+    with pytest.raises(InputError, match="would be removed"):
+        RunFolder(tmp_path, "build", force=True, inputs=[out])  # a folder of inputs too
+    assert source.read_text() == "x"
+
+
+def test_keep_registers_an_earlier_file_without_removing_it(tmp_path):
+    out = tmp_path / "run"
+    with RunFolder(out, "build") as run:
+        run.write_text("kept.mp4", "movie")
+        run.write_text("old.mp4", "stale")
+    with RunFolder(out, "build") as run:
+        run.keep("kept.mp4")
+        run.write_text("new.mp4", "fresh")
+        with pytest.raises(ValueError):
+            run.keep("old.mp4")  # too late: the run has begun writing
+    assert sorted(p.name for p in out.iterdir()) == [INDEX, "kept.mp4", "new.mp4"]
+    assert json.loads((out / INDEX).read_text())["files"] == ["kept.mp4", "new.mp4"]
+
+
+@pytest.mark.parametrize("name", ["s%41.db", "study#1.db", "a?mode=ro.db", "file:x.db"])
+def test_databases_are_opened_by_their_path_never_as_a_uri(tmp_path, monkeypatch, name):
+    monkeypatch.chdir(tmp_path)
+    for decoy in ("sA.db", "study", "a", "x.db"):
+        sqlite3.connect(decoy).execute("CREATE TABLE decoy (x)").connection.commit()
+    sqlite3.connect(str(tmp_path / name)).execute("CREATE TABLE real (x)").connection.commit()
+    con = connect_sqlite(name, readonly=True)
+    assert [r[0] for r in con.execute("SELECT name FROM sqlite_master")] == ["real"]
+    with pytest.raises(sqlite3.OperationalError, match="readonly"):
+        con.execute("CREATE TABLE t (x)")
+
+
+def test_files_that_are_no_database_are_one_error_naming_them(tmp_path):
+    text = tmp_path / "notes.db"
+    text.write_text("not a database, but long enough to be read as one " * 20)
+    good = tmp_path / "good.db"
+    con = sqlite3.connect(good)
+    con.executescript("CREATE TABLE t (x); " + "INSERT INTO t VALUES (randomblob(4000));" * 20)
+    con.close()
+    truncated = tmp_path / "cut.db"
+    truncated.write_bytes(good.read_bytes()[:5000])
+    for path, found in [(text, "not a readable SQLite database"), (tmp_path, "found the folder"),
+                        (tmp_path / "none.db", "database not found")]:  # fmt: skip
+        with pytest.raises(InputError, match=found) as err:
+            connect_sqlite(path)
+        assert str(path) in str(err.value)
+    with pytest.raises(InputError, match="cut.db.*not a readable SQLite database"):  # fails at the first read
+        with sqlite_errors(truncated):
+            connect_sqlite(truncated).execute("SELECT count(*) FROM t").fetchone()
+    assert connect_sqlite(tmp_path / "new.db", create=True) is not None
+
+
+def test_os_errors_name_the_file_and_say_what_happened(tmp_path):
+    with pytest.raises(InputError, match=r"out\.mp4: cannot write: no space left on the device"):
+        with os_errors(tmp_path / "out.mp4"):
+            with open("/dev/full", "w") as fh:
+                fh.write("x")
+                fh.flush()

@@ -85,20 +85,18 @@ def _child(movies: list[str]) -> None:
     from morphlab.experiment.protocol import Display, Texts
     from morphlab.experiment.screens.movie import play
     from morphlab.experiment.screens.ui import Screen
-    from morphlab.experiment.stimset import Stimulus
+    from morphlab.manifest import Entry, StimulusSet, probe
 
     logging.console.setLevel(logging.ERROR)
     display = Display(False, (1280, 1024), "native", REFRESH, "black", "white", "DejaVu Sans")
     texts = Texts(*[""] * 9, "space", "y", "n")
     screen = Screen(display, texts)
-    import imageio_ffmpeg
-
     for path in movies:
-        meta = imageio_ffmpeg.read_frames(path).__next__()
-        n = imageio_ffmpeg.count_frames_and_secs(path)[0]
-        w, h = meta["size"]
-        stim = Stimulus(Path(path).stem, "", "", Path(path), "", "", meta["fps"], n, n / meta["fps"], w, h)
-        stats = play(screen, stim, REFRESH, True, "native")
+        movie = Path(path)
+        found = probe(movie)
+        n, w, h, fps = found.frames, found.width, found.height, found.fps
+        stim = Entry(movie.stem, "", "", movie.name, movie, "", "", fps, n, n / fps, w, h, None, {})
+        stats = play(screen, StimulusSet(movie.parent, "", True, {stim.id: stim}, {}), stim, REFRESH, True, "native")
         times = np.concatenate([[0.0], np.cumsum(stats.intervals)])
         repeats = max(1, round(REFRESH / stim.fps))
         ours = _stats(list(times), [i // repeats for i in range(len(times))], n, stim.fps)
@@ -111,7 +109,7 @@ def _child(movies: list[str]) -> None:
             mov.draw()
             screen.win.flip()
             times.append(core.getTime())
-            frames.append(max(0, round(mov.pts * meta["fps"])))
+            frames.append(max(0, round(mov.pts * fps)))
         mov.unload()
         peer = _stats(times, frames, n, stim.fps)
         print(json.dumps({"movie": Path(path).name, "player": "PsychoPy MovieStim", **peer}), flush=True)

@@ -8,17 +8,26 @@ intact. All SQL is parameterised. `responses` has the tidy columns of analysis/R
 updates its row (one rating per participant, block, stimulus, part and scale); a free report is
 updated as it is typed, so not even half a report is lost. Practice answers go to
 `practice_responses` (same columns) so they never enter an analysis.
+
+The file is opened by its path (`morphlab.output.connect_sqlite`), and every statement runs inside
+`output.sqlite_errors`: a folder, a text file, a truncated or corrupt database, a read-only file system or a
+full disk is one InputError naming the file; a transaction that fails is rolled back, so every answer
+committed before it stays, and the session can be resumed.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sqlite3
+from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
 from morphlab.analysis.responses import ANSWER_KEY, COLUMNS, REQUIRED, TABLE, sqlite_schema
+from morphlab.errors import InputError
+from morphlab.output import connect_sqlite, sqlite_errors
 
 SCHEMA_VERSION = "1"
 PRACTICE_TABLE = "practice_responses"
@@ -83,24 +92,40 @@ class SessionDB:
 
     def __init__(self, path: str | Path, participant_columns: tuple[str, ...] = ()):
         self.path = Path(path)
-        self.con = sqlite3.connect(self.path, timeout=30)
-        self.con.execute("PRAGMA journal_mode=WAL")
-        self.con.execute("PRAGMA synchronous=FULL")
-        self.con.execute("PRAGMA foreign_keys=ON")
+        self.con = connect_sqlite(self.path, "--db", create=True)
         known = [c.name for c in COLUMNS]
         extra = [c for c in participant_columns if c not in known]
         self.columns = tuple(dict.fromkeys([*REQUIRED, *known[len(REQUIRED) :], *extra, *EXTRA_COLUMNS]))
-        with self.con:
-            self.con.executescript(_TABLES)
-            self.con.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (SCHEMA_VERSION,))
-            for table in (TABLE, PRACTICE_TABLE):
-                self.con.execute(sqlite_schema(self.columns).replace(f"EXISTS {TABLE} ", f"EXISTS {table} ", 1))
-                have = {r[1] for r in self.con.execute(f"PRAGMA table_info({table})")}
-                for col in self.columns:
-                    if col not in have:  # a protocol with more participant fields than earlier ones
-                        self.con.execute(f'ALTER TABLE {table} ADD COLUMN "{col}"')
-                key = ", ".join(f'"{c}"' for c in ANSWER_KEY)
-                self.con.execute(f"CREATE UNIQUE INDEX IF NOT EXISTS {table}_answer ON {table} ({key})")
+        try:
+            with sqlite_errors(self.path):
+                self.con.execute("PRAGMA journal_mode=WAL")
+                self.con.execute("PRAGMA synchronous=FULL")
+                self.con.execute("PRAGMA foreign_keys=ON")
+            with self._tx() as con:
+                con.executescript(_TABLES)
+                con.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (SCHEMA_VERSION,))
+                for table in (TABLE, PRACTICE_TABLE):
+                    con.execute(sqlite_schema(self.columns).replace(f"EXISTS {TABLE} ", f"EXISTS {table} ", 1))
+                    have = {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
+                    for col in self.columns:
+                        if col not in have:  # a protocol with more participant fields than earlier ones
+                            con.execute(f'ALTER TABLE {table} ADD COLUMN "{col}"')
+                    key = ", ".join(f'"{c}"' for c in ANSWER_KEY)
+                    con.execute(f"CREATE UNIQUE INDEX IF NOT EXISTS {table}_answer ON {table} ({key})")
+        except BaseException:
+            self.con.close()
+            raise
+
+    @contextlib.contextmanager
+    def _tx(self) -> Iterator[sqlite3.Connection]:
+        """One transaction: committed at the end of the block, rolled back on an error, which comes out as one
+        InputError naming the database."""
+        with sqlite_errors(self.path), self.con:
+            yield self.con
+
+    def _rows(self, sql: str, params: tuple = ()) -> list[tuple]:
+        with sqlite_errors(self.path):
+            return self.con.execute(sql, params).fetchall()
 
     def close(self) -> None:
         self.con.close()
@@ -110,77 +135,85 @@ class SessionDB:
         """The stored session of a participant id, or None."""
         self.con.row_factory = sqlite3.Row
         try:
-            row = self.con.execute("SELECT * FROM sessions WHERE participant = ?", (participant,)).fetchone()
+            rows = self._rows("SELECT * FROM sessions WHERE participant = ?", (participant,))
         finally:
             self.con.row_factory = None
-        return dict(row) if row else None
+        return dict(rows[0]) if rows else None
+
+    def protocol_names(self) -> list[str]:
+        """The protocol names of the sessions stored (one study: one name)."""
+        return [r[0] for r in self._rows("SELECT DISTINCT protocol_name FROM sessions ORDER BY session")]
 
     def participant_info(self, participant: str) -> dict[str, str]:
-        row = self.con.execute("SELECT info FROM participants WHERE participant = ?", (participant,)).fetchone()
-        return json.loads(row[0])
+        return json.loads(self._rows("SELECT info FROM participants WHERE participant = ?", (participant,))[0][0])
 
     def is_simulated(self, participant: str) -> bool:
-        row = self.con.execute("SELECT simulated FROM participants WHERE participant = ?", (participant,)).fetchone()
-        return row[0] == "yes"
+        return self._rows("SELECT simulated FROM participants WHERE participant = ?", (participant,))[0][0] == "yes"
 
     def count_sessions(self) -> int:
-        return self.con.execute("SELECT COUNT(*) FROM sessions").fetchone()[0]
+        return self._rows("SELECT COUNT(*) FROM sessions")[0][0]
 
     def create_session(self, participant: str, info: dict[str, str], simulated: bool, session: dict, trials) -> int:
-        """Store the participant, the session and its whole trial list in one transaction; the session id."""
-        with self.con:
-            self.con.execute(
-                "INSERT INTO participants VALUES (?, ?, ?, ?)",
-                (participant, json.dumps(info, ensure_ascii=False), "yes" if simulated else "no", now()),
-            )
-            cols = ", ".join(session)
-            cur = self.con.execute(
-                f"INSERT INTO sessions ({cols}, participant, status, started, runs) "
-                f"VALUES ({', '.join('?' * len(session))}, ?, 'running', ?, 1)",
-                (*session.values(), participant, now()),
-            )
-            sid = cur.lastrowid
-            self.con.executemany(
-                "INSERT INTO trials (session, seq, trial, practice, block, stimulus, method, file, sha256, "
-                "content_hash, manifest_hash) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                [
-                    (
-                        sid,
-                        t.seq,
-                        t.trial,
-                        int(t.practice),
-                        t.block,
-                        t.stimulus.id,
-                        t.stimulus.method,
-                        str(t.stimulus.file),
-                        t.stimulus.sha256,
-                        t.stimulus.content_hash,
-                        session["manifest_hash"],
+        """Store the participant, the session and its whole trial list in one transaction; the session id.
+
+        Raises
+        ------
+        InputError
+            When the participant already has a session (another process created it since it was looked up).
+        """
+        rows = [
+            (t.seq, t.trial, int(t.practice), t.block, t.stimulus.id, t.stimulus.method, str(t.stimulus.path),
+             t.stimulus.sha256, t.stimulus.content_hash, session["manifest_hash"])
+            for t in trials
+        ]  # fmt: skip
+        with sqlite_errors(self.path):
+            try:
+                with self.con as con:
+                    con.execute(
+                        "INSERT INTO participants VALUES (?, ?, ?, ?)",
+                        (participant, json.dumps(info, ensure_ascii=False), "yes" if simulated else "no", now()),
                     )
-                    for t in trials
-                ],
-            )
+                    cur = con.execute(
+                        f"INSERT INTO sessions ({', '.join(session)}, participant, status, started, runs) "
+                        f"VALUES ({', '.join('?' * len(session))}, ?, 'running', ?, 1)",
+                        (*session.values(), participant, now()),
+                    )
+                    sid = cur.lastrowid
+                    con.executemany(
+                        "INSERT INTO trials (session, seq, trial, practice, block, stimulus, method, file, sha256, "
+                        "content_hash, manifest_hash) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                        [(sid, *r) for r in rows],
+                    )
+            except sqlite3.IntegrityError as exc:
+                if "participants.participant" not in str(exc):
+                    raise
+                raise InputError(
+                    "--participant",
+                    None,
+                    f"participant {participant!r} already has a session in {str(self.path)!r} (another session "
+                    "process created it just now); choose a new id, or continue that session with --resume",
+                ) from None
         return sid
 
     def resume_session(self, session: int) -> None:
-        with self.con:
-            self.con.execute("UPDATE sessions SET runs = runs + 1, status = 'running' WHERE session = ?", (session,))
+        with self._tx() as con:
+            con.execute("UPDATE sessions SET runs = runs + 1, status = 'running' WHERE session = ?", (session,))
 
     def end_session(self, session: int, status: str) -> None:
-        with self.con:
-            self.con.execute("UPDATE sessions SET status = ?, ended = ? WHERE session = ?", (status, now(), session))
+        with self._tx() as con:
+            con.execute("UPDATE sessions SET status = ?, ended = ? WHERE session = ?", (status, now(), session))
 
     def event(self, session: int, kind: str, detail: str = "", seq: int | None = None) -> None:
         """Log what the participant was shown or did (screens, escape, warnings): the session's audit trail."""
-        with self.con:
-            self.con.execute(
+        with self._tx() as con:
+            con.execute(
                 "INSERT INTO events (session, time, seq, kind, detail) VALUES (?, ?, ?, ?, ?)",
                 (session, now(), seq, kind, detail),
             )
 
     # --- trials --------------------------------------------------------------------------------------------
     def trials(self, session: int) -> list[TrialRow]:
-        rows = self.con.execute(
+        rows = self._rows(
             "SELECT seq, trial, practice, block, stimulus, method, sha256, content_hash, movie_end, done "
             "FROM trials WHERE session = ? ORDER BY seq",
             (session,),
@@ -188,8 +221,8 @@ class SessionDB:
         return [TrialRow(r[0], r[1], bool(r[2]), *r[3:]) for r in rows]
 
     def movie_started(self, session: int, seq: int) -> None:
-        with self.con:
-            self.con.execute(
+        with self._tx() as con:
+            con.execute(
                 "UPDATE trials SET showings = showings + 1, movie_start = ? WHERE session = ? AND seq = ?",
                 (now(), session, seq),
             )
@@ -197,22 +230,22 @@ class SessionDB:
     def movie_done(self, session: int, seq: int, stats: dict) -> None:
         """Record the end of the movie and its frame statistics (`timing.FrameStats.as_row()`)."""
         sets = ", ".join(f"{k} = ?" for k in stats)
-        with self.con:
-            self.con.execute(
+        with self._tx() as con:
+            con.execute(
                 f"UPDATE trials SET movie_end = ?, {sets} WHERE session = ? AND seq = ?",
                 (now(), *stats.values(), session, seq),
             )
 
     def rating_shown(self, session: int, seq: int) -> None:
-        with self.con:
-            self.con.execute(
+        with self._tx() as con:
+            con.execute(
                 "UPDATE trials SET rating_start = COALESCE(rating_start, ?) WHERE session = ? AND seq = ?",
                 (now(), session, seq),
             )
 
     def trial_done(self, session: int, seq: int) -> None:
-        with self.con:
-            self.con.execute("UPDATE trials SET done = ? WHERE session = ? AND seq = ?", (now(), session, seq))
+        with self._tx() as con:
+            con.execute("UPDATE trials SET done = ? WHERE session = ? AND seq = ?", (now(), session, seq))
 
     # --- answers -------------------------------------------------------------------------------------------
     def answer(self, base: dict, part: str, scale: str, value: int | None, rt_s: float | None, text: str | None):
@@ -227,8 +260,8 @@ class SessionDB:
         cols = ", ".join(f'"{c}"' for c in row)
         key = ", ".join(f'"{c}"' for c in ANSWER_KEY)
         updates = ", ".join(f'"{c}" = excluded."{c}"' for c in ("trial", "value", "rt_s", "text", "answered_at"))
-        with self.con:
-            self.con.execute(
+        with self._tx() as con:
+            con.execute(
                 f"INSERT INTO {table} ({cols}) VALUES ({', '.join('?' * len(row))}) "
                 f"ON CONFLICT ({key}) DO UPDATE SET {updates}",
                 tuple(row.values()),
@@ -237,7 +270,7 @@ class SessionDB:
     def answers(self, session: int, block: str, stimulus: str, practice: bool) -> dict[tuple[str, str], tuple]:
         """The stored answers of one movie: (scale, part) -> (value, text)."""
         table = PRACTICE_TABLE if practice else TABLE
-        rows = self.con.execute(
+        rows = self._rows(
             f"SELECT scale, part, value, text FROM {table} WHERE session = ? AND block = ? AND stimulus = ?",
             (session, block, stimulus),
         )

@@ -21,6 +21,7 @@ ORDERS = ("fixed", "random", "counterbalanced")
 PARTS = ("whole", "beginning", "end")
 MOVIE_SIZES = ("native", "fullscreen")
 FIELD_KINDS = ("choice", "int", "text")
+WINDOW_SIDE = (100, 16384)  # pixels: a window side outside these is no lab display (nor a texture a GPU takes)
 # tidy columns a participant field may fill; others become extra participant columns
 RESERVED_COLUMNS = ("participant", "block", "trial", "stimulus", "method", "part", "scale", "value", "rt_s", "text")
 
@@ -262,8 +263,9 @@ def _fields(participant: _Table) -> tuple[Field, ...]:
 def _display(t: _Table) -> Display:
     t.only("fullscreen", "size", "movie_size", "refresh_hz", "background", "foreground", "font")
     size = t.get("size", list, [1280, 1024])
-    if len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size):
-        t.fail("size", f"expected [width, height] in pixels, found {size!r}")
+    lo, hi = WINDOW_SIDE
+    if len(size) != 2 or not all(type(v) is int and lo <= v <= hi for v in size):
+        t.fail("size", f"expected [width, height] in pixels, each {lo}..{hi}, found {size!r}")
     refresh = float(t.get("refresh_hz", (int, float), 60))
     if not 20 <= refresh <= 500:
         t.fail("refresh_hz", f"expected a refresh rate 20..500 Hz, found {refresh:g}")

@@ -1,29 +1,45 @@
 """One lab session: checks first, then the window: instructions, practice, blocks, breaks, end.
 
 Everything that can be wrong with the input (protocol, stimulus set, participant id and fields, a used
-id, a changed stimulus set on resume) is found by `prepare`, before a window opens. `run` then shows
-the trials from the first one not yet done; every answer is in the database the moment it is given.
-A trial whose movie was interrupted shows the movie again (its ``showings`` count says so); a trial whose
-movie ended resumes at its rating page with the answers given so far.
+id, a changed stimulus set on resume, a database of another study) is found by `prepare`, before a window
+opens. The stimulus set is read through the contract `morphlab.manifest.read_set`: every movie's sha256, size,
+frame count and rate checked when the set is opened; the set hash stored with the session covers every movie's
+sha256 and renderer, so a resume with any movie changed is refused, naming it. `run` then shows the trials
+from the first one not yet done; every answer is in the database the moment it is given. Each movie is checked
+again just before it is shown (its sha256) and while it plays (the decoded size and frame count); a movie that
+is not its manifest entry, or a database that can no longer be written (full disk), stops the session with one
+line: its status is left resumable and every answer given is kept. A trial whose movie was interrupted shows
+the movie again (its ``showings`` count says so); a trial whose movie ended resumes at its rating page with the
+answers given so far.
+
+One database holds one study: a new session whose protocol ``name`` differs from that of the sessions stored is
+refused. One process runs a session at a time: it holds ``<db>.session-<N>.lock`` (N the session number; the file
+says which process, host and since when) from `prepare` to `Prepared.close`, and a second run or resume of the
+participant meanwhile is refused naming that process; the lock of a killed process is taken over.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import platform
+import socket
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from morphlab import manifest
 from morphlab.analysis.responses import FREE_REPORT
 from morphlab.errors import InputError
 from morphlab.experiment import participant as pt
-from morphlab.experiment.database import SessionDB, TrialRow
+from morphlab.experiment.database import SessionDB, TrialRow, now
 from morphlab.experiment.protocol import Protocol, load_protocol
 from morphlab.experiment.simulate import SimulatedObserver
-from morphlab.experiment.stimset import MANIFEST, StimulusSet, load_stimulus_set
 from morphlab.experiment.timing import rate_warnings
 from morphlab.experiment.trials import plan_trials
+from morphlab.manifest import MANIFEST, StimulusSet
+from morphlab.output import Lock, os_errors
 
 NO_VSYNC = 1.5  # a measured rate above this many times the nominal one means flips do not wait for vsync
 
@@ -39,6 +55,12 @@ class Prepared:
     resumed: bool
     observer: SimulatedObserver | None
     simulated: bool  # the session's answers are marked simulated = yes
+    lock: Lock  # held while this process runs the session
+
+    def close(self) -> None:
+        """Close the database and let another process run the session."""
+        self.db.close()
+        self.lock.release()
 
 
 def prepare(
@@ -51,16 +73,18 @@ def prepare(
     simulate: bool = False,
     seed: int = 0,
 ) -> Prepared | None:
-    """Check everything and open (or create) the participant's session; None when the dialog was cancelled.
+    """Check everything and open (or create) the participant's session, locked for this process; None when the
+    dialog was cancelled. Call ``close()`` on the result when the session ends.
 
     Raises
     ------
     InputError
-        For a bad protocol, stimulus set, id or field; a used id without ``resume``; ``resume`` without a
-        session; a finished session; a protocol or stimulus set that changed since the session began.
+        For a bad protocol, stimulus set, database, id or field; a used id without ``resume``; ``resume`` without
+        a session; a finished session; a session another process runs; a protocol or stimulus set that changed
+        since the session began; a new session of another protocol than the database's sessions.
     """
     protocol = load_protocol(protocol_path)
-    stimset = load_stimulus_set(stimuli)
+    stimset = manifest.read_set(stimuli, verify=True)
     plan_trials(protocol, stimset, "check", 0)  # unknown ids, wrong blocks
     values = pt.parse_info(protocol, list(info))
     if participant is not None:
@@ -70,25 +94,37 @@ def prepare(
         if participant is None:
             raise InputError("--participant", None, "expected a participant id for a simulated session")
         observer = SimulatedObserver(participant, seed)
-    db_path = Path(db_path)
-    if not db_path.parent.is_dir():
-        raise InputError("--db", None, f"expected a file in an existing folder, found {str(db_path)!r}")
     db = SessionDB(db_path, tuple(f.column for f in protocol.fields))
+    try:
+        return _open(protocol, stimset, db, participant, values, resume, simulate, observer)
+    except BaseException:
+        db.close()
+        raise
+
+
+def _open(protocol, stimset, db: SessionDB, participant, values, resume, simulate, observer) -> Prepared | None:
     stored = db.session_of(participant) if participant is not None else None
     if stored is not None:
-        _check_resume(db, stored, protocol, stimset, resume)
-        if db.is_simulated(participant) != simulate:
-            raise InputError(
-                "--simulate",
-                None,
-                f"the session of {participant!r} was begun "
-                f"{'with' if not simulate else 'without'} --simulate; resume it the same way",
-            )
-        db.resume_session(stored["session"])
-        info = db.participant_info(participant)
-        return Prepared(protocol, stimset, db, participant, info, stored["session"], True, observer, simulate)
+        sid = stored["session"]
+        lock = _lock(db, sid, participant, "--resume" if resume else "--participant")
+        try:
+            _check_resume(db, stored, protocol, stimset, resume)
+            if db.is_simulated(participant) != simulate:
+                raise InputError(
+                    "--simulate",
+                    None,
+                    f"the session of {participant!r} was begun "
+                    f"{'with' if not simulate else 'without'} --simulate; resume it the same way",
+                )
+            db.resume_session(sid)
+            info = db.participant_info(participant)
+        except BaseException:
+            lock.release()
+            raise
+        return Prepared(protocol, stimset, db, participant, info, sid, True, observer, simulate, lock)
     if resume:
-        raise InputError("--resume", None, f"no session of participant {participant!r} in {str(db_path)!r}")
+        raise InputError("--resume", None, f"no session of participant {participant!r} in {str(db.path)!r}")
+    _check_study(db, protocol)
     if observer is not None:
         values = observer.info(protocol, values)
     if participant is None or pt.missing(protocol, values):
@@ -121,7 +157,49 @@ def prepare(
         "software": json.dumps({"python": platform.python_version(), "platform": platform.platform()}),
     }
     sid = db.create_session(participant, checked, simulate, session, trials)
-    return Prepared(protocol, stimset, db, participant, checked, sid, False, observer, simulate)
+    lock = _lock(db, sid, participant, "--participant")
+    return Prepared(protocol, stimset, db, participant, checked, sid, False, observer, simulate, lock)
+
+
+def lock_path(db_path: Path, session: int) -> Path:
+    """The lock file of one session: beside the database, ``<db>.session-<N>.lock``."""
+    return db_path.with_name(f"{db_path.name}.session-{session}.lock")
+
+
+def _lock(db: SessionDB, session: int, who: str, where: str) -> Lock:
+    """The session's lock, taken for this process, its file saying which process holds it; InputError naming the
+    process that holds it."""
+    lock = Lock(lock_path(db.path, session))
+    with os_errors(lock.path, "lock the session"):
+        if not lock.acquire():
+            holder = ""
+            with contextlib.suppress(OSError, UnicodeDecodeError):
+                holder = lock.path.read_text(encoding="utf-8").strip()
+            raise InputError(
+                where,
+                None,
+                f"the session of {who!r} in {str(db.path)!r} is running in another process "
+                f"({holder or 'just starting'}); wait until it ends, or end it, before running it again",
+            )
+        try:  # the same file (no rename): the lock stays on it
+            with open(lock.path, "w", encoding="utf-8") as fh:
+                fh.write(f"pid {os.getpid()} on {socket.gethostname()} since {now()}\n")
+        except BaseException:
+            lock.release()
+            raise
+    return lock
+
+
+def _check_study(db: SessionDB, protocol: Protocol) -> None:
+    """One database, one study: a new session's protocol has the name of the sessions stored."""
+    other = [name for name in db.protocol_names() if name != protocol.name]
+    if other:
+        raise InputError(
+            "--db",
+            None,
+            f"{str(db.path)!r} holds the sessions of the study {other[0]!r}, the protocol {str(protocol.path)!r} "
+            f"is {protocol.name!r}: one database holds one study; choose another --db for this protocol",
+        )
 
 
 def _check_resume(db: SessionDB, stored: dict, protocol: Protocol, stimset: StimulusSet, resume: bool) -> None:
@@ -159,6 +237,12 @@ def run(prep: Prepared) -> str:
     """Show the session in a PsychoPy window; the final status (completed, escaped).
 
     A crash leaves the status ``running``: the session resumes with ``--resume``.
+
+    Raises
+    ------
+    InputError
+        When a movie is not the one its manifest entry describes, or the database cannot be written: the
+        session stops (status ``stopped`` where the database still takes it), every answer given is kept.
     """
     from morphlab.experiment.screens.ui import Escaped, Screen
 
@@ -200,6 +284,12 @@ def run(prep: Prepared) -> str:
         db.event(sid, "escape", "the participant ended the session")
         db.end_session(sid, "escaped")
         return "escaped"
+    except InputError as exc:
+        with contextlib.suppress(InputError):  # the database itself may be what failed
+            db.event(sid, "error", str(exc))
+            db.end_session(sid, "stopped")
+        kept = "the session stopped, every answer stored before is kept (--resume continues it)"
+        raise InputError(exc.source, exc.where, f"{exc.detail}; {kept}") from None
     finally:
         screen.close()
 
@@ -235,9 +325,10 @@ def _trial(prep: Prepared, screen, row: TrialRow, refresh: float, paced: bool) -
     db, sid, block = prep.db, prep.session, prep.protocol.block(row.block)
     stim = prep.stimset.stimuli[row.stimulus]
     while row.movie_end is None:
+        manifest.check_movie(prep.stimset, stim)  # the file is still the one the session recorded
         db.movie_started(sid, row.seq)
         db.event(sid, "movie", row.stimulus, row.seq)
-        stats = play(screen, stim, refresh, paced, prep.protocol.display.movie_size)
+        stats = play(screen, prep.stimset, stim, refresh, paced, prep.protocol.display.movie_size)
         if stats is not None:
             db.movie_done(sid, row.seq, stats.as_row())
             break

@@ -16,7 +16,7 @@ import numpy as np
 
 from morphlab.errors import InputError
 from morphlab.experiment.protocol import Protocol
-from morphlab.experiment.stimset import MANIFEST, Stimulus, StimulusSet
+from morphlab.manifest import MANIFEST, Entry, StimulusSet
 
 
 @dataclass(frozen=True)
@@ -24,7 +24,7 @@ class PlannedTrial:
     seq: int  # position among all showings, practice included (1-based)
     trial: int | None  # tidy `trial`: position among the rated movies (1-based); None for practice
     block: str
-    stimulus: Stimulus
+    stimulus: Entry
     practice: bool
 
 

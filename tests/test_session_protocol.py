@@ -14,9 +14,9 @@ import pytest
 from morphlab.errors import InputError
 from morphlab.experiment.protocol import load_protocol
 from morphlab.experiment.session import prepare
-from morphlab.experiment.stimset import load_stimulus_set
 from morphlab.experiment.timing import FrameStats, rate_warnings
 from morphlab.experiment.trials import balanced_latin_square_row, plan_trials
+from morphlab.manifest import read_set
 from tests.session_harness import REPO
 from tests.stimset import PAPER_IDS, make_set
 
@@ -70,13 +70,13 @@ def test_manifest_fields_and_movie_hashes_checked(tmp_path):
     doc = json.loads((folder / "manifest.json").read_text())
     doc["stimuli"][1]["fps"] = "fast"
     (folder / "manifest.json").write_text(json.dumps(doc))
-    with pytest.raises(InputError, match=r"stimuli\[1\]\.fps: expected a non-zero int or non-zero float"):
-        load_stimulus_set(folder)
+    with pytest.raises(InputError, match=r"stimuli\[1\]\.fps: expected a frame rate from 1 to 1000 Hz"):
+        prepare(PAPER, folder, tmp_path / "s.db", "P01", INFO)
     doc["stimuli"][1]["fps"] = 60
     (folder / "manifest.json").write_text(json.dumps(doc))
     (folder / doc["stimuli"][0]["file"]).write_bytes(b"not the movie")
     with pytest.raises(InputError, match=r"stimuli\[0\]\.sha256: .*the file changed after the set was built"):
-        load_stimulus_set(folder)
+        prepare(PAPER, folder, tmp_path / "s.db", "P01", INFO)
 
 
 def test_protocol_field_errors(tmp_path):
@@ -103,14 +103,14 @@ def test_used_id_refused_unless_resuming_and_changed_set_refused(tmp_path):
     db = tmp_path / "s.db"
     prep = prepare(PAPER, folder, db, "P01", INFO)
     assert not prep.resumed
-    prep.db.close()
+    prep.close()
     with pytest.raises(InputError, match=r"'P01' already has a session .* pass --resume to continue it"):
         prepare(PAPER, folder, db, "P01", INFO)
     with pytest.raises(InputError, match=r"--resume: no session of participant 'P02'"):
         prepare(PAPER, folder, db, "P02", INFO, resume=True)
     again = prepare(PAPER, folder, db, "P01", resume=True)
     assert again.resumed and again.info["group"] == "naive"
-    again.db.close()
+    again.close()
     make_set(folder, frames=4)  # rebuilt: other movies, other hashes
     with pytest.raises(
         InputError,
@@ -121,7 +121,7 @@ def test_used_id_refused_unless_resuming_and_changed_set_refused(tmp_path):
 
 
 def test_orders_fixed_random_counterbalanced(tmp_path, stimset):
-    stimset = load_stimulus_set(stimset)
+    stimset = read_set(stimset)
     fixed = plan_trials(load_protocol(PAPER), stimset, "P01", 0)
     ids = [t.stimulus.id for t in fixed]
     assert ids[:5] == [f"kata_{m}" for m in ("hstmm-constant", "hstmm-constant-notw", "hstmm-continuous",

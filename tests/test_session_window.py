@@ -105,6 +105,8 @@ def test_whole_paper_session_scripted_input(xdisplay, tmp_path):  # noqa: F811
     out = log.read_text()
     assert proc.returncode == 0, out
     assert "escaped, 3 of 12 trials done" in out
+    again = f"morphlab session run {PAPER} --stimuli {stimuli} --db {db} --participant P01 --resume"
+    assert f"continue with: {again}\n" in out  # the whole command, to copy
     last = max(e[0] for e in events.rows())
     proc = _start([*cmd, "--resume"], xdisplay, log)
     drive(inp, events, pages, db, proc, after=last)

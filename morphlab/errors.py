@@ -42,13 +42,20 @@ class ArgumentError(InputError, TypeError):
 
 
 def load_toml(path: str | Path) -> dict:
-    """Read a TOML study file; syntax errors come back as InputError with the line."""
+    """Read a TOML study file; syntax errors come back as InputError with the line, a folder or a file that
+    cannot be read as InputError too."""
     path = Path(path)
+    if path.is_dir():
+        raise InputError(path, None, "expected a TOML file, found a folder")
     try:
         with path.open("rb") as fh:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise InputError(path, None, "file not found") from None
+    except UnicodeDecodeError:
+        raise InputError(path, None, "not valid TOML: not UTF-8 text") from None
+    except OSError as exc:
+        raise InputError(path, None, f"cannot read: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         # Python 3.11 keeps the position only in the message: "... (at line 3, column 5)"
         found = re.search(r"\(at line (\d+), column \d+\)", str(exc))

@@ -34,8 +34,8 @@ RESERVED = {MANIFEST, SHEET}  # names in a set folder that are never a movie
 MAX_SIDE = 8192  # pixels: a larger movie is no stimulus (and would not fit a texture)
 MAX_FRAMES = 10_000_000
 FPS_RANGE = (1.0, 1000.0)
-_HEX = re.compile(r"^[0-9a-f]{64}$")
-_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+_HEX = re.compile(r"[0-9a-f]{64}")
+ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")  # a stimulus id (always matched whole: fullmatch)
 
 
 def sha256_file(path: str | Path) -> str:
@@ -83,7 +83,10 @@ def probe(path: Path) -> Probe:
 
     cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-i", str(path)]
     cmd += ["-map", "0:v:0", "-c", "copy", "-f", "null", "-"]
-    done = subprocess.run(cmd, capture_output=True, text=True, errors="replace", timeout=600)
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, errors="replace", timeout=600)
+    except subprocess.TimeoutExpired:
+        raise InputError(path, None, "not a movie ffmpeg can read (no answer within 10 minutes)") from None
     log = done.stderr
     stream = re.search(r"Stream #\S+.*?: Video: (\w+).*?, (\d+)x(\d+)[ ,\[]", log)
     counted = re.findall(r"frame=\s*(\d+)", log)
@@ -207,11 +210,11 @@ def _number_in(lo: float, hi: float):
 
 
 _FIELDS = {
-    "id": (lambda v: isinstance(v, str) and _ID.match(v) is not None, "an id of letters, digits and _ . + -"),
+    "id": (lambda v: isinstance(v, str) and ID.fullmatch(v) is not None, "an id of letters, digits and _ . + -"),
     "block": (_text, "non-empty text"),
     "method": (_text, "non-empty text"),
-    "sha256": (lambda v: isinstance(v, str) and _HEX.match(v) is not None, "a SHA-256 in hex"),
-    "content_hash": (lambda v: isinstance(v, str) and _HEX.match(v) is not None, "a SHA-256 in hex"),
+    "sha256": (lambda v: isinstance(v, str) and _HEX.fullmatch(v) is not None, "a SHA-256 in hex"),
+    "content_hash": (lambda v: isinstance(v, str) and _HEX.fullmatch(v) is not None, "a SHA-256 in hex"),
     "fps": (_number_in(*FPS_RANGE), f"a frame rate from {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g} Hz"),
     "frames": (_int_in(1, MAX_FRAMES), f"a frame count from 1 to {MAX_FRAMES:,}"),
     "duration_s": (_number_in(0, MAX_FRAMES), "a duration in s"),
@@ -348,6 +351,7 @@ def is_set(folder: str | Path) -> bool:
 
 __all__ = [
     "FORMAT",
+    "ID",
     "MANIFEST",
     "RESERVED",
     "SHEET",

@@ -81,10 +81,20 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
 
 
 def _temp_target(name: str) -> str | None:
-    """The file that the temporary file ``name`` of ``atomic_open`` was to become (relative names), else None."""
-    folder, _, base = name.rpartition("/")
-    found = re.fullmatch(r"\.(.+)\.[^.]+\.part", base)
-    return None if found is None else (f"{folder}/" if folder else "") + found.group(1)
+    """The file that the temporary file ``name`` of ``atomic_open`` was to become (relative names), or the folder
+    that a temporary folder holding ``name`` was to become (a movie of PNG frames), else None."""
+    parts = name.split("/")
+    for i, part in enumerate(parts):
+        found = re.fullmatch(r"\.(.+)\.[^.]+\.part", part)
+        if found is not None:
+            return "/".join([*parts[:i], found.group(1)])
+    return None
+
+
+def _below(name: str, names: set[str]) -> bool:
+    """Whether ``name`` is one of ``names`` or lies in a folder among them (a registered folder owns its files)."""
+    parts = name.split("/")
+    return any("/".join(parts[:i]) in names for i in range(1, len(parts) + 1))
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -257,10 +267,20 @@ class RunFolder:
     run reads; one among the files the run would remove, or one that a file of the run would replace, is refused
     (e.g. a motion validated with ``--force``). ``keep(name)`` makes an earlier run's file this run's without
     removing it (a rebuild keeps the movies that did not change). The run holds the folder's lock (``LOCK``)
-    from the claim to the end of the ``with`` block: a second run into the folder is refused meanwhile.
+    from the claim to the end of the ``with`` block: a second run into the folder is refused meanwhile. ``owns``:
+    names that belong to a folder of this kind even when no run listed them (a set's contact sheet, which
+    ``stimuli preview`` writes into a built set).
     """
 
-    def __init__(self, folder: str | Path, kind: str, force: bool = False, where: str = "--out", inputs: Iterable = ()):
+    def __init__(
+        self,
+        folder: str | Path,
+        kind: str,
+        force: bool = False,
+        where: str = "--out",
+        inputs: Iterable = (),
+        owns: Iterable[str] = (),
+    ):
         if folder is None or str(folder).strip() == "":
             raise InputError(where, None, "expected an output folder, found an empty path")
         self.folder, self.kind, self.where = Path(folder), kind, where
@@ -268,6 +288,7 @@ class RunFolder:
         self.started = datetime.now(UTC).replace(microsecond=0).isoformat()
         self.files: list[str] = []
         self.inputs = [Path(i) for i in inputs]
+        self.owns = tuple(owns)  # names that are this kind's wherever they come from (a set's contact sheet)
         self._stale: list[str] | None = None  # the earlier files to remove when the run starts writing
         self._owned: set[str] = set()  # the earlier run's files
         self._lock = Lock(self.folder / LOCK)
@@ -326,9 +347,11 @@ class RunFolder:
                 f"{str(self.folder)!r} holds the output of a {earlier.get('kind')!r} "
                 f"run, not {self.kind!r}; choose another folder or pass --force",
             )
-        owned = set(earlier.get("files", [])) if earlier is not None and earlier.get("kind") == self.kind else set()
-        if earlier is not None and earlier.get("kind") == self.kind:  # temp files of a run killed while writing
-            owned |= {name for name in present if _temp_target(name) in owned | {INDEX}}
+        mine = earlier is not None and earlier.get("kind") == self.kind
+        listed = set(earlier.get("files", [])) | set(self.owns) if mine else set()
+        owned = {name for name in present if _below(name, listed)}
+        if mine:  # temp files of a run killed while writing
+            owned |= {n for n in present if (t := _temp_target(n)) is not None and _below(t, listed | {INDEX})}
         foreign = sorted(present - owned)
         if foreign and not force:
             shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
@@ -339,7 +362,7 @@ class RunFolder:
                 f"{self.kind!r} run), found other files in {str(self.folder)!r}: "
                 f"{shown}; choose another folder or pass --force to replace them",
             )
-        self._owned = owned & present
+        self._owned = owned
         self._stale = sorted(present if force else owned)
         stale = [(self.folder / name).resolve() for name in self._stale]
         for given in self.inputs:  # an input among the files to remove would be lost
@@ -381,19 +404,27 @@ class RunFolder:
     def keep(self, name: str) -> None:
         """Make the earlier run's file ``name`` one of this run's, as it is (call before this run writes)."""
         rel = self.target(name).relative_to(self.folder.resolve()).as_posix()
-        if rel not in self._owned or self._stale is None:
+        kept = {f for f in self._owned if _below(f, {rel})}  # a folder (a movie of PNG frames): its files
+        if not kept or self._stale is None:
             raise ValueError(f"keep({name!r}): not a file of the earlier run, or the run has begun writing")
-        self._stale.remove(rel)
+        self._stale = [f for f in self._stale if f not in kept]
         self.files.append(rel)
 
     def path(self, name: str) -> Path:
-        """The path of an output file of this run (folders created), registered in the index."""
-        target = self.target(name)
+        """The path of an output file of this run (folders created), registered in the index. A name may be a
+        folder the run fills (a movie of PNG frames): it owns every file below it."""
+        return self.paths([name])[0]
+
+    def paths(self, names: Iterable[str]) -> list[Path]:
+        """``path`` for several files, with one write of the index (e.g. the frames of a movie)."""
+        names = list(names)
+        targets = [self.target(name) for name in names]
         self._start()
-        target.parent.mkdir(parents=True, exist_ok=True)
-        self.files.append(target.relative_to(self.folder.resolve()).as_posix())
+        for target in targets:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            self.files.append(target.relative_to(self.folder.resolve()).as_posix())
         self._write_index(complete=False)
-        return self.folder / name
+        return [self.folder / name for name in names]
 
     def write_text(self, name: str, text: str) -> Path:
         return write_text(self.path(name), text)

@@ -273,7 +273,7 @@ def _add_build(sub) -> None:
     )
     p.add_argument("protocol", help="stimulus-set protocol (.toml)")
     p.add_argument("--out", required=True, help="set folder (new, empty, or an earlier build of a set)")
-    p.add_argument("--force", action="store_true", help="rebuild every stimulus; accept a folder with other files")
+    p.add_argument("--force", action="store_true", help="rebuild every stimulus; replace whatever the folder holds")
     p.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="run the stimuli on a dask.distributed scheduler")
     p.add_argument("--platform", choices=("egl", "osmesa"), help="OpenGL platform (default: the protocol's, egl)")
@@ -291,9 +291,10 @@ def _overrides(args) -> dict:
         out["platform"] = args.platform
     if getattr(args, "size", None):
         w, sep, h = args.size.lower().partition("x")
-        if not (sep and w.isdigit() and h.isdigit()):
+        # isdecimal, not isdigit: "²" is a digit that int() refuses; the length bounds int()'s work
+        if not (sep and all(v.isascii() and v.isdecimal() and len(v) <= 5 for v in (w, h))):
             raise InputError("--size", None, f"expected WIDTHxHEIGHT such as 640x480, found {args.size!r}")
-        out |= {"width": int(w), "height": int(h)}
+        out |= {"width": int(w), "height": int(h)}  # their range is the settings' (render.width, render.height)
     return out
 
 
@@ -328,7 +329,13 @@ def _add_render(sub) -> None:
         formatter_class=HELP,
     )
     p.add_argument("motion", help="motion file (mocap:<path> allowed)")
-    p.add_argument("--out", required=True, help="output .mp4 file, or a folder for PNG frames")
+    p.add_argument(
+        "--out",
+        required=True,
+        help="output .mp4 file, or a folder for PNG frames (new, empty, or an earlier render's, whose frames it "
+        "replaces)",
+    )
+    p.add_argument("--force", action="store_true", help="replace whatever the PNG folder holds")
     p.add_argument("--style", choices=("avatar", "points"), help="avatar (default) or points")
     p.add_argument("--settings", metavar="TOML", help="a protocol whose [render] table to use")
     p.add_argument("--fps", type=float, help="movie frame rate (default 60)")
@@ -338,18 +345,20 @@ def _add_render(sub) -> None:
 
 
 def _render(args) -> int:
-    """Render one motion; exit code 2 on bad input."""
+    """Render one motion; exit code 2 on bad input. The output is checked before the motion is loaded."""
     from pathlib import Path
 
-    from morphlab.errors import load_toml
-    from morphlab.output import check_output_file
+    from morphlab.errors import InputError, load_toml
+    from morphlab.output import RunFolder, check_output_file
     from morphlab.resources import resolve_input
     from morphlab.stimuli.io.load import load_motion
     from morphlab.stimuli.render.movie import render_movie
     from morphlab.stimuli.render.settings import render_settings
 
-    table = dict(load_toml(args.settings).get("render", {})) if args.settings else {}
-    table |= _overrides(args)
+    table = load_toml(args.settings).get("render", {}) if args.settings else {}
+    if not isinstance(table, dict):
+        raise InputError(args.settings, "render", f"expected a table, found {table!r}")
+    table = {**table, **_overrides(args)}
     if args.style:
         table["style"] = args.style
     if args.fps is not None:
@@ -358,10 +367,13 @@ def _render(args) -> int:
     table["format"] = "mp4" if out.suffix.lower() == ".mp4" else "png"
     settings = render_settings(table, args.settings or "command line")
     source = resolve_input(args.motion)
+    inputs = [source, *([args.settings] if args.settings else [])]
     if table["format"] == "mp4":
-        check_output_file(out, "--out", inputs=[source], suffixes=(".mp4",))
-    motion = load_motion(source)
-    info = render_movie(motion, settings, out)
+        check_output_file(out, "--out", inputs=inputs, suffixes=(".mp4",))
+        info = render_movie(load_motion(source), settings, out)
+    else:
+        with RunFolder(args.out, "stimuli-render", args.force, inputs=inputs) as run:
+            info = render_movie(load_motion(source), settings, run)
     print(
         f"wrote {out}: {info.frames} frames at {info.fps:g} fps ({info.duration_s:.2f} s), {info.width}x{info.height}"
     )
@@ -372,22 +384,26 @@ def _add_preview(sub) -> None:
     p = sub.add_parser(
         "preview",
         help="contact sheet of a built stimulus set",
-        description="Write a contact sheet PNG: a few labelled frames of every stimulus of a built set.",
+        description="Write a contact sheet PNG: a few labelled frames of every stimulus of a built set. The set "
+        "is checked first: every movie inside the set folder and as its manifest.json describes it.",
         epilog="example: morphlab stimuli preview sets/kata",
         formatter_class=HELP,
     )
     p.add_argument("folder", help="a built stimulus set (with manifest.json)")
-    p.add_argument("--out", help="the PNG (default <folder>/contact_sheet.png)")
-    p.add_argument("--frames", type=int, default=5, help="frames per stimulus (default 5)")
+    p.add_argument("--out", help="the PNG (default <folder>/contact_sheet.png; not the manifest or a movie)")
+    p.add_argument("--frames", type=int, default=5, help="frames per stimulus, 1 .. 50 (default 5)")
     p.set_defaults(run=_preview)
 
 
 def _preview(args) -> int:
-    from morphlab.errors import InputError
+    from morphlab.errors import ArgumentError, InputError
     from morphlab.stimuli.render.preview import contact_sheet
 
-    if args.frames < 1:
-        raise InputError("--frames", None, f"expected at least 1, found {args.frames}")
-    path = contact_sheet(args.folder, args.out, args.frames)
+    try:
+        path = contact_sheet(args.folder, args.out, args.frames)
+    except ArgumentError as exc:  # contact_sheet's per_stimulus is this command's --frames
+        if exc.where != "per_stimulus":
+            raise
+        raise InputError("--frames", None, exc.detail) from None
     print(f"wrote {path}")
     return 0

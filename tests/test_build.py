@@ -14,8 +14,9 @@ from pathlib import Path
 import pytest
 
 from morphlab.errors import InputError
+from morphlab.manifest import FORMAT, MANIFEST, read_set, set_hash
 from morphlab.stimuli import builtin_prototypes, write_bvh
-from morphlab.stimuli.render.build import FORMAT, MANIFEST, build_set
+from morphlab.stimuli.render.build import build_set
 from morphlab.stimuli.render.protocol import read_set_protocol
 
 KEYS = {"id", "block", "method", "file", "sha256", "content_hash", "fps", "frames", "duration_s", "width", "height",
@@ -87,8 +88,8 @@ def test_manifest_is_complete_and_verifiable(built):
     assert [e["method"] for e in doc["stimuli"]] == ["prototype", "prototype", "hstmm-constant", "pca"]
     assert doc["stimuli"][3]["schedule"] == {"weights": [0.3, 0.7]}
     assert json.loads((out / MANIFEST).read_text()) == doc
-    joined = "".join(e["content_hash"] for e in doc["stimuli"])
-    assert doc["content_hash"] == hashlib.sha256(joined.encode()).hexdigest()
+    assert doc["content_hash"] == set_hash(doc["stimuli"])  # over the movies' sha256 and renderers too
+    assert read_set(out, verify=True).content_hash == doc["content_hash"]  # what a session opens
     assert len({e["renderer"] for e in doc["stimuli"]}) == 1  # e.g. "llvmpipe (LLVM 15.0.6, 256 bits); 4.5 ..."
     assert doc["stimuli"][0]["renderer"].split("; ")[1][0].isdigit()  # renderer; OpenGL version
     for e in doc["stimuli"]:
@@ -142,7 +143,7 @@ def test_killed_build_then_rerun_is_complete_and_correct(inputs, tmp_path, built
     for movie in out.glob("*.mp4"):  # every movie that looks complete is complete and listed
         assert listed.get(movie.name) == _sha(movie)
     rerun = build_set(proto, out, progress=False)
-    assert rerun["complete"] and not list(out.glob(".*"))
+    assert rerun["complete"] and not list(out.rglob("*.part"))
     assert _without_created(rerun) == _without_created(built[1])  # deterministic: the same movies, byte for byte
 
 
@@ -163,6 +164,7 @@ def test_a_failed_movie_releases_the_kept_context(inputs, tmp_path, monkeypatch)
 
     sset = read_set_protocol(_protocol(inputs), tmp_path / "set")
     task = build.Task(sset.stimuli[0], sset.morph, "x", build._inputs(sset))
+    (tmp_path / "set").mkdir()
     build.run_task(task, str(tmp_path / "set" / "a.mp4"))
     assert build._held.context is not None  # kept
 

@@ -274,3 +274,25 @@ def test_os_errors_name_the_file_and_say_what_happened(tmp_path):
             with open("/dev/full", "w") as fh:
                 fh.write("x")
                 fh.flush()
+
+
+def test_a_registered_folder_owns_its_files_and_its_temporary_twin(tmp_path):
+    out = tmp_path / "run"
+    with RunFolder(out, "build") as run:
+        frames = run.path("movie")  # a movie of PNG frames: a folder
+        frames.mkdir()
+        (frames / "frame_0.png").write_text("0")
+    (out / ".movie.x.part").mkdir()  # the temporary folder of a later run that was killed
+    (out / ".movie.x.part" / "frame_0.png").write_text("half")
+    (out / "sheet.png").write_text("made by another command")
+    with pytest.raises(InputError, match="sheet.png"):
+        RunFolder(out, "build")
+    with RunFolder(out, "build", owns=("sheet.png",)) as run:  # the kind owns it wherever it came from
+        run.keep("movie")
+        run.write_text("b.csv", "b")
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()) == [
+        INDEX, "b.csv", "movie/frame_0.png"
+    ]  # fmt: skip
+    with RunFolder(out, "other-kind", force=True, owns=("x",)) as run:
+        run.write_text("c.csv", "c")
+    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == [INDEX, "c.csv"]

@@ -6,20 +6,22 @@ dask.distributed cluster (``scheduler``: the workers need morphlab and the input
 the movies come back to this process, so the workers need not see the set folder). The manifest is the same
 whichever way ran it.
 
-manifest.json (format "morphlab.stimulus-set/1"), written atomically after every finished stimulus:
-    format, content_hash (SHA-256 over the stimuli's content hashes, in order), created, protocol (file
-    name), protocol_sha256, software (versions), complete (false while building), stimuli: one entry per
-    stimulus in protocol order: id, block, method, file, sha256 (of the mp4; of the PNG names and hashes for a
-    PNG folder), content_hash (of every input: the protocol's fields for it, the source and segmentation
-    files' SHA-256, the morph options, the render parameters, the software versions and morphlab's own
-    stimulus code), fps, frames, duration_s, width, height, schedule, sources [{path, sha256}],
-    segmentations [{path, sha256}], render, renderer (the OpenGL renderer that drew it: frames of different
-    renderers may differ, so it is recorded though it is no input), metrics, motion {frames, fps, duration_s,
-    name}.
+manifest.json follows the set contract of morphlab.manifest (format "morphlab.stimulus-set/1"; its
+content_hash covers the entries' content hashes, files, movie sha256 and renderers), written atomically after
+every finished stimulus, complete once all are: one entry per stimulus in protocol order: id, block, method,
+file, sha256 (of the mp4; of the PNG names and hashes for a PNG folder), content_hash (of every input: the
+protocol's fields for it, the source and segmentation files' SHA-256, the morph options, the render
+parameters, the software versions and morphlab's own stimulus code), fps, frames, duration_s, width, height,
+schedule, sources [{path, sha256}], segmentations [{path, sha256}], render, renderer (the OpenGL renderer
+that drew it: frames of different renderers may differ, so it is recorded though it is no input), metrics,
+motion {frames, fps, duration_s, name}.
 
-A rebuild skips a stimulus whose content hash and movie are unchanged; ``force`` rebuilds all. Movies are
-renamed into place only when complete, so a build killed at any point and run again ends complete and
-correct.
+The set folder is a run folder of kind "stimuli-build" (morphlab.output.RunFolder): new, empty or an earlier
+build's (a folder with other files, a web app's manifest.json among them, is refused without ``force``); one
+build at a time holds it, and no movie may replace an input. A rebuild keeps a stimulus whose content hash and
+movie are unchanged, and removes the earlier build's movies that the protocol no longer lists; ``force``
+rebuilds all. Movies are renamed into place only when complete and verified, so a build killed at any point
+and run again ends complete and correct; a killed build takes its worker processes with it.
 """
 
 from __future__ import annotations
@@ -28,22 +30,25 @@ import hashlib
 import json
 import math
 import os
+import sys
 import tempfile
 import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import closing
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from functools import cache
 from importlib import metadata
 from pathlib import Path
 
+from morphlab import manifest
 from morphlab.errors import InputError
-from morphlab.output import write_bytes, write_text
-from morphlab.stimuli.render.files import output_digest, part_path, remove, sha256_file
+from morphlab.manifest import FORMAT, MANIFEST, SHEET, movie_digest, sha256_file
+from morphlab.output import RunFolder, os_errors, write_bytes
+from morphlab.stimuli.render.files import part_path, remove
 from morphlab.stimuli.render.protocol import SetProtocol, Stimulus, read_set_protocol
 
-FORMAT = "morphlab.stimulus-set/1"
-MANIFEST = "manifest.json"
+KIND = "stimuli-build"  # the set folder's run kind
 _PACKAGES = ("numpy", "scipy", "pyrender", "PyOpenGL", "trimesh", "imageio", "imageio-ffmpeg")
 
 
@@ -199,11 +204,22 @@ def _release_context() -> None:
         held.close()
 
 
-def run_task(task: Task, out: str | None, position: int | None = None) -> dict:
-    """Morph, validate, render one stimulus; its manifest entry.
+@dataclass(frozen=True)
+class Done:
+    """A finished task as it comes back from a worker: its manifest entry, or the InputError that stopped it as
+    (source, where, message) (an InputError does not survive pickling); ``data``: the movie itself (mp4 bytes, or
+    {frame name: bytes}) from a worker that cannot see the set folder."""
+
+    entry: dict | None = None
+    data: bytes | dict | None = None
+    error: tuple | None = None
+
+
+def run_task(task: Task, out: str | None, position: int | None = None) -> Done:
+    """Morph, validate, render one stimulus: its manifest entry (and the movie, for a distributed worker).
 
     out: the movie's path (written there, renamed when complete); None: rendered into a temporary folder and
-    returned as bytes under "_data" (distributed workers)."""
+    returned as ``data`` (distributed workers)."""
     from threadpoolctl import threadpool_limits
 
     from morphlab.stimuli.render.movie import render_movie
@@ -238,7 +254,6 @@ def run_task(task: Task, out: str | None, position: int | None = None) -> dict:
                 info = render(target)
                 data = target.read_bytes() if target.is_file() else {p.name: p.read_bytes() for p in target.iterdir()}
         else:
-            Path(out).parent.mkdir(parents=True, exist_ok=True)
             info = render(out)
             data = None
     finally:
@@ -264,71 +279,39 @@ def run_task(task: Task, out: str | None, position: int | None = None) -> dict:
         "metrics": _plain(metrics),
         "motion": {"name": motion.name, "frames": motion.n_frames, "fps": motion.fps, "duration_s": motion.duration},
     }
-    if data is not None:
-        entry["_data"] = data
-    return entry
+    return Done(entry, data)
 
 
-def task_entry(task: Task, out: str | None, position: int | None = None) -> dict:
-    """run_task for another process: bad input comes back as {"_error": (source, where, message)}, since
-    InputError does not survive pickling."""
+def task_entry(task: Task, out: str | None, position: int | None = None) -> Done:
+    """run_task for another process: bad input comes back as Done.error."""
     try:
         return run_task(task, out, position)
     except InputError as exc:
-        return {"_error": (exc.source, exc.where, exc.detail)}
+        return Done(error=(exc.source, exc.where, exc.detail))
 
 
 def _old_entries(folder: Path) -> dict:
+    """The earlier build's entries by id, when the folder holds a set whose manifest checks (else none: all
+    are built again)."""
+    if not manifest.is_set(folder):
+        return {}
     try:
-        doc = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
-    except (FileNotFoundError, ValueError, UnicodeDecodeError):
+        return {i: e.data for i, e in manifest.read_set(folder, verify=False, complete=False).stimuli.items()}
+    except InputError:
         return {}
-    if doc.get("format") != FORMAT:
-        return {}
-    return {e["id"]: e for e in doc.get("stimuli", []) if isinstance(e, dict) and "id" in e}
 
 
-def _check_folder(folder: Path, force: bool) -> None:
-    if folder.exists() and not folder.is_dir():
-        raise InputError("--out", None, f"expected a folder, found the file {str(folder)!r}")
-    if folder.is_dir() and any(folder.iterdir()) and not (folder / MANIFEST).exists() and not force:
-        raise InputError(
-            "--out",
-            None,
-            f"expected a new or empty folder or an earlier stimulus set, found other files in {str(folder)!r}; "
-            "choose another folder or pass --force",
-        )
-
-
-def _store(folder: Path, entry: dict) -> None:
+def _store(target: Path, data: bytes | dict) -> None:
     """Write a movie a distributed worker returned (atomically; a PNG folder frame by frame, then renamed)."""
-    data = entry.pop("_data")
-    target = folder / entry["file"]
-    target.parent.mkdir(parents=True, exist_ok=True)
     if isinstance(data, bytes):
         write_bytes(target, data)
         return
     part = part_path(target)
     remove(part)
-    part.mkdir()
+    part.mkdir(parents=True)
     for name, blob in data.items():
         (part / name).write_bytes(blob)
-    remove(target)
     os.replace(part, target)
-
-
-def _manifest(sset: SetProtocol, sw: dict, entries: list[dict], complete: bool) -> dict:
-    h = hashlib.sha256("".join(e["content_hash"] for e in entries).encode()).hexdigest()
-    return {
-        "format": FORMAT,
-        "content_hash": h,
-        "created": datetime.now(UTC).replace(microsecond=0).isoformat(),
-        "protocol": sset.source.name,
-        "protocol_sha256": sha256_file(sset.source),
-        "software": sw,
-        "complete": complete,
-        "stimuli": entries,
-    }
 
 
 def build_set(
@@ -348,9 +331,10 @@ def build_set(
     protocol : path
         A stimulus-set protocol (render/protocol.py).
     out : path
-        The set folder: new, empty, or an earlier build of a set (whose unchanged movies are kept).
+        The set folder: new, empty, or an earlier build's (whose unchanged movies are kept, and whose movies the
+        protocol no longer lists are removed).
     force : bool
-        Rebuild every stimulus (and accept a folder with other files).
+        Rebuild every stimulus, and replace whatever else the folder holds (never an input).
     jobs : int
         Processes for the tasks (1: in this process).
     scheduler : str, optional
@@ -363,14 +347,14 @@ def build_set(
     Raises
     ------
     InputError
-        Bad protocol input, before anything is morphed or rendered; a failed stimulus after the others ran.
+        Bad protocol input or an output folder that cannot be used, before anything is morphed or rendered
+        (another build writing into it included); a failed stimulus (the movies under way end, no other starts).
     """
     from tqdm import tqdm
 
     from morphlab.stimuli.render.settings import render_settings
 
-    folder = Path(out)
-    sset = read_set_protocol(protocol, folder)
+    sset = read_set_protocol(protocol, out)
     if overrides:
         sset = SetProtocol(
             sset.source,
@@ -380,51 +364,79 @@ def build_set(
                 for s in sset.stimuli
             ),
         )
-    if not isinstance(jobs, int) or jobs < 1:
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise InputError("--jobs", None, f"expected a number of processes >= 1, found {jobs!r}")
-    _check_folder(folder, force)
-    folder.mkdir(parents=True, exist_ok=True)
-    sw, code, inputs = dict(software()), code_hash(), _inputs(sset)
-    old = {} if force else _old_entries(folder)
-    entries: dict[str, dict] = {}
-    tasks = []
-    for s in sset.stimuli:
-        h = _content_hash(s, sset, inputs, sw, code)
-        prev = old.get(s.id)
-        if prev and prev.get("content_hash") == h and prev.get("file") == s.file:
-            if output_digest(folder / s.file) == prev.get("sha256"):
-                entries[s.id] = prev
-                continue
-        remove(part_path(folder / s.file))  # left by an interrupted build
-        tasks.append(Task(s, sset.morph, h, inputs))
+    inputs = [sset.source, *sset.morph.prototypes, *sset.morph.segmentations]
+    # the folder is claimed (and locked) before any work; a preview's contact sheet in it is the set's
+    with RunFolder(out, KIND, force, inputs=inputs, owns=(SHEET,)) as run:
+        for s in sset.stimuli:  # no movie may replace an input (a prototype in the protocol's folder)
+            run.target(s.file)
+        folder = run.folder
+        sw, code, given = dict(software()), code_hash(), _inputs(sset)
+        old = {} if force else _old_entries(folder)
+        entries: dict[str, dict] = {}
+        tasks = []
+        for s in sset.stimuli:
+            h = _content_hash(s, sset, given, sw, code)
+            prev = old.get(s.id)
+            if prev and prev["content_hash"] == h and prev["file"] == s.file:
+                if movie_digest(folder / s.file) == prev["sha256"]:
+                    run.keep(s.file)
+                    entries[s.id] = prev
+                    continue
+            tasks.append(Task(s, sset.morph, h, given))
+        created = datetime.now(UTC).replace(microsecond=0).isoformat()
+        protocol_sha256 = sha256_file(sset.source)
 
-    def save(complete: bool) -> dict:
-        done = [entries[s.id] for s in sset.stimuli if s.id in entries]
-        text = json.dumps(_manifest(sset, sw, done, complete), indent=1, allow_nan=False) + "\n"
-        write_text(folder / MANIFEST, text)
-        return json.loads(text)  # plain JSON values, as a reader of the file sees them
+        def save(complete: bool) -> dict:
+            done = [entries[s.id] for s in sset.stimuli if s.id in entries]
+            doc = manifest.document(created=created, protocol=sset.source.name, protocol_sha256=protocol_sha256,
+                                    software=sw, entries=done, complete=complete)  # fmt: skip
+            text = manifest.dumps(doc)
+            with os_errors(folder / MANIFEST):
+                run.write_text(MANIFEST, text)
+            return json.loads(text)  # plain JSON values, as a reader of the file sees them
 
-    bar = tqdm(total=len(sset.stimuli), initial=len(entries), desc="stimuli", unit="movie", disable=not progress)
-    save(complete=not tasks)
-    try:
-        for entry in _run(tasks, folder, jobs, scheduler, progress):
-            if "_error" in entry:
-                raise InputError(*entry["_error"])
-            if "_data" in entry:
-                _store(folder, entry)
-            entries[entry["id"]] = entry
-            save(complete=len(entries) == len(sset.stimuli))
-            bar.update(1)
-    finally:
-        bar.close()
-    return save(complete=True)
+        bar = tqdm(total=len(sset.stimuli), initial=len(entries), desc="stimuli", unit="movie", disable=not progress)
+        saved = save(complete=not tasks)
+        # listed before written, so that a killed build's movies (and their temporary names) are the set's
+        run.paths(t.stimulus.file for t in tasks)
+        try:
+            with closing(_run(tasks, folder, jobs, scheduler, progress)) as results:  # workers end with the build
+                for done in results:
+                    if done.error is not None:
+                        raise InputError(*done.error)
+                    file = done.entry["file"]
+                    if done.data is not None:
+                        with os_errors(folder / file):
+                            _store(folder / file, done.data)
+                    entries[done.entry["id"]] = done.entry
+                    saved = save(complete=len(entries) == len(sset.stimuli))
+                    bar.update(1)
+        finally:
+            bar.close()
+        return saved
 
 
-def _worker_start(raster_threads: int) -> None:
-    """In a worker, before it renders: the software renderer's threads, and no interpreter teardown."""
+def _die_with(parent: int) -> None:
+    """Have the kernel kill this process when ``parent`` (the build) dies, SIGKILL included, which the build
+    cannot catch to stop its workers (Linux; elsewhere nothing); exit at once if it died already."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+def _worker_start(raster_threads: int, parent: int) -> None:
+    """In a worker, before it renders: dies with the build, the software renderer's threads, and no interpreter
+    teardown."""
     import atexit
-    import sys
 
+    _die_with(parent)
     # Mesa's llvmpipe draws with one thread per core by default; with a worker per core those threads only
     # contend: drawing in the worker's own thread ("0") took 12 instead of 16 ms of CPU per 640x480 frame
     # (1.5-2 s of the 10 s locomotion set). GPU drivers ignore it; a value set by the user is kept.
@@ -458,7 +470,7 @@ def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, prog
     if jobs == 1:
         try:
             for t in tasks:
-                yield run_task(t, str(folder / t.stimulus.file), 1 if progress else None)
+                yield task_entry(t, str(folder / t.stimulus.file), 1 if progress else None)
         finally:
             _release_context()
             _held.prepared = None
@@ -467,13 +479,17 @@ def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, prog
 
     # spawn: a fresh interpreter per worker (no forked GL or numba state)
     spawn = multiprocessing.get_context("spawn")
+    jobs = min(jobs, len(tasks))
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     threads = cores // jobs if cores >= 2 * jobs else 0  # "0": draw in the worker's thread
-    start = {"initializer": _worker_start, "initargs": (threads,)}
+    start = {"initializer": _worker_start, "initargs": (threads, os.getpid())}
     with ProcessPoolExecutor(max_workers=jobs, mp_context=spawn, **start) as pool:
         futures = [
             pool.submit(task_entry, t, str(folder / t.stimulus.file), (1 + k % jobs) if progress else None)
             for k, t in enumerate(tasks)
         ]
-        for fut in as_completed(futures):
-            yield fut.result()
+        try:
+            for fut in as_completed(futures):
+                yield fut.result()
+        finally:  # a build that failed or was closed ends here: the movies under way end, the others never start
+            pool.shutdown(cancel_futures=True)

@@ -1,45 +1,20 @@
-"""A movie on disk: written under a temporary name beside the target, SHA-256 digests of files and frame folders.
+"""A movie on disk while it is written: its temporary name beside the target, and removing it.
 
-Kept apart from the rendering (no numpy, no OpenGL), so that a build's main process can check and clean its
-folder without importing the renderer.
+Kept apart from the rendering (no numpy, no OpenGL), so that a build's main process can place and clean its
+movies without importing the renderer. The movies' digests are the manifest's (morphlab.manifest).
 """
 
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import shutil
 from pathlib import Path
 
 
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def part_path(out: Path) -> Path:
-    """Where ``out`` is written until complete (a hidden name in the same folder: the rename is atomic)."""
-    return out.with_name(f".{out.name}.part")
-
-
-def folder_digest(folder: Path) -> str:
-    """SHA-256 over the frames' names and SHA-256s, in order."""
-    h = hashlib.sha256()
-    for p in sorted(folder.iterdir()):
-        h.update(f"{p.name} {sha256_file(p)}\n".encode())
-    return h.hexdigest()
-
-
-def output_digest(path: Path) -> str | None:
-    """The SHA-256 of a written movie (file or PNG folder), None when it is missing."""
-    if path.is_file():
-        return sha256_file(path)
-    if path.is_dir():
-        return folder_digest(path)
-    return None
+    """Where ``out`` is written until complete: a hidden name in the same folder (the rename is atomic), of the
+    form of morphlab.output's temporary files, so that a run folder knows it for the file of a killed run."""
+    return out.with_name(f".{out.name}.movie.part")
 
 
 def remove(path: Path) -> None:

@@ -3,16 +3,17 @@
 from __future__ import annotations
 
 import io
-import json
 from pathlib import Path
 
 import numpy as np
 
-from morphlab.errors import InputError
-from morphlab.output import write_bytes
+from morphlab.errors import ArgumentError, InputError
+from morphlab.manifest import MANIFEST, SHEET, read_set
+from morphlab.output import check_output_file, os_errors, write_bytes
 
 THUMB_WIDTH = 240
 LABEL_HEIGHT = 18
+MAX_PER_STIMULUS = 50
 
 
 def _frames(path: Path, wanted: list[int]) -> list[np.ndarray]:
@@ -38,42 +39,47 @@ def _frames(path: Path, wanted: list[int]) -> list[np.ndarray]:
 
 
 def contact_sheet(folder: str | Path, out: str | Path | None = None, per_stimulus: int = 5) -> Path:
-    """Write a contact sheet of the set in ``folder`` (its manifest.json) to ``out`` (default
-    <folder>/contact_sheet.png): ``per_stimulus`` evenly spaced frames per stimulus, labelled with the
-    stimulus id and each frame's time."""
+    """Write a contact sheet of the set in ``folder`` to ``out`` (default <folder>/contact_sheet.png):
+    ``per_stimulus`` (1 .. 50) evenly spaced frames per stimulus, labelled with the stimulus id and each frame's
+    time. The set is read and every movie checked against its manifest entry first (morphlab.manifest.read_set:
+    files inside the set, sha256, size, frames); ``out`` may be neither the manifest nor a movie of the set.
+
+    Raises
+    ------
+    InputError
+        A set that does not check, or an output that cannot be written.
+    """
     from PIL import Image, ImageDraw
 
-    folder = Path(folder)
-    try:
-        manifest = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(folder, None, "expected a built stimulus set (manifest.json), found none") from None
-    except ValueError as exc:
-        raise InputError(folder / "manifest.json", None, f"not valid JSON: {exc}") from None
-    stimuli = manifest.get("stimuli", [])
-    if not stimuli:
-        raise InputError(folder / "manifest.json", "stimuli", "expected at least one stimulus, found none")
+    if isinstance(per_stimulus, bool) or not isinstance(per_stimulus, int) or not 1 <= per_stimulus <= MAX_PER_STIMULUS:
+        raise ArgumentError(
+            "contact_sheet", "per_stimulus", f"expected 1 .. {MAX_PER_STIMULUS}, found {per_stimulus!r}"
+        )
+    sset = read_set(folder, verify=True, complete=False)  # a partly built set: the movies built so far
+    inputs = [sset.folder / MANIFEST, *(e.path for e in sset.stimuli.values())]
+    target = check_output_file(sset.folder / SHEET if out is None else out, "--out", inputs, (".png",))
     rows = []
-    for e in stimuli:
-        n = int(e["frames"])
-        wanted = sorted({int(round(x)) for x in np.linspace(0, n - 1, per_stimulus)})
-        frames = _frames(folder / e["file"], wanted)
+    for e in sset.stimuli.values():
+        wanted = sorted({int(round(x)) for x in np.linspace(0, e.frames - 1, per_stimulus)})
+        frames = _frames(e.path, wanted)
+        if len(frames) != len(wanted):
+            raise InputError(e.path, None, f"expected {e.frames} frames, decoded {len(frames)}")
         scale = THUMB_WIDTH / frames[0].shape[1]
         size = (THUMB_WIDTH, max(1, int(round(frames[0].shape[0] * scale))))
         row = Image.new("RGB", (size[0] * per_stimulus, size[1] + LABEL_HEIGHT), "white")
         draw = ImageDraw.Draw(row)
-        draw.text((4, 3), f"{e['id']}  ({e['method']}, {e['duration_s']:.2f} s, {e['width']}x{e['height']})", "black")
-        for i, (k, f) in enumerate(zip(wanted, frames, strict=False)):
+        draw.text((4, 3), f"{e.id}  ({e.method}, {e.duration_s:.2f} s, {e.width}x{e.height})", "black")
+        for i, (k, f) in enumerate(zip(wanted, frames, strict=True)):
             thumb = Image.fromarray(f).resize(size, Image.Resampling.LANCZOS)
             row.paste(thumb, (i * size[0], LABEL_HEIGHT))
-            ImageDraw.Draw(row).text((i * size[0] + 4, LABEL_HEIGHT + 3), f"{k / e['fps']:.2f} s", "white")
+            ImageDraw.Draw(row).text((i * size[0] + 4, LABEL_HEIGHT + 3), f"{k / e.fps:.2f} s", "white")
         rows.append(row)
     sheet = Image.new("RGB", (max(r.width for r in rows), sum(r.height for r in rows)), "white")
     y = 0
     for r in rows:
         sheet.paste(r, (0, y))
         y += r.height
-    target = Path(out) if out is not None else folder / "contact_sheet.png"
     buf = io.BytesIO()
     sheet.save(buf, format="PNG")
-    return write_bytes(target, buf.getvalue())
+    with os_errors(target):
+        return write_bytes(target, buf.getvalue())

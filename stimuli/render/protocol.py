@@ -11,7 +11,8 @@
     methods = ["hstmm-constant", ...]        # one movie per method with [morph]'s schedule (default: all five)
     prototype_names = ["walk", "limp"]       # one movie per prototype (at unit weight), named so; [] for none;
                                              # default: the prototype files' names
-    file = "{id}.mp4"                # where each movie goes in the set folder ({id}: the stimulus id)
+    file = "{id}.mp4"                # where each movie goes in the set folder ({id}: the stimulus id, the only
+                                     # placeholder; a relative path, no "..", no hidden part, not manifest.json)
     duration = 2.0                   # optional: seconds of each movie (from its start); default: all of it
 
     [render]                         # rendering parameters (render/settings.py), for every movie
@@ -28,13 +29,14 @@ anything is morphed or rendered; errors name the file and the field.
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, replace
 from pathlib import Path
+from string import Formatter
 
 import numpy as np
 
 from morphlab.errors import InputError, load_toml
+from morphlab.manifest import ID, check_file_name
 from morphlab.output import inside
 from morphlab.stimuli.morph.defaults import METHOD_NAMES
 from morphlab.stimuli.morph.protocol import MorphJob, read_morph_protocol, schedule_from_table
@@ -46,7 +48,6 @@ STIMULI_FIELDS = {"block", "prefix", "methods", "prototype_names", "file", "dura
 STIMULUS_FIELDS = {"id", "method", "prototype", "file", "duration", "render", "extrapolate",
                    "weights", "per_primitive", "ramp", "piecewise"}  # fmt: skip
 TOP = {"morph", "stimuli", "render", "stimulus"}
-_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
 
 @dataclass(frozen=True)
@@ -101,15 +102,35 @@ def _duration(value, source, where: str) -> float | None:
 
 
 def _file(value, source, where: str, sid: str, out: Path | None) -> str:
+    """The movie's place in the set: ``value`` with {id} put in (the only placeholder: no attribute, index,
+    conversion or format spec, so that a pattern cannot reach into Python objects), checked as a set's file."""
     if not isinstance(value, str) or not value.strip():
         raise InputError(source, where, f"expected a file name such as '{{id}}.mp4', found {value!r}")
     try:
-        name = value.format(id=sid)
-    except (KeyError, IndexError, ValueError):
-        raise InputError(source, where, f"expected only {{id}} as a placeholder, found {value!r}") from None
-    base = Path("/set") if out is None else out  # a stand-in folder: the path must stay inside whatever folder
-    full = inside(base, name, where, source)
-    return full.relative_to(base.resolve()).as_posix()
+        fields = list(Formatter().parse(value))
+    except ValueError:
+        fields = None
+    if fields is None or any(f is not None and (f != "id" or spec or conv) for _, f, spec, conv in fields):
+        raise InputError(source, where, f"expected {{id}} as the only placeholder (no . [ ! :), found {value!r}")
+    name = "".join(text + (sid if f is not None else "") for text, f, _, _ in fields)
+    name = check_file_name(name, source, where)
+    if out is not None:  # a folder of the set that is a link out of it
+        inside(out, name, where, source)
+    return name
+
+
+def _check_files(stimuli: list[Stimulus], source) -> None:
+    """Every movie its own file, none inside another's (a PNG movie is a folder)."""
+    seen: dict[str, str] = {}
+    for s in stimuli:
+        if s.file in seen:
+            raise InputError(source, "stimuli", f"expected every stimulus to have its own file, found {s.file!r} twice")
+        seen[s.file] = s.id
+    for s in stimuli:
+        parts = s.file.split("/")
+        above = next((seen["/".join(parts[:i])] for i in range(1, len(parts)) if "/".join(parts[:i]) in seen), None)
+        if above is not None:
+            raise InputError(source, "stimuli", f"the file {s.file!r} of {s.id!r} lies inside the movie of {above!r}")
 
 
 def read_set_protocol(path: str | Path, out: str | Path | None = None) -> SetProtocol:
@@ -120,7 +141,7 @@ def read_set_protocol(path: str | Path, out: str | Path | None = None) -> SetPro
     path : path
         The protocol (.toml).
     out : path, optional
-        The set folder; every movie path must stay inside it (inside any folder when not given).
+        The set folder; no movie path may lead out of it through a link in it.
 
     Returns
     -------
@@ -156,7 +177,7 @@ def read_set_protocol(path: str | Path, out: str | Path | None = None) -> SetPro
     block = table.get("block", "stimuli")
     prefix = table.get("prefix", block)
     for k, v in (("block", block), ("prefix", prefix)):
-        if not isinstance(v, str) or not _ID.match(v):
+        if not isinstance(v, str) or not ID.fullmatch(v):
             raise InputError(path, f"stimuli.{k}", f"expected a name of letters, digits, '_', '-', found {v!r}")
     methods = table.get("methods", list(METHOD_NAMES))
     if not isinstance(methods, list) or not all(isinstance(m, str) for m in methods):
@@ -169,6 +190,11 @@ def read_set_protocol(path: str | Path, out: str | Path | None = None) -> SetPro
         raise InputError(
             path, "stimuli.prototype_names", f"expected {n} names (one per prototype) or [], found {names!r}"
         )
+    for name in names:  # each is part of a stimulus id
+        if not ID.fullmatch(name):
+            raise InputError(
+                path, "stimuli.prototype_names", f"expected names of letters, digits and _ . + -, found {name!r}"
+            )
     file = table.get("file", "{id}.mp4")
     duration = _duration(table.get("duration"), path, "stimuli.duration")
     render = render_settings(doc.get("render"), path)
@@ -208,11 +234,10 @@ def read_set_protocol(path: str | Path, out: str | Path | None = None) -> SetPro
     for i, t in enumerate(extra):
         stimuli.append(_stimulus(t, f"stimulus[{i}]", path, n, block, file, duration, render, out))
     ids = [s.id for s in stimuli]
-    files = [s.file for s in stimuli]
-    for what, values in (("id", ids), ("file", files)):
-        dup = next((v for v in values if values.count(v) > 1), None)
-        if dup is not None:
-            raise InputError(path, "stimuli", f"expected every stimulus to have its own {what}, found {dup!r} twice")
+    dup = next((v for v in ids if ids.count(v) > 1), None)
+    if dup is not None:
+        raise InputError(path, "stimuli", f"expected every stimulus to have its own id, found {dup!r} twice")
+    _check_files(stimuli, path)
     if not stimuli:
         raise InputError(path, "stimuli", "expected at least one stimulus (methods, prototype_names or [[stimulus]])")
     return SetProtocol(path, morph, tuple(stimuli))
@@ -227,7 +252,7 @@ def _stimulus(t, where, path, n, block, file, duration, render, out) -> Stimulus
             path, f"{where}.{bad[0]}", f"unknown field; expected one of {', '.join(sorted(STIMULUS_FIELDS))}"
         )
     sid = t.get("id")
-    if not isinstance(sid, str) or not _ID.match(sid):
+    if not isinstance(sid, str) or not ID.fullmatch(sid):
         raise InputError(path, f"{where}.id", f"expected an id of letters, digits, '_', '-', found {sid!r}")
     method = t.get("method")
     if method not in (*METHOD_NAMES, PROTOTYPE):

@@ -4,7 +4,7 @@
     style = "avatar"           # "avatar" (shaded body) or "points" (point-light display)
     width = 640                # pixels, even (H.264 yuv420p)
     height = 480
-    fps = 60                   # movie frame rate; the motion is resampled to it (core.ops)
+    fps = 60                   # movie frame rate, 1 .. 1000 Hz; the motion is resampled to it (core.ops)
     format = "mp4"             # "mp4" (H.264, yuv420p, constant rate, no audio) or "png" (a folder of frames)
     crf = 18                   # H.264 quality (0 lossless .. 51)
     preset = "superfast"       # x264 speed/size trade-off (about the same quality at a given crf; slower:
@@ -51,6 +51,7 @@ import math
 from dataclasses import asdict, dataclass, field, replace
 
 from morphlab.errors import InputError
+from morphlab.manifest import FPS_RANGE
 
 STYLES = ("avatar", "points")
 FORMATS = ("mp4", "png")
@@ -200,7 +201,7 @@ CHECKS = {
         "style": _choice(STYLES),
         "width": _even(),
         "height": _even(),
-        "fps": _number(0, 1000, open_lo=True),
+        "fps": _number(*FPS_RANGE),  # what a set's manifest accepts
         "format": _choice(FORMATS),
         "crf": _number(0, 51, integer=True),
         "preset": _choice(PRESETS),
@@ -263,7 +264,7 @@ def render_settings(table: dict | None, source, prefix: str = "render", base: Re
     InputError
         Naming the file and field, with what was expected and found.
     """
-    table = table or {}
+    table = {} if table is None else table
     if not isinstance(table, dict):
         raise InputError(source, prefix, f"expected a table, found {table!r}")
     style = table.get("style", base.style if base else "avatar")

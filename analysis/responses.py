@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import sqlite3
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,12 +19,14 @@ import pandas as pd
 
 from morphlab.analysis.csvfile import check_input, numbers, read_cells, stripped
 from morphlab.errors import InputError
-from morphlab.output import write_bytes, write_text
+from morphlab.output import connect_sqlite, sqlite_errors, write_bytes, write_text
 
 FREE_REPORT = "free_report"  # the scale of free-text rows (value empty, text holds the report)
 SCALE_POINTS = 5  # ratings are integers 1..SCALE_POINTS
 TABLE = "responses"  # SQLite table name
 SQLITE_SUFFIXES = (".db", ".sqlite", ".sqlite3")
+MAX_TRIAL = 1_000_000  # no session shows more movies; bounds keep typed columns within int64
+MAX_AGE = 150
 
 
 @dataclass(frozen=True)
@@ -33,13 +36,14 @@ class Column:
     required: bool
     doc: str
     low: int = 0  # smallest allowed value of an "int" column
+    high: int = 2**53  # largest allowed value of an "int" column (default: the largest exact in a float)
 
 
 COLUMNS: tuple[Column, ...] = (
     Column("participant", "str", True, "participant id"),
     Column("group", "str", True, "observer group, e.g. naive / expert (constant per participant)"),
     Column("block", "str", True, "set of movies, e.g. kata / locomotion"),
-    Column("trial", "int", True, "presentation position in the session, 1-based", low=1),
+    Column("trial", "int", True, "presentation position in the session, 1-based", low=1, high=MAX_TRIAL),
     Column("stimulus", "str", True, "stimulus id (as in the stimulus manifest)"),
     Column("method", "str", True, "animation method of the stimulus, or 'prototype' (constant per stimulus)"),
     Column("part", "str", True, "part of the movie rated: whole, beginning or end"),
@@ -47,7 +51,7 @@ COLUMNS: tuple[Column, ...] = (
     Column("value", "rating", True, f"integer rating 1..{SCALE_POINTS}; empty for free reports"),
     Column("rt_s", "seconds", True, "response time in seconds from the rating prompt; empty if not measured"),
     Column("text", "text", True, "free-report text; empty for ratings"),
-    Column("age", "int", False, "participant age in years (constant per participant)"),
+    Column("age", "int", False, "participant age in years (constant per participant)", high=MAX_AGE),
     Column("sex", "str", False, "participant sex as reported (constant per participant)"),
     Column("martial_arts", "flag", False, "participant has >= 1 year of martial-arts training: yes / no"),
     Column("simulated", "flag", False, "yes on every row of simulated observers (the report labels them)"),
@@ -161,28 +165,57 @@ def free_reports(frame: pd.DataFrame) -> pd.DataFrame:
 # --- reading -------------------------------------------------------------------------------
 
 
-def _read_sqlite(path: Path) -> tuple[pd.DataFrame, np.ndarray]:
+@contextlib.contextmanager
+def _database(path: Path) -> Iterator[sqlite3.Connection]:
+    """A response database opened read-only by its path (``%41`` or ``#`` in it are plain characters); SQLite
+    errors inside the block as one InputError naming the file."""
+    con = connect_sqlite(path, "--data", readonly=True)
     try:
-        with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as con:
-            tables = [r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")]
-            if TABLE not in tables:
-                raise InputError(path, None, f"expected a table '{TABLE}', found tables: {', '.join(tables) or 'none'}")
-            frame = pd.read_sql_query(f"SELECT rowid AS _rowid_, * FROM {TABLE}", con)
+        with sqlite_errors(path):
+            yield con
+    finally:
         con.close()
-    except sqlite3.DatabaseError as exc:
-        raise InputError(path, None, f"not a readable SQLite database ({exc})") from None
+
+
+def _read_sqlite(path: Path) -> tuple[pd.DataFrame, np.ndarray]:
+    with _database(path) as con:
+        tables = [r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")]
+        if TABLE not in tables:
+            raise InputError(path, None, f"expected a table '{TABLE}', found tables: {', '.join(tables) or 'none'}")
+        cur = con.execute(f"SELECT rowid AS _rowid_, * FROM {TABLE}")
+        frame = pd.DataFrame(cur.fetchall(), columns=[d[0] for d in cur.description], dtype=object)
     where = np.array([f"row {r}" for r in frame.pop("_rowid_")], dtype=object)
     optional = [c for c in frame.columns if c not in REQUIRED]
     frame = frame.drop(columns=[c for c in optional if frame[c].isna().all()])  # NULL column = absent
-    # SQLite gives typed values; validate strings like the CSV path so both behave the same.
-    text = frame.astype(object).map(
+    # SQLite gives typed values; validate strings like the CSV path so both behave the same (whole floats
+    # as integers where exact, so that 4.0 reads as 4 and 1e300 stays short in a message).
+    text = frame.map(
         lambda v: (
             ""
             if v is None or (isinstance(v, float) and np.isnan(v))
-            else (str(int(v)) if isinstance(v, float) and v.is_integer() else str(v))
+            else (str(int(v)) if isinstance(v, float) and v.is_integer() and abs(v) < 2**53 else str(v))
         )
     )
     return text, where
+
+
+def protocol_note(path: str | Path) -> str | None:
+    """For a session database whose sessions ran under more than one protocol (analysed together), a note
+    naming each protocol and its number of sessions; None otherwise (one protocol, no sessions table, CSV)."""
+    path = Path(path)
+    if path.suffix.lower() not in SQLITE_SUFFIXES:
+        return None
+    with _database(path) as con:
+        columns = {r[1] for r in con.execute("PRAGMA table_info(sessions)")}
+        if not {"protocol_name", "protocol_sha256"} <= columns:
+            return None
+        found = con.execute(
+            "SELECT protocol_name, protocol_sha256, COUNT(*) FROM sessions GROUP BY 1, 2 ORDER BY 3 DESC, 1, 2"
+        ).fetchall()
+    if len(found) < 2:
+        return None
+    shown = "; ".join(f"{name!r} (sha256 {str(sha)[:12]}): {n} session(s)" for name, sha, n in found)
+    return f"{path}: its sessions ran under {len(found)} different protocols, analysed together: {shown}"
 
 
 # --- validation ----------------------------------------------------------------------------
@@ -246,8 +279,16 @@ def check_responses(
             _fail_where(source, where, (s == "") & col.required, col.name, "a non-empty value", s)
         elif col.kind == "int":
             num = numbers(s, decimal)
-            bad = ~((num % 1 == 0) & (num >= col.low)) & ~((s == "") & (not col.required))
-            _fail_where(source, where, bad, col.name, f"a whole number >= {col.low}", s)
+            empty = (s == "") & (not col.required)
+            _fail_where(
+                source,
+                where,
+                ~((num % 1 == 0) & (num >= col.low)) & ~empty,
+                col.name,
+                f"a whole number >= {col.low}",
+                s,
+            )
+            _fail_where(source, where, (num > col.high) & ~empty, col.name, f"a whole number <= {col.high:,}", s)
             out[col.name] = num.astype("Int64")
         elif col.kind == "rating":
             num = numbers(s, decimal)
@@ -265,7 +306,12 @@ def check_responses(
         elif col.kind == "seconds":
             num = numbers(s, decimal)
             _fail_where(
-                source, where, (s != "") & ~(num >= 0), col.name, "a response time in seconds >= 0, or empty", s
+                source,
+                where,
+                (s != "") & ~(np.isfinite(num) & (num >= 0)),
+                col.name,
+                "a response time in seconds >= 0, or empty",
+                s,
             )
             out[col.name] = num
         elif col.kind == "flag":

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -64,7 +65,8 @@ def analyze(
     force : bool
         Replace whatever the output folder holds.
     log : callable, optional
-        Called with one line per participant left out of an analysis (the CLI prints them on stderr).
+        Called with one line per participant left out of an analysis, and with the note on a database whose
+        sessions ran under more than one protocol (the CLI prints them on stderr).
 
     Returns
     -------
@@ -97,6 +99,11 @@ def analyze(
         res = run_plan(plan, rsp.read_responses(data), data, coding=coding, metrics=metrics)
     else:
         res = run_plan(plan, rsp.read_responses(data), data, coding=coding, metrics=metrics)
+        note = rsp.protocol_note(data)  # sessions under two protocols are pooled: said on stderr and in the report
+        if note:
+            res = replace(res, notes=(note, *res.notes))
+            if log:
+                log(note)
         folder = RunFolder(out_dir, KIND, force=force)
     for line in res.dropped_lines() if log else ():
         log(line)

@@ -30,7 +30,7 @@ import numpy as np
 from morphlab.stimuli import builtin_prototypes, forward_kinematics, resample_fps
 from morphlab.stimuli.core.ops import trim
 from morphlab.stimuli.render.figure import avatar, point_lights
-from morphlab.stimuli.render.movie import _mp4_writer, render_movie
+from morphlab.stimuli.render.movie import _Mp4Writer, render_movie
 from morphlab.stimuli.render.renderer import MovieRenderer
 from morphlab.stimuli.render.settings import render_settings
 
@@ -63,7 +63,7 @@ def bench_renderer(figure, settings, n: int) -> float:
 
 def bench_encode(frames: list[np.ndarray], settings, tmp: Path) -> float:
     t = time.perf_counter()
-    writer = _mp4_writer(tmp / "encode.mp4", settings)
+    writer = _Mp4Writer(tmp / "encode.mp4", settings)
     for f in frames:
         writer.send(f)
     writer.close()

@@ -49,13 +49,15 @@ def register(jobs) -> None:
         help="write a session database as tidy CSV and one wide CSV per session",
         epilog="example: morphlab session export sessions.db --out export/",
     )
-    e.add_argument("db", help="session database")
-    e.add_argument("--out", required=True, help="output folder")
-    e.add_argument("--force", action="store_true", help="replace other files in the output folder")
+    e.add_argument("db", help="session database (read only)")
+    e.add_argument("--out", required=True, help="output folder (new, empty, or of an earlier export)")
+    e.add_argument("--force", action="store_true", help="replace other files in the output folder (never the database)")
     e.set_defaults(run=_export)
 
 
 def _run(args) -> int:
+    import shlex
+
     from morphlab.experiment.session import prepare, run
 
     prep = prepare(
@@ -64,20 +66,27 @@ def _run(args) -> int:
     if prep is None:
         print("morphlab session: cancelled in the participant dialog; nothing stored", file=sys.stderr)
         return 1
-    status = run(prep)
-    done = sum(r.done is not None for r in prep.db.trials(prep.session))
-    total = len(prep.db.trials(prep.session))
-    print(f"session of {prep.participant}: {status}, {done} of {total} trials done, data in {prep.db.path}")
+    try:
+        status = run(prep)
+        rows = prep.db.trials(prep.session)
+    finally:
+        prep.close()  # the database closed, the session's lock released (also when the session stopped)
+    done = sum(r.done is not None for r in rows)
+    print(f"session of {prep.participant}: {status}, {done} of {len(rows)} trials done, data in {prep.db.path}")
     if status != "completed":
-        print(f"continue with: morphlab session run ... --participant {prep.participant} --resume")
-    prep.db.close()
+        again = ["morphlab", "session", "run", args.protocol, "--stimuli", args.stimuli, "--db", args.db]
+        again += ["--participant", prep.participant, "--resume"]
+        again += ["--simulate", "--seed", str(args.seed)] if args.simulate else []
+        print(f"continue with: {shlex.join(again)}")
     return 0
 
 
 def _export(args) -> int:
     from morphlab.experiment.export import export
 
-    paths = export(args.db, args.out, args.force)
+    paths = export(
+        args.db, args.out, args.force, log=lambda line: print(f"morphlab session export: {line}", file=sys.stderr)
+    )
     for p in paths:
         print(p)
     return 0

@@ -63,6 +63,19 @@ class Prepared:
         self.lock.release()
 
 
+def check_display() -> None:
+    """A session needs a window: on Linux an X (or Wayland) display, without which PsychoPy stops with a traceback
+    deep in pyglet. Checked after the input and before anything is stored, so that no session is begun (or resumed)
+    that cannot be shown."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise InputError(
+            "display",
+            None,
+            "expected a display for the session window, found none (DISPLAY is not set); on a headless machine run "
+            'it under xvfb-run -a -s "-screen 0 1280x1024x24"',
+        )
+
+
 def prepare(
     protocol_path: str | Path,
     stimuli: str | Path,
@@ -116,6 +129,7 @@ def _open(protocol, stimset, db: SessionDB, participant, values, resume, simulat
                     f"the session of {participant!r} was begun "
                     f"{'with' if not simulate else 'without'} --simulate; resume it the same way",
                 )
+            check_display()
             db.resume_session(sid)
             info = db.participant_info(participant)
         except BaseException:
@@ -156,6 +170,7 @@ def _open(protocol, stimset, db: SessionDB, participant, values, resume, simulat
         "trial_order": json.dumps([t.stimulus.id for t in trials]),
         "software": json.dumps({"python": platform.python_version(), "platform": platform.platform()}),
     }
+    check_display()
     sid = db.create_session(participant, checked, simulate, session, trials)
     lock = _lock(db, sid, participant, "--participant")
     return Prepared(protocol, stimset, db, participant, checked, sid, False, observer, simulate, lock)

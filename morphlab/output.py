@@ -351,7 +351,8 @@ class RunFolder:
         listed = set(earlier.get("files", [])) | set(self.owns) if mine else set()
         owned = {name for name in present if _below(name, listed)}
         if mine:  # temp files of a run killed while writing
-            owned |= {n for n in present if (t := _temp_target(n)) is not None and _below(t, listed | {INDEX})}
+            owned |= {n for n in present if (t := _temp_target(n)) is not None and _below(t, listed)}
+        owned |= {n for n in present if _temp_target(n) == INDEX}  # a run killed while writing its first index
         foreign = sorted(present - owned)
         if foreign and not force:
             shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")

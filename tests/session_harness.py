@@ -43,6 +43,12 @@ def xdisplay(tmp_path_factory):
     proc.wait(10)
 
 
+@pytest.fixture
+def display(xdisplay, monkeypatch):
+    """This process on the Xvfb: `session.prepare` begins a session only where a window can be shown."""
+    monkeypatch.setenv("DISPLAY", xdisplay["DISPLAY"])
+
+
 def to_screen(x: float, y: float) -> tuple[int, int]:
     return round(SCREEN[0] / 2 + x * SCREEN[1]), round(SCREEN[1] / 2 - y * SCREEN[1])
 

@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 from morphlab.analysis.simulate import simulate_study, write_study
 from morphlab.cli import main
-from morphlab.output import INDEX
+from morphlab.output import INDEX, LOCK
 from morphlab.resources import protocol_file
 
 # one analysis, one figure: fast enough for many examples
@@ -187,7 +187,7 @@ def test_kill_9_never_leaves_a_partial_run_posing_as_complete(tmp_path):
         proc.wait()
         index = json.loads((out / INDEX).read_text(encoding="utf-8"))  # the index itself is written atomically
         present = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
-        finished = [f for f in present if not f.endswith(".part") and f != INDEX]
+        finished = [f for f in present if not f.endswith(".part") and f not in (INDEX, LOCK)]
         assert set(finished) <= set(index["files"]), "a file not owned by the run recorded in the index"
         assert all((out / f).stat().st_size > 0 for f in finished), "a truncated file"
         for name in ("tables.txt", "report.html"):

@@ -178,6 +178,12 @@ def test_temporary_files_of_a_killed_run_belong_to_it(tmp_path):
     (out / ".stray.csv.zz.part").write_text("half")  # not a file this run wrote: foreign
     with pytest.raises(InputError, match="other files"):
         RunFolder(out, "analyze")
+    first = tmp_path / "first"  # a first run killed while it wrote its first index: no index, only its temp file
+    first.mkdir()
+    (first / f".{INDEX}.zz.part").write_text("{")
+    with RunFolder(first, "analyze") as run:
+        run.write_text("a.csv", "x")
+    assert sorted(p.name for p in first.iterdir()) == [INDEX, "a.csv"]
 
 
 def test_a_second_run_into_a_folder_in_use_is_refused_and_the_lock_goes_with_the_run(tmp_path):

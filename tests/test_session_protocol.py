@@ -17,11 +17,13 @@ from morphlab.experiment.session import prepare
 from morphlab.experiment.timing import FrameStats, rate_warnings
 from morphlab.experiment.trials import balanced_latin_square_row, plan_trials
 from morphlab.manifest import read_set
-from tests.session_harness import REPO
+from tests.session_harness import REPO, display, xdisplay  # noqa: F401  (fixtures)
 from tests.stimset import PAPER_IDS, make_set
 
 PAPER = REPO / "protocols" / "session_paper.toml"
 INFO = ["group=naive", "martial_arts=no", "martial_arts_years=0", "age=30", "sex=female", "vision=normal"]
+
+pytestmark = pytest.mark.usefixtures("display")  # prepare() begins sessions only where a window can open
 
 
 @pytest.fixture(scope="module")

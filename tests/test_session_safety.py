@@ -23,7 +23,7 @@ from morphlab.errors import InputError
 from morphlab.experiment.database import SessionDB
 from morphlab.experiment.protocol import load_protocol
 from morphlab.experiment.session import lock_path, prepare
-from tests.session_harness import REPO, Events, session_command, xdisplay  # noqa: F401  (a fixture)
+from tests.session_harness import REPO, Events, display, session_command, xdisplay  # noqa: F401  (fixtures)
 from tests.stimset import PAPER_IDS, make_set, write_movie
 
 PAPER = REPO / "protocols" / "session_paper.toml"
@@ -31,6 +31,8 @@ DEMO = REPO / "protocols" / "session_demo.toml"
 INFO = ["group=naive", "martial_arts=no", "martial_arts_years=0", "age=30", "sex=female", "vision=normal"]
 LOCO = [t for t in PAPER_IDS if t[1] == "locomotion"]
 NO_DISPLAY = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+
+pytestmark = pytest.mark.usefixtures("display")  # prepare() begins sessions only where a window can open
 
 
 @pytest.fixture(scope="module")
@@ -355,3 +357,12 @@ def test_the_player_checks_the_decoded_stream_against_the_entry(xdisplay, tmp_pa
     assert got["width"] == (f"{where} 64x48 pixels, the manifest says 32x48", [])  # nothing uploaded
     assert got["fewer"][0] == f"{where} 6 frames, the manifest says 12"
     assert got["more"] == (f"{where} more than 3 frames, the manifest says 3", [64 * 48 * 3] * 3)
+
+
+def test_no_display_is_one_line_after_the_checks_and_stores_nothing(tmp_path, paper_set):
+    db = tmp_path / "s.db"
+    done = _run(PAPER, "--stimuli", paper_set, "--db", db, "--participant", "P01", *[f"--info={i}" for i in INFO])
+    _one_line(done, "display: expected a display for the session window", "xvfb-run")
+    assert _sessions(db) == []
+    bad = _run(PAPER, "--stimuli", tmp_path / "none", "--db", db, "--participant", "P01")
+    _one_line(bad, "stimulus set folder not found")  # bad input is still said first

@@ -126,9 +126,6 @@ class _Mp4Writer:
         self._log.close()
 
 
-_mp4_writer = _Mp4Writer  # the name benchmarks/bench_render.py times
-
-
 def _png(frame: np.ndarray) -> bytes:
     import imageio.v3 as iio
 

@@ -18,28 +18,10 @@ from morphlab.manifest import FORMAT, MANIFEST, read_set, set_hash
 from morphlab.stimuli import builtin_prototypes, write_bvh
 from morphlab.stimuli.render.build import build_set
 from morphlab.stimuli.render.protocol import read_set_protocol
+from tests.writers_support import SET_PROTOCOL_TEMPLATE as PROTOCOL
 
 KEYS = {"id", "block", "method", "file", "sha256", "content_hash", "fps", "frames", "duration_s", "width", "height",
         "schedule", "sources", "render", "renderer", "metrics"}  # fmt: skip
-PROTOCOL = """
-[morph]
-prototypes = ["walk.bvh", "limp.bvh"]
-weights = [0.5, 0.5]
-[stimuli]
-block = "locomotion"
-prefix = "loco"
-prototype_names = ["walk", "limp"]
-methods = ["hstmm-constant"]
-duration = {duration}
-[render]
-width = 64
-height = 48
-fps = 20
-[[stimulus]]
-id = "loco_pca_30"
-method = "pca"
-weights = [0.3, 0.7]
-"""
 
 
 @pytest.fixture(scope="module")

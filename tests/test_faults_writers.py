@@ -93,9 +93,12 @@ def test_sigkill_of_a_parallel_build_takes_its_workers_and_the_rebuild_is_identi
                 time.sleep(moment * full)
             else:
                 deadline = time.monotonic() + 2 * full
-                while not list(out.rglob(pattern)) and time.monotonic() < deadline:
+                while not list(out.rglob(pattern)) and time.monotonic() < deadline and proc.poll() is None:
                     time.sleep(0.005)
-                assert list(out.rglob(pattern)), f"no {pattern} file ever appeared"
+                ended = (
+                    "" if proc.poll() is None else f"; the build ended first ({proc.returncode}): {proc.stderr.read()}"
+                )
+                assert list(out.rglob(pattern)), f"no {pattern} file ever appeared{ended}"
             parts = sorted(p.name for p in out.rglob("*.part"))
             workers = [p for p in _in_session(proc.pid) if p.pid != proc.pid]
             os.kill(proc.pid, signal.SIGKILL)  # the main process only: its workers must go with it

@@ -21,7 +21,7 @@ from morphlab.cli import main
 REPO = Path(__file__).resolve().parents[1]
 MORPHLAB = [sys.executable, "-m", "morphlab.cli"]
 
-SET_PROTOCOL = """
+SET_PROTOCOL_TEMPLATE = """  # four movies of the built-in walk and limp at 64x48 (also tests/test_build.py)
 [morph]
 prototypes = ["walk.bvh", "limp.bvh"]
 weights = [0.5, 0.5]
@@ -30,7 +30,7 @@ block = "locomotion"
 prefix = "loco"
 prototype_names = ["walk", "limp"]
 methods = ["hstmm-constant"]
-duration = 0.25
+duration = {duration}
 [render]
 width = 64
 height = 48
@@ -40,6 +40,7 @@ id = "loco_pca_30"
 method = "pca"
 weights = [0.3, 0.7]
 """
+SET_PROTOCOL = SET_PROTOCOL_TEMPLATE.format(duration=0.25)
 SET_IDS = ["loco_walk", "loco_limp", "loco_hstmm-constant", "loco_pca_30"]
 
 

@@ -94,9 +94,13 @@ def analyze(
     plan = read_plan(plan_path)
     if simulated:  # our own data: the folder is claimed first, to hold them
         folder = RunFolder(out_dir, KIND, force=force)
-        paths = write_study(data, folder)
-        data, coding, metrics = paths["responses"], coding or paths["coding"], metrics or paths["metrics"]
-        res = run_plan(plan, rsp.read_responses(data), data, coding=coding, metrics=metrics)
+        try:
+            paths = write_study(data, folder)
+            data, coding, metrics = paths["responses"], coding or paths["coding"], metrics or paths["metrics"]
+            res = run_plan(plan, rsp.read_responses(data), data, coding=coding, metrics=metrics)
+        except BaseException:
+            folder.close()
+            raise
     else:
         res = run_plan(plan, rsp.read_responses(data), data, coding=coding, metrics=metrics)
         note = rsp.protocol_note(data)  # sessions under two protocols are pooled: said on stderr and in the report

@@ -62,9 +62,12 @@ def run(args) -> int:
     """The demo into a "demo" run folder (morphlab.output.RunFolder): new, empty or an earlier demo's, whose files
     it replaces; other content needs --force. Exit code 2 (one line on stderr) if the folder cannot be used."""
     folder = RunFolder(args.out, "demo", args.force)
-    code = _chain(folder)
-    if code == 0:
-        folder.finish()
+    try:
+        code = _chain(folder)
+        if code == 0:
+            folder.finish()
+    finally:
+        folder.close()
     return code
 
 

@@ -210,6 +210,9 @@ class Lock:
     def __exit__(self, *exc) -> None:
         self.release()
 
+    def __del__(self) -> None:  # a holder dropped without release (an error in a notebook): let others run
+        self.release()
+
 
 def connect_sqlite(path: str | Path, where: str = "--db", *, readonly: bool = False, create: bool = False):
     """An SQLite connection to the file ``path``, checked to be a readable database (InputError naming the file
@@ -457,12 +460,16 @@ class RunFolder:
         self._start()
         self._write_index(complete=True)
 
+    def close(self) -> None:
+        """Release the folder's lock (what leaving the ``with`` block does, finished or not)."""
+        self._lock.release()
+
     def __exit__(self, exc_type, exc, tb) -> None:
         try:
             if exc_type is None:
                 self.finish()
         finally:
-            self._lock.release()
+            self.close()
 
 
 SPREADSHEET_TRIGGERS = ("=", "+", "-", "@", "\t", "\r", "\n")

@@ -224,35 +224,35 @@ def _validate(args) -> int:
     from morphlab.stimuli.physics.validate_io import format_table, write_results
 
     options = {"height": "--height", "mass": "--mass", "sex": "--sex", "cutoff_hz": "--cutoff"}
-    try:
-        motions = [resolve_input(f) for f in args.motions]
-        prototypes = [resolve_input(f) for f in args.prototype]
-        run = RunFolder(args.out, "validate", args.force, inputs=motions + prototypes)  # checked before the work
-        protos = [load_motion(f) for f in prototypes]
-        results, names = [], set()
-        for path in motions:
-            motion = load_motion(path)
-            name = motion.name or Path(path).stem
-            if name in names:  # one row per stimulus: disambiguate equal file names by their folder
-                name = f"{Path(path).parent.name}/{name}"
-            names.add(name)
-            results.append(
-                validate(
-                    replace(motion, name=name),
-                    protos,
-                    height=args.height,
-                    mass=args.mass,
-                    sex=args.sex,
-                    cutoff_hz=args.cutoff,
+    motions = [resolve_input(f) for f in args.motions]
+    prototypes = [resolve_input(f) for f in args.prototype]
+    # claimed before the work; nothing of an earlier run is removed until the results are written
+    with RunFolder(args.out, "validate", args.force, inputs=motions + prototypes) as run:
+        try:
+            protos = [load_motion(f) for f in prototypes]
+            results, names = [], set()
+            for path in motions:
+                motion = load_motion(path)
+                name = motion.name or Path(path).stem
+                if name in names:  # one row per stimulus: disambiguate equal file names by their folder
+                    name = f"{Path(path).parent.name}/{name}"
+                names.add(name)
+                results.append(
+                    validate(
+                        replace(motion, name=name),
+                        protos,
+                        height=args.height,
+                        mass=args.mass,
+                        sex=args.sex,
+                        cutoff_hz=args.cutoff,
+                    )
                 )
-            )
-    except ArgumentError as exc:  # validate()'s own arguments are this command's options
-        if exc.source == "validate" and exc.where in options:
-            raise InputError(options[exc.where], None, exc.detail) from None
-        raise
-    for r in results:
-        print("\n" + format_table(r))
-    with run:
+        except ArgumentError as exc:  # validate()'s own arguments are this command's options
+            if exc.source == "validate" and exc.where in options:
+                raise InputError(options[exc.where], None, exc.detail) from None
+            raise
+        for r in results:
+            print("\n" + format_table(r))
         paths = write_results(results, run)
     print(f"\nwrote {', '.join(str(p) for p in paths)}")
     return 0

@@ -92,7 +92,7 @@ def test_sigkill_of_a_parallel_build_takes_its_workers_and_the_rebuild_is_identi
             if isinstance(moment, float):
                 time.sleep(moment * full)
             else:
-                deadline = time.monotonic() + 2 * full
+                deadline = time.monotonic() + max(4 * full, 60)  # a loaded machine starts late
                 while not list(out.rglob(pattern)) and time.monotonic() < deadline and proc.poll() is None:
                     time.sleep(0.005)
                 ended = (

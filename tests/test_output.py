@@ -200,9 +200,7 @@ def test_a_second_run_into_a_folder_in_use_is_refused_and_the_lock_goes_with_the
 
 def test_a_lock_left_by_a_killed_process_is_taken_over(tmp_path):
     lock = tmp_path / "x.lock"
-    code = (
-        f"from morphlab.output import Lock; import os, signal; Lock({str(lock)!r}).acquire(); os.kill(os.getpid(), 9)"
-    )
+    code = f"from morphlab.output import Lock; import os; held = Lock({str(lock)!r}); held.acquire(); os.kill(os.getpid(), 9)"
     subprocess.run([sys.executable, "-c", code])
     assert lock.exists()  # the killed holder left its file
     held = Lock(lock)
@@ -302,3 +300,22 @@ def test_a_registered_folder_owns_its_files_and_its_temporary_twin(tmp_path):
     with RunFolder(out, "other-kind", force=True, owns=("x",)) as run:
         run.write_text("c.csv", "c")
     assert sorted(p.name for p in out.rglob("*") if p.is_file()) == [INDEX, "c.csv"]
+
+
+def test_every_command_lets_go_of_its_folder_however_it_ends(tmp_path):
+    from morphlab.cli import main
+    from morphlab.stimuli import builtin_prototypes, write_bvh
+    from morphlab.stimuli.core.ops import trim
+
+    walk = tmp_path / "walk.bvh"
+    write_bvh(trim(builtin_prototypes()["walk"], 0, 60), walk)
+    bad = tmp_path / "bad.bvh"
+    bad.write_text("HIERARCHY\nnonsense\n")
+    out = tmp_path / "checks"
+    assert main(["stimuli", "validate", str(bad), "--out", str(out)]) == 2  # fails inside the claimed folder
+    assert not (out / LOCK).exists()
+    assert main(["stimuli", "validate", str(walk), "--out", str(out)]) == 0  # the same process, the same folder
+    assert not (out / LOCK).exists() and is_complete(out)
+    dropped = RunFolder(tmp_path / "dropped", "x")  # never entered: the lock goes with the object
+    del dropped
+    RunFolder(tmp_path / "dropped", "x").close()

@@ -200,7 +200,10 @@ def test_a_second_run_into_a_folder_in_use_is_refused_and_the_lock_goes_with_the
 
 def test_a_lock_left_by_a_killed_process_is_taken_over(tmp_path):
     lock = tmp_path / "x.lock"
-    code = f"from morphlab.output import Lock; import os; held = Lock({str(lock)!r}); held.acquire(); os.kill(os.getpid(), 9)"
+    code = (
+        "from morphlab.output import Lock; import os; "
+        + f"held = Lock({str(lock)!r}); held.acquire(); os.kill(os.getpid(), 9)"
+    )
     subprocess.run([sys.executable, "-c", code])
     assert lock.exists()  # the killed holder left its file
     held = Lock(lock)

@@ -439,8 +439,9 @@ def level_notes(plan: Plan, spec: AnovaSpec, cells: pd.DataFrame) -> list[str]:
 
 
 def cell_summary(cells: pd.DataFrame, factors: list[str], dv: str = "value") -> pd.DataFrame:
-    """Mean, SD, n and 95% t confidence interval of the subjects' cell values for each factor combination."""
-    g = cells.groupby(factors, sort=False, observed=True)[dv]
+    """Mean, SD, n and 95% t confidence interval of the subjects' cell values for each factor combination, in
+    the factors' level order (categorical factors: their categories' order, the plan's; never the data's)."""
+    g = cells.groupby(factors, sort=True, observed=True)[dv]
     out = g.agg(mean="mean", sd="std", n="count").reset_index()
     half = stats.t.ppf(0.975, np.maximum(out["n"] - 1, 1)) * out["sd"] / np.sqrt(out["n"])
     out["ci_low"], out["ci_high"] = out["mean"] - half, out["mean"] + half

@@ -2,7 +2,8 @@
 
 The HTML page embeds its figures as base64 PNG (no external files, scripts or fonts): per ANOVA the
 cell means with 95% confidence intervals (t interval of the subjects' cell values, per level and
-group), the free-report shares per group, and ratings against stimulus metrics. Data from simulated
+group, in the plan's level order as in the tables; every interval drawn to its true ends, past the rating
+scale if need be), the free-report shares per group, and ratings against stimulus metrics. Data from simulated
 observers carry a SIMULATED DATA banner at the top of the page and the text.
 """
 
@@ -76,6 +77,13 @@ def anova_text(o: AnovaOutcome) -> str:
         note = sphericity_note(row)
         if note:
             lines.append(f"  {'':<{width}}    {note}")
+    factors = [*o.spec.within, *o.spec.between]
+    lines.append(f"  cell means ({' / '.join(factors)}): M, SD, n, 95% CI of the subjects' cell values")
+    lines += [
+        f"    {' / '.join(str(getattr(r, f)) for f in factors)}: M = {r.mean:.2f}, SD = {_r(r.sd)}, n = {r.n}, "
+        f"[{_r(r.ci_low)}, {_r(r.ci_high)}]"
+        for r in o.summary.itertuples()
+    ]
     return "\n".join(lines)
 
 
@@ -163,14 +171,16 @@ def _png(fig: Figure) -> bytes:
     return buf.getvalue()
 
 
-def anova_figure(o: AnovaOutcome) -> bytes:
-    """Cell means with 95% CIs: x = levels of the first factor (within first), one line per other combination."""
+def anova_plot(o: AnovaOutcome) -> Figure:
+    """Cell means with 95% CIs: x = levels of the first factor (within first), one line per other combination,
+    both in the plan's level order. Every interval is drawn to its true ends: the axis reaches past the rating
+    scale when an interval does (few subjects, high variance), the scale's range stays marked by a band."""
     x_factor, *others = [*o.spec.within, *o.spec.between]
     s = o.summary
     levels = list(o.cells[x_factor].cat.categories)
     fig = Figure(figsize=(max(5.0, 0.9 * len(levels) + 2), 3.4), layout="constrained")
     ax = fig.subplots()
-    series = s.groupby(others, sort=False, observed=True) if others else [((), s)]
+    series = s.groupby(others, sort=True, observed=True) if others else [((), s)]  # sorted: categories' order
     n_series = s.groupby(others, observed=True).ngroups if others else 1
     offsets = np.linspace(-0.12, 0.12, n_series) if n_series > 1 else [0.0]
     for k, (key, part) in enumerate(series):
@@ -187,11 +197,25 @@ def anova_figure(o: AnovaOutcome) -> bytes:
         )
     ax.set_xticks(np.arange(len(levels)), [str(v) for v in levels], rotation=20, ha="right", fontsize=8)
     ax.set_ylabel(f"{o.spec.scale} (mean, 95% CI)")
-    ax.set_ylim(0.8, rsp.SCALE_POINTS + 0.2)
-    ax.set_title(o.spec.title, fontsize=9)
+    low = np.nanmin([1.0, s["ci_low"].min()])  # NaN ends (one subject in a cell) draw no bar
+    high = np.nanmax([float(rsp.SCALE_POINTS), s["ci_high"].max()])
+    pad = 0.05 * (high - low)
+    ax.set_ylim(low - pad, high + pad)
+    ax.axhspan(1, rsp.SCALE_POINTS, color="0.92", zorder=0)
+    if low < 1 or high > rsp.SCALE_POINTS:
+        ax.set_title(
+            f"{o.spec.title}\n(grey band: the rating scale 1-{rsp.SCALE_POINTS}; CIs reach past it)", fontsize=9
+        )
+    else:
+        ax.set_title(o.spec.title, fontsize=9)
     if others:
         ax.legend(fontsize=7, title=" / ".join(others), title_fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
-    return _png(fig)
+    return fig
+
+
+def anova_figure(o: AnovaOutcome) -> bytes:
+    """`anova_plot` as PNG."""
+    return _png(anova_plot(o))
 
 
 def shares_figure(shares: pd.DataFrame) -> bytes:
@@ -242,7 +266,7 @@ def metrics_figure(m: MetricsOutcome) -> bytes | None:
 
 
 def _r(value: float) -> str:
-    return "n/a" if np.isnan(value) else f"{value:.2f}"  # n/a: a constant metric or too few stimuli
+    return "n/a" if np.isnan(value) else f"{value:.2f}"  # n/a: a constant metric, too few stimuli or subjects
 
 
 def figures(res: PlanResult) -> dict[str, bytes]:
@@ -343,7 +367,8 @@ def html_report(
     body.append(
         f"<h1>{html.escape(title)}</h1><p class='note' id='provenance'>plan {html.escape(shown(res.plan.source))}; "
         f"data {html.escape(shown(res.data_source))}; {html.escape(_sample_text(res))}{html.escape(stamp)}. "
-        "Cell means with 95% t confidence intervals of the subjects' cell values; p values "
+        "Cell means with 95% t confidence intervals of the subjects' cell values, drawn to their computed ends "
+        f"(past the rating scale where they reach past it; grey band: the scale 1-{rsp.SCALE_POINTS}); p values "
         "uncorrected unless marked GG (Greenhouse-Geisser) or Holm/Bonferroni.</p>"
     )
     if res.dropped:

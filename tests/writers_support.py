@@ -311,21 +311,13 @@ def db_rows(db: Path, sql: str) -> list[tuple]:
             con.close()
 
 
-def build_set(inputs: Path, out: Path, capsys=None) -> Path:
-    """The 4-stimulus set of SET_PROTOCOL built into out. Its manifest is sealed with the contract's set hash
-    when the build wrote none that read_set accepts, so that session and preview tests do not wait on it."""
-    from morphlab.errors import InputError
-    from morphlab.manifest import MANIFEST, dumps, read_set, set_hash
+def build_set(inputs: Path, out: Path) -> Path:
+    """The 4-stimulus set of SET_PROTOCOL built into out, checked against the set contract."""
+    from morphlab.manifest import read_set
     from morphlab.stimuli.render.build import build_set as build
 
     build(inputs / "set.toml", out, progress=False)
-    try:
-        read_set(out)
-    except InputError:
-        doc = json.loads((out / MANIFEST).read_text(encoding="utf-8"))
-        doc["content_hash"] = set_hash(doc["stimuli"])
-        (out / MANIFEST).write_text(dumps(doc), encoding="utf-8")
-        read_set(out)
+    read_set(out)
     return out
 
 

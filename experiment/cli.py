@@ -1,9 +1,15 @@
-"""`morphlab session run|export`: run a lab session from a protocol and a built stimulus set; export its data."""
+"""`morphlab session run|orders|export`: run a lab session from a protocol and a built stimulus set, print the
+participants' planned orders, export the data."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+
+LIST_HELP = (
+    "the list (row of the protocol's orders) to use, 0 .. lists - 1; default: a stable hash of the participant id, "
+    "so every lab computer gives a participant the same list"
+)
 
 
 def register(jobs) -> None:
@@ -13,6 +19,7 @@ def register(jobs) -> None:
         description="Run a lab session from a protocol and a built stimulus set; every answer goes to "
         "SQLite the moment it is given. Export the database as tidy and wide CSV.",
         epilog="example: morphlab session run protocols/session_paper.toml --stimuli stimset/ --participant P01\n"
+        "example: morphlab session orders protocols/session_paper.toml --stimuli stimset/ --participants P01 P02\n"
         "example: morphlab session export sessions.db --out export/",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -22,7 +29,11 @@ def register(jobs) -> None:
         help="run (or resume) one participant's session",
         description="Participant information comes from --info options or, where a required field is "
         "missing, from a dialog. Escape asks whether to end; a session that ended early or crashed "
-        "continues at the first unanswered trial with --resume.",
+        "continues at the first unanswered trial with --resume (the command to continue it is printed). The order "
+        "(the protocol's list for the participant) depends on the participant id alone, or on --list.\n\n"
+        "exit status: 0 completed; 1 cancelled in the participant dialog, nothing stored; 2 bad input, or a session "
+        "stopped by an error (one line on stderr; resumable); 3 ended early by the participant (Escape), resumable "
+        "with --resume",
         epilog="example: morphlab session run protocols/session_paper.toml --stimuli stimset/ --participant P01 "
         "--info group=naive --info age=27\n"
         "example (no participant, simulated answers): xvfb-run -a morphlab session run "
@@ -43,7 +54,23 @@ def register(jobs) -> None:
         help="a simulated observer answers (scripted run; data marked simulated = yes)",
     )
     r.add_argument("--seed", type=int, default=0, help="seed of the simulated observer (default 0)")
+    r.add_argument("--list", type=int, metavar="N", help=LIST_HELP)
     r.set_defaults(run=_run)
+    o = sub.add_parser(
+        "orders",
+        help="print the order each participant's session would have (reads only)",
+        description="Print each participant's list (the row of the protocol's Latin squares, or the random draw) "
+        "and trial list, practice movies marked (p), as run would plan them; nothing is written.",
+        epilog="example: morphlab session orders protocols/session_paper.toml --stimuli stimset/ --participants "
+        "P01 P02 P03 --csv",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    o.add_argument("protocol", help="session protocol TOML")
+    o.add_argument("--stimuli", required=True, help="stimulus set folder (holds manifest.json)")
+    o.add_argument("--participants", required=True, nargs="+", metavar="ID", help="participant ids")
+    o.add_argument("--list", type=int, metavar="N", help=LIST_HELP)
+    o.add_argument("--csv", action="store_true", help="CSV, one row per showing, instead of a table")
+    o.set_defaults(run=_orders)
     e = sub.add_parser(
         "export",
         help="write a session database as tidy CSV and one wide CSV per session",
@@ -61,7 +88,15 @@ def _run(args) -> int:
     from morphlab.experiment.session import prepare, run
 
     prep = prepare(
-        args.protocol, args.stimuli, args.db, args.participant, args.info, args.resume, args.simulate, args.seed
+        args.protocol,
+        args.stimuli,
+        args.db,
+        args.participant,
+        args.info,
+        args.resume,
+        args.simulate,
+        args.seed,
+        args.list,
     )
     if prep is None:
         print("morphlab session: cancelled in the participant dialog; nothing stored", file=sys.stderr)
@@ -77,7 +112,49 @@ def _run(args) -> int:
         again = ["morphlab", "session", "run", args.protocol, "--stimuli", args.stimuli, "--db", args.db]
         again += ["--participant", prep.participant, "--resume"]
         again += ["--simulate", "--seed", str(args.seed)] if args.simulate else []
+        again += ["--list", str(args.list)] if args.list is not None else []
         print(f"continue with: {shlex.join(again)}")
+    return 0 if status == "completed" else 3  # escaped: ended early by the participant, resumable
+
+
+def _orders(args) -> int:
+    import csv
+    import io
+    import os
+
+    from morphlab.experiment.participant import check_id
+    from morphlab.experiment.protocol import load_protocol
+    from morphlab.experiment.trials import assign_list, plan_trials
+    from morphlab.manifest import read_set
+    from morphlab.output import spreadsheet_safe
+
+    protocol = load_protocol(args.protocol)
+    stimset = read_set(args.stimuli, verify=False)  # the plan needs ids and blocks; run checks the movies
+    ids = [check_id(protocol, p, "--participants") for p in args.participants]
+    rows = [assign_list(protocol, p, args.list) for p in ids]
+    plans = [(p, row, plan_trials(protocol, stimset, row)) for p, row in zip(ids, rows, strict=True)]
+    out = io.StringIO()
+    if args.csv:
+        writer = csv.writer(out, lineterminator="\r\n")
+        writer.writerow(["participant", "list", "seq", "block", "trial", "stimulus", "practice"])
+        for p, row, trials in plans:
+            for t in trials:
+                cells = [p, row, t.seq, t.block, "" if t.trial is None else t.trial, t.stimulus.id, int(t.practice)]
+                writer.writerow([spreadsheet_safe(c) for c in cells])
+    else:
+        width = max(len("participant"), *(len(p) for p in ids))
+        out.write(f"{'participant':<{width}}  {'list':>7}  order ((p): practice)\n")
+        for p, row, trials in plans:
+            blocks: dict[str, list[str]] = {}
+            for t in trials:
+                blocks.setdefault(t.block, []).append(t.stimulus.id + ("(p)" if t.practice else ""))
+            order = " | ".join(f"{b}: {' '.join(movies)}" for b, movies in blocks.items())
+            out.write(f"{p:<{width}}  {row:>7}  {order}\n")
+    try:
+        sys.stdout.write(out.getvalue())
+        sys.stdout.flush()
+    except BrokenPipeError:  # e.g. piped into head: the reader has what it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
 
 

@@ -7,7 +7,10 @@ intact. All SQL is parameterised. `responses` has the tidy columns of analysis/R
 ``answered_at``, so ``morphlab analyze`` reads the database directly. A rating changed on the same page
 updates its row (one rating per participant, block, stimulus, part and scale); a free report is
 updated as it is typed, so not even half a report is lost. Practice answers go to
-`practice_responses` (same columns) so they never enter an analysis.
+`practice_responses` (same columns) so they never enter an analysis. Each trial keeps the timing of its
+movie's last showing (`timing.FrameStats.as_row()`: intended and actual duration, frames shown, held and
+skipped, the flip intervals) and ``timing_flag``, the reason its timing is off or NULL; a database made
+before a timing column existed gains it (NULL for the trials it holds) when it is opened.
 
 The file is opened by its path (`morphlab.output.connect_sqlite`), and every statement runs inside
 `output.sqlite_errors`: a folder, a text file, a truncated or corrupt database, a read-only file system or a
@@ -32,6 +35,8 @@ from morphlab.output import connect_sqlite, sqlite_errors
 SCHEMA_VERSION = "1"
 PRACTICE_TABLE = "practice_responses"
 EXTRA_COLUMNS = ("session", "answered_at")
+# timing columns of `trials` added after the first databases were made: added to a database that lacks them
+TRIAL_TIMING = {"intended_s": "REAL", "held": "INTEGER", "skipped": "INTEGER", "timing_flag": "TEXT"}
 
 _TABLES = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -104,6 +109,10 @@ class SessionDB:
             with self._tx() as con:
                 con.executescript(_TABLES)
                 con.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (SCHEMA_VERSION,))
+                have = {r[1] for r in con.execute("PRAGMA table_info(trials)")}
+                for col, kind in TRIAL_TIMING.items():
+                    if col not in have:
+                        con.execute(f"ALTER TABLE trials ADD COLUMN {col} {kind}")
                 for table in (TABLE, PRACTICE_TABLE):
                     con.execute(sqlite_schema(self.columns).replace(f"EXISTS {TABLE} ", f"EXISTS {table} ", 1))
                     have = {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
@@ -149,9 +158,6 @@ class SessionDB:
 
     def is_simulated(self, participant: str) -> bool:
         return self._rows("SELECT simulated FROM participants WHERE participant = ?", (participant,))[0][0] == "yes"
-
-    def count_sessions(self) -> int:
-        return self._rows("SELECT COUNT(*) FROM sessions")[0][0]
 
     def create_session(self, participant: str, info: dict[str, str], simulated: bool, session: dict, trials) -> int:
         """Store the participant, the session and its whole trial list in one transaction; the session id.
@@ -228,13 +234,21 @@ class SessionDB:
             )
 
     def movie_done(self, session: int, seq: int, stats: dict) -> None:
-        """Record the end of the movie and its frame statistics (`timing.FrameStats.as_row()`)."""
+        """Record the end of the movie, its frame statistics (`timing.FrameStats.as_row()`) and ``timing_flag``."""
         sets = ", ".join(f"{k} = ?" for k in stats)
         with self._tx() as con:
             con.execute(
                 f"UPDATE trials SET movie_end = ?, {sets} WHERE session = ? AND seq = ?",
                 (now(), *stats.values(), session, seq),
             )
+
+    def timing(self, session: int) -> list[tuple]:
+        """The movie timing of the session's shown trials: (seq, stimulus, intended_s, duration_s, timing_flag)."""
+        return self._rows(
+            "SELECT seq, stimulus, intended_s, duration_s, timing_flag FROM trials "
+            "WHERE session = ? AND movie_end IS NOT NULL AND intended_s IS NOT NULL ORDER BY seq",
+            (session,),
+        )
 
     def rating_shown(self, session: int, seq: int) -> None:
         with self._tx() as con:

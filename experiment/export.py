@@ -31,7 +31,9 @@ from morphlab.experiment.database import PRACTICE_TABLE
 from morphlab.output import RunFolder, atomic_open, connect_sqlite, os_errors, spreadsheet_safe, sqlite_errors
 
 KIND = "session-export"
-TRIAL_COLUMNS = ("showings", "movie_start", "movie_end", "refresh_hz", "paced", "flips", "dropped", "on_time_share")
+TRIAL_COLUMNS = ("showings", "movie_start", "movie_end", "refresh_hz", "paced", "flips", "dropped", "on_time_share",
+                 "duration_s")  # fmt: skip
+TIMING_COLUMNS = ("intended_s", "held", "skipped", "timing_flag")  # added later: empty for an older database
 WIDE_INDEX = "wide/index.csv"
 WIDE_COLUMNS = ("participant", "block", "stimulus", "scale", "part", "value", "text", "rt_s")
 NEEDED = {  # the columns the export reads, checked before it writes
@@ -133,9 +135,12 @@ def _export(con, db_path: Path, folder: RunFolder, practice: bool, log) -> list[
     )
     columns = [d[0] for d in cur.description][1:]
     answers = _per_session(cur, [s[0] for s in sessions])
+    have = {r[1] for r in con.execute("PRAGMA table_info(trials)")}
+    timing = [f"t.{c}" if c in have else f"NULL AS {c}" for c in TIMING_COLUMNS]
     trials = _per_session(
         con.execute(
-            f"SELECT s.session, t.trial, t.block, t.stimulus, t.method, {', '.join(f't.{c}' for c in TRIAL_COLUMNS)} "
+            f"SELECT s.session, t.trial, t.block, t.stimulus, t.method, "
+            f"{', '.join([*(f't.{c}' for c in TRIAL_COLUMNS), *timing])} "
             "FROM trials t JOIN sessions s ON t.session = s.session WHERE t.practice = 0 ORDER BY s.session, t.trial"
         ),
         [s[0] for s in sessions],
@@ -195,7 +200,7 @@ def _wide(path: Path, participant: str, layout, columns, rows, trials) -> None:
     fields, answers = layout
     labels = [scale if part == "whole" else f"{scale}_{part}" for scale, part in answers]
     header = ["participant", *fields, "simulated", "trial", "block", "stimulus", "method"]
-    header += [c for n in labels for c in (n, f"{n}_rt_s")] + list(TRIAL_COLUMNS)
+    header += [c for n in labels for c in (n, f"{n}_rt_s")] + [*TRIAL_COLUMNS, *TIMING_COLUMNS]
     at = {c: i for i, c in enumerate(columns)}
     person_at = [at.get(c) for c in ["participant", *fields, "simulated"]]
     if rows:

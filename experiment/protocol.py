@@ -17,9 +17,11 @@ from pathlib import Path
 from morphlab.analysis.responses import FREE_REPORT, SCALE_POINTS
 from morphlab.errors import InputError, load_toml
 
-ORDERS = ("fixed", "random", "counterbalanced")
+ORDERS = ("fixed", "random", "latin")  # of the movies in a block; blocks: fixed or latin (experiment/trials.py)
+DEPRECATED_ORDERS = {"counterbalanced": "latin"}  # was a row per session in the database, now one per participant
 PARTS = ("whole", "beginning", "end")
 MOVIE_SIZES = ("native", "fullscreen")
+TIMINGS = ("keep-duration", "refuse-nonmultiple")  # [display] timing: see experiment/timing.py
 FIELD_KINDS = ("choice", "int", "text")
 WINDOW_SIDE = (100, 16384)  # pixels: a window side outside these is no lab display (nor a texture a GPU takes)
 # tidy columns a participant field may fill; others become extra participant columns
@@ -86,6 +88,9 @@ class Display:
     background: str
     foreground: str
     font: str
+    timing: str = "keep-duration"  # or refuse-nonmultiple: no session when a movie rate does not divide refresh_hz
+    max_duration_error_ms: float | None = None  # a showing off by more is flagged; None: one refresh period
+    max_dropped_frames: int = 1  # a showing that skips more movie frames is flagged
 
 
 @dataclass(frozen=True)
@@ -102,6 +107,8 @@ class Texts:
     advance_key: str
     confirm_yes_key: str
     confirm_no_key: str
+    progress: str  # on the rating page, with {k} and {n} ("Movie 3 of 12"); "" shows none
+    practice_label: str  # marks the practice movies' rating page
 
 
 @dataclass(frozen=True)
@@ -110,9 +117,10 @@ class Protocol:
     sha256: str  # of the file as read: a resumed session must run the same protocol
     name: str
     order: str  # order of the movies within a block
-    block_order: str  # fixed or counterbalanced
+    block_order: str  # fixed or latin
     seed: int
     id_pattern: str  # pseudonymous ids only: no names
+    id_hint: str  # the pattern in words for the participant dialog ("" -> described from id_pattern)
     fields: tuple[Field, ...]
     display: Display
     texts: Texts
@@ -205,7 +213,7 @@ def load_protocol(path: str | Path) -> Protocol:
     session = top.sub("session")
     session.only("name", "order", "block_order", "seed")
     participant = top.sub("participant")
-    participant.only("id_pattern", "fields")
+    participant.only("id_pattern", "id_hint", "fields")
     id_pattern = participant.get("id_pattern", str, r"^[A-Za-z]{0,4}[0-9]{1,6}$")
     try:
         re.compile(id_pattern)
@@ -222,15 +230,23 @@ def load_protocol(path: str | Path) -> Protocol:
         path=path,
         sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
         name=session.text("name"),
-        order=session.choice("order", ORDERS, "fixed"),
-        block_order=session.choice("block_order", ("fixed", "counterbalanced"), "fixed"),
+        order=_order(session, "order", ORDERS),
+        block_order=_order(session, "block_order", ("fixed", "latin")),
         seed=session.get("seed", int, 0),
         id_pattern=id_pattern,
+        id_hint=participant.get("id_hint", str, "").strip(),
         fields=_fields(participant),
         display=_display(top.sub("display")),
         texts=_texts(top.sub("texts")),
         blocks=blocks,
     )
+
+
+def _order(t: _Table, key: str, allowed: tuple[str, ...]) -> str:
+    """An order field; a deprecated name reads as its successor, so that a protocol and its unfinished sessions
+    keep working (a resumed session reads its stored order back)."""
+    value = t.get(key, str, "fixed")
+    return DEPRECATED_ORDERS[value] if value in DEPRECATED_ORDERS else t.choice(key, allowed, "fixed")
 
 
 def _fields(participant: _Table) -> tuple[Field, ...]:
@@ -261,7 +277,10 @@ def _fields(participant: _Table) -> tuple[Field, ...]:
 
 
 def _display(t: _Table) -> Display:
-    t.only("fullscreen", "size", "movie_size", "refresh_hz", "background", "foreground", "font")
+    t.only(
+        "fullscreen", "size", "movie_size", "refresh_hz", "background", "foreground", "font",
+        "timing", "max_duration_error_ms", "max_dropped_frames",
+    )  # fmt: skip
     size = t.get("size", list, [1280, 1024])
     lo, hi = WINDOW_SIDE
     if len(size) != 2 or not all(type(v) is int and lo <= v <= hi for v in size):
@@ -269,6 +288,12 @@ def _display(t: _Table) -> Display:
     refresh = float(t.get("refresh_hz", (int, float), 60))
     if not 20 <= refresh <= 500:
         t.fail("refresh_hz", f"expected a refresh rate 20..500 Hz, found {refresh:g}")
+    max_error = t.get("max_duration_error_ms", (int, float), None)
+    if max_error is not None and not 0 <= max_error <= 10_000:
+        t.fail("max_duration_error_ms", f"expected milliseconds 0..10000, found {max_error!r}")
+    max_dropped = t.get("max_dropped_frames", int, 1)
+    if max_dropped < 0:
+        t.fail("max_dropped_frames", f"expected a number of frames >= 0, found {max_dropped}")
     return Display(
         fullscreen=t.get("fullscreen", bool, True),
         size=(size[0], size[1]),
@@ -277,6 +302,9 @@ def _display(t: _Table) -> Display:
         background=t.get("background", str, "black"),
         foreground=t.get("foreground", str, "white"),
         font=t.get("font", str, "DejaVu Sans"),
+        timing=t.choice("timing", TIMINGS, "keep-duration"),
+        max_duration_error_ms=None if max_error is None else float(max_error),
+        max_dropped_frames=max_dropped,
     )
 
 
@@ -294,6 +322,8 @@ def _texts(t: _Table) -> Texts:
         "advance_key",
         "confirm_yes_key",
         "confirm_no_key",
+        "progress",
+        "practice_label",
     )
     return Texts(
         instructions=t.text("instructions"),
@@ -308,7 +338,20 @@ def _texts(t: _Table) -> Texts:
         advance_key=t.get("advance_key", str, "space"),
         confirm_yes_key=t.get("confirm_yes_key", str, "y"),
         confirm_no_key=t.get("confirm_no_key", str, "n"),
+        progress=_progress(t),
+        practice_label=t.text("practice_label", "Practice"),
     )
+
+
+def _progress(t: _Table) -> str:
+    progress = t.get("progress", str, "Movie {k} of {n}")
+    try:
+        progress.format(k=1, n=1)
+    except (KeyError, IndexError, ValueError):
+        t.fail(
+            "progress", f"expected a text with {{k}} and {{n}} (e.g. 'Movie {{k}} of {{n}}') or '', found {progress!r}"
+        )
+    return progress
 
 
 def _block(t: _Table) -> Block:

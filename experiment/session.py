@@ -10,7 +10,15 @@ again just before it is shown (its sha256) and while it plays (the decoded size 
 is not its manifest entry, or a database that can no longer be written (full disk), stops the session with one
 line: its status is left resumable and every answer given is kept. A trial whose movie was interrupted shows
 the movie again (its ``showings`` count says so); a trial whose movie ended resumes at its rating page with the
-answers given so far.
+answers given so far. A resumed session shows the resume text, then the instructions again, then the intro of
+the block it stopped in and, when it stopped in practice, the practice intro, as a new start would.
+
+Movies keep their duration at any refresh rate (`screens.movie`, `timing`); with ``display.timing =
+"refuse-nonmultiple"`` a movie whose rate does not divide the refresh rate is refused before any window opens.
+Each trial stores its movie's timing and a ``timing_flag`` where its duration is off by more than
+``display.max_duration_error_ms`` (default one refresh period) or it skipped more than
+``display.max_dropped_frames`` frames; a completed or escaped session prints a timing summary on stderr and
+stores it as a ``timing`` event.
 
 One database holds one study: a new session whose protocol ``name`` differs from that of the sessions stored is
 refused. One process runs a session at a time: it holds ``<db>.session-<N>.lock`` (N the session number; the file
@@ -36,8 +44,8 @@ from morphlab.experiment import participant as pt
 from morphlab.experiment.database import SessionDB, TrialRow, now
 from morphlab.experiment.protocol import Protocol, load_protocol
 from morphlab.experiment.simulate import SimulatedObserver
-from morphlab.experiment.timing import rate_warnings
-from morphlab.experiment.trials import plan_trials
+from morphlab.experiment.timing import flips_per_frame, rate_warnings
+from morphlab.experiment.trials import assign_list, plan_trials
 from morphlab.manifest import MANIFEST, StimulusSet
 from morphlab.output import Lock, os_errors
 
@@ -85,6 +93,7 @@ def prepare(
     resume: bool = False,
     simulate: bool = False,
     seed: int = 0,
+    order_list: int | None = None,
 ) -> Prepared | None:
     """Check everything and open (or create) the participant's session, locked for this process; None when the
     dialog was cancelled. Call ``close()`` on the result when the session ends.
@@ -98,7 +107,8 @@ def prepare(
     """
     protocol = load_protocol(protocol_path)
     stimset = manifest.read_set(stimuli, verify=True)
-    plan_trials(protocol, stimset, "check", 0)  # unknown ids, wrong blocks
+    plan_trials(protocol, stimset, assign_list(protocol, "", order_list))  # unknown ids, wrong blocks, --list
+    check_rates(protocol, stimset, protocol.display.refresh_hz, "display.refresh_hz")
     values = pt.parse_info(protocol, list(info))
     if participant is not None:
         participant = pt.check_id(protocol, participant)
@@ -109,13 +119,15 @@ def prepare(
         observer = SimulatedObserver(participant, seed)
     db = SessionDB(db_path, tuple(f.column for f in protocol.fields))
     try:
-        return _open(protocol, stimset, db, participant, values, resume, simulate, observer)
+        return _open(protocol, stimset, db, participant, values, resume, simulate, observer, order_list)
     except BaseException:
         db.close()
         raise
 
 
-def _open(protocol, stimset, db: SessionDB, participant, values, resume, simulate, observer) -> Prepared | None:
+def _open(
+    protocol, stimset, db: SessionDB, participant, values, resume, simulate, observer, order_list
+) -> Prepared | None:
     stored = db.session_of(participant) if participant is not None else None
     if stored is not None:
         sid = stored["session"]
@@ -128,6 +140,13 @@ def _open(protocol, stimset, db: SessionDB, participant, values, resume, simulat
                     None,
                     f"the session of {participant!r} was begun "
                     f"{'with' if not simulate else 'without'} --simulate; resume it the same way",
+                )
+            if order_list is not None and order_list != stored["order_index"]:
+                raise InputError(
+                    "--list",
+                    None,
+                    f"the session of {participant!r} was begun with list {stored['order_index']}, not {order_list}; "
+                    "resume it without --list (its stored order is kept)",
                 )
             check_display()
             db.resume_session(sid)
@@ -154,8 +173,8 @@ def _open(protocol, stimset, db: SessionDB, participant, values, resume, simulat
                 "to continue it run again with --participant and --resume",
             )
     checked = pt.check_info(protocol, values)
-    index = db.count_sessions()
-    trials = plan_trials(protocol, stimset, participant, index)
+    index = assign_list(protocol, participant, order_list)  # by the participant, never by the sessions stored
+    trials = plan_trials(protocol, stimset, index)
     session = {
         "protocol_name": protocol.name,
         "protocol_file": str(protocol.path.resolve()),
@@ -174,6 +193,24 @@ def _open(protocol, stimset, db: SessionDB, participant, values, resume, simulat
     sid = db.create_session(participant, checked, simulate, session, trials)
     lock = _lock(db, sid, participant, "--participant")
     return Prepared(protocol, stimset, db, participant, checked, sid, False, observer, simulate, lock)
+
+
+def check_rates(protocol: Protocol, stimset: StimulusSet, refresh_hz: float, found: str) -> None:
+    """With ``display.timing = "refuse-nonmultiple"``: InputError naming the first movie of the protocol whose rate
+    does not divide the refresh rate (`found` says where that rate comes from). Keep-duration plays any rate."""
+    if protocol.display.timing != "refuse-nonmultiple":
+        return
+    for block in protocol.blocks:
+        for sid in (*block.practice, *block.stimuli):
+            fps = stimset.stimuli[sid].fps
+            if flips_per_frame(fps, refresh_hz) is None:
+                raise InputError(
+                    protocol.path,
+                    "display.timing",
+                    f"refuse-nonmultiple: movie {sid} is {fps:g} fps and the display refreshes at {refresh_hz:g} "
+                    f"Hz ({found}), not a multiple of {fps:g}; use a display at a multiple of the movie rate, or "
+                    'timing = "keep-duration" (frames held or skipped to keep each movie\'s duration)',
+                )
 
 
 def lock_path(db_path: Path, session: int) -> Path:
@@ -270,34 +307,37 @@ def run(prep: Prepared) -> str:
 
     try:
         refresh, paced = _refresh(screen, protocol, db, sid)
+        check_rates(protocol, prep.stimset, refresh, "measured" if not paced else "display.refresh_hz")
         rows = db.trials(sid)
         todo = [r for r in rows if r.done is None]
         for w in rate_warnings(refresh, [prep.stimset.stimuli[r.stimulus].fps for r in todo]):
             _warn(db, sid, w)
-        show(
-            "resume" if prep.resumed else "instructions",
-            protocol.texts.resume if prep.resumed else protocol.texts.instructions,
-        )
+        if prep.resumed:  # then the instructions again, and the intros of where it stopped (below)
+            show("resume", protocol.texts.resume)
+        show("instructions", protocol.texts.instructions)
         first = rows.index(todo[0]) if todo else len(rows)
+        rated = sum(not r.practice for r in rows)  # "movie k of n" counts the rated movies
         for i in range(first, len(rows)):
-            row, before = rows[i], rows[i - 1] if i else None
+            row, before = rows[i], rows[i - 1] if i > first else None  # a resume begins as a fresh start
             after = rows[i + 1] if i + 1 < len(rows) else None
             block = protocol.block(row.block)
-            if i != first and before.block != row.block:
+            if before is not None and before.block != row.block:
                 show("break", protocol.texts.block_break, row.seq)
-            if (i != first or not prep.resumed) and (before is None or before.block != row.block) and block.intro:
+            if (before is None or before.block != row.block) and block.intro:
                 show("intro", block.intro, row.seq)
-            if row.practice and (i != first or not prep.resumed) and (before is None or not before.practice):
+            if row.practice and (before is None or not before.practice):
                 show("practice", protocol.texts.practice_intro, row.seq)
-            _trial(prep, screen, row, refresh, paced)
+            _trial(prep, screen, row, refresh, paced, rated)
             if row.practice and (after is None or not after.practice or after.block != row.block):
                 show("practice_end", protocol.texts.practice_end, row.seq)
         db.end_session(sid, "completed")
+        _timing_summary(db, sid)
         show("end", protocol.texts.end)
         return "completed"
     except Escaped:
         db.event(sid, "escape", "the participant ended the session")
         db.end_session(sid, "escaped")
+        _timing_summary(db, sid)
         return "escaped"
     except InputError as exc:
         with contextlib.suppress(InputError):  # the database itself may be what failed
@@ -328,12 +368,28 @@ def _refresh(screen, protocol: Protocol, db: SessionDB, sid: int) -> tuple[float
     return measured, False
 
 
+def _timing_summary(db: SessionDB, sid: int) -> None:
+    """The movie timing of the session's trials so far, on stderr and as a ``timing`` event."""
+    rows = db.timing(sid)
+    if not rows:
+        return
+    flagged = [f"trial {seq} {stim}: {flag}" for seq, stim, _, _, flag in rows if flag]
+    worst = max(rows, key=lambda r: abs(r[3] - r[2]))
+    error = (worst[3] - worst[2]) * 1000
+    summary = (
+        f"{len(rows)} trials, {len(flagged)} flagged, worst duration error {error:+.1f} ms (trial {worst[0]} "
+        f"{worst[1]})" + "".join(f"; {f}" for f in flagged)
+    )
+    print(f"morphlab session: timing: {summary}", file=sys.stderr)
+    db.event(sid, "timing", summary)
+
+
 def _warn(db: SessionDB, sid: int, message: str) -> None:
     print(f"morphlab session: warning: {message}", file=sys.stderr)
     db.event(sid, "warning", message)
 
 
-def _trial(prep: Prepared, screen, row: TrialRow, refresh: float, paced: bool) -> None:
+def _trial(prep: Prepared, screen, row: TrialRow, refresh: float, paced: bool, rated: int) -> None:
     from morphlab.experiment.screens.movie import play
     from morphlab.experiment.screens.rating import RatingPage
 
@@ -345,7 +401,10 @@ def _trial(prep: Prepared, screen, row: TrialRow, refresh: float, paced: bool) -
         db.event(sid, "movie", row.stimulus, row.seq)
         stats = play(screen, prep.stimset, stim, refresh, paced, prep.protocol.display.movie_size)
         if stats is not None:
-            db.movie_done(sid, row.seq, stats.as_row())
+            display = prep.protocol.display
+            limit = None if display.max_duration_error_ms is None else display.max_duration_error_ms / 1000
+            flag = stats.flag(limit, display.max_dropped_frames)
+            db.movie_done(sid, row.seq, {**stats.as_row(), "timing_flag": flag})
             break
         screen.confirm_escape()  # no: the interrupted movie is shown again
     base = {f.column: prep.info[f.name] or None for f in prep.protocol.fields}
@@ -362,7 +421,8 @@ def _trial(prep: Prepared, screen, row: TrialRow, refresh: float, paced: bool) -
     stored = db.answers(sid, row.block, row.stimulus, row.practice)
     values = {i: stored[(s.scale, s.part)][0] for i, s in enumerate(block.scales) if (s.scale, s.part) in stored}
     text = (stored.get((FREE_REPORT, "whole")) or (None, ""))[1] or ""
-    page = RatingPage(screen, block, values, text)
+    progress = None if row.practice else (row.trial, rated)
+    page = RatingPage(screen, block, values, text, progress=progress, practice=row.practice)
     db.rating_shown(sid, row.seq)
     db.event(sid, "rating", row.stimulus, row.seq)
 

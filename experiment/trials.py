@@ -1,22 +1,33 @@
 """The trial list of one session: the protocol's blocks and movies, checked against the stimulus set, in order.
 
-Orders: ``fixed`` (as written, the paper's), ``random`` (shuffled within each block, seeded by the
-protocol's seed and the participant id, so the same participant always gets the same order) and
-``counterbalanced`` (row ``k mod n`` of a balanced Latin square for the k-th session in the database).
-``block_order = "counterbalanced"`` rotates the blocks the same way. The order used is stored with the
-session; a resumed session reads it back and never re-draws it.
+Orders of the movies within each block: ``fixed`` (as written, the paper's), ``latin`` (a row of a balanced
+Latin square, Williams' design for first-order carry-over: for n movies n rows, for an odd n the square and its
+mirror, 2n rows) and ``random`` (shuffled, seeded by the protocol's seed and the list). ``block_order = "latin"``
+orders the blocks by a row of their square the same way. ``counterbalanced`` is read as ``latin`` (deprecated).
+
+Which row (the *list*) a session uses depends on the participant alone, never on the database: the list is
+given (``session run --list N``) or a stable hash of the participant id modulo the number of lists
+(`list_count`), so two lab computers give a participant the same list, and test or escaped sessions use up
+none. The list used is stored with the session (``order_index``); a resumed session reads its trial order back
+and never re-draws it. ``session orders`` prints the lists a set of ids gets.
+
+A block's last practice movie is never followed by the same movie: a Latin row that would begin with it has its
+first movie moved to its end, a random draw that would is drawn again, and a fixed order that does is refused.
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from morphlab.errors import InputError
-from morphlab.experiment.protocol import Protocol
+from morphlab.experiment.protocol import Block, Protocol
 from morphlab.manifest import MANIFEST, Entry, StimulusSet
+
+RANDOM_LISTS = 10**6  # draws a random order chooses among (times the rows of a Latin block order)
 
 
 @dataclass(frozen=True)
@@ -56,14 +67,18 @@ def check_stimuli(protocol: Protocol, stimset: StimulusSet) -> None:
                     )
 
 
+def square_rows(n: int) -> int:
+    """Rows of the balanced Latin square of n conditions: n, or 2n for an odd n (the square and its mirror)."""
+    return n if n % 2 == 0 or n == 1 else 2 * n
+
+
 def balanced_latin_square_row(n: int, row: int) -> list[int]:
-    """Row `row` (mod n; mod 2n for odd n, whose square needs its mirror) of a balanced Latin square.
+    """Row `row` (mod `square_rows(n)`) of Williams' balanced Latin square; rows n.. of an odd n are the mirrors.
 
     >>> balanced_latin_square_row(4, 0), balanced_latin_square_row(4, 1)
     ([0, 1, 3, 2], [1, 2, 0, 3])
     """
-    rows = n if n % 2 == 0 else 2 * n
-    r = row % rows
+    r = row % square_rows(n)
     seq, j, k = [], 0, 0
     for i in range(n):
         if i < 2 or i % 2 != 0:
@@ -74,32 +89,87 @@ def balanced_latin_square_row(n: int, row: int) -> list[int]:
     return seq[::-1] if r >= n else seq
 
 
-def plan_trials(protocol: Protocol, stimset: StimulusSet, participant: str, index: int) -> list[PlannedTrial]:
+def list_count(protocol: Protocol) -> int:
+    """How many lists the protocol's orders have: 1 when fixed; for Latin orders the least common multiple of the
+    rows of every square used (the blocks', each block's movies'), so that list k uses row k mod rows of each;
+    random orders `RANDOM_LISTS` draws as many times."""
+    sizes = [len(protocol.blocks)] if protocol.block_order == "latin" else []
+    sizes += [len(b.stimuli) for b in protocol.blocks] if protocol.order == "latin" else []
+    count = math.lcm(*(square_rows(n) for n in sizes))
+    return count * RANDOM_LISTS if protocol.order == "random" else count
+
+
+def assign_list(protocol: Protocol, participant: str, chosen: int | None = None) -> int:
+    """The list of a participant's session: `chosen` (``--list N``) when given, else a stable hash of the id.
+
+    Raises
+    ------
+    InputError
+        For a chosen list outside 0 .. list_count - 1.
+    """
+    count = list_count(protocol)
+    if chosen is None:
+        return int.from_bytes(hashlib.sha256(participant.encode()).digest()[:8], "big") % count
+    if not 0 <= chosen < count:
+        raise InputError(
+            "--list",
+            None,
+            f"expected a list number from 0 to {count - 1} (the orders of {str(protocol.path)!r} have {count} "
+            f"list{'s' if count > 1 else ''}), found {chosen}",
+        )
+    return chosen
+
+
+def _movies(protocol: Protocol, b: int, block: Block, row: int) -> list[str]:
+    """The block's rated movies in the list's order, never beginning with the block's last practice movie."""
+    ids = list(block.stimuli)
+    last = block.practice[-1] if block.practice else None
+    if protocol.order == "latin":
+        ids = [ids[i] for i in balanced_latin_square_row(len(ids), row)]
+        if ids[0] == last:  # the least change to the row's carry-over pairs: one pair replaced
+            ids = ids[1:] + ids[:1]
+    elif protocol.order == "random":
+        digest = hashlib.sha256(f"{protocol.seed}:{row}:{block.id}".encode()).digest()
+        rng = np.random.default_rng(int.from_bytes(digest[:8], "little"))
+        order = rng.permutation(len(ids))
+        while ids[order[0]] == last and len(ids) > 1:  # drawn again from the same generator: deterministic
+            order = rng.permutation(len(ids))
+        ids = [ids[i] for i in order]
+    if ids[0] == last:
+        why = "the block's only rated movie" if len(ids) == 1 else "the first rated movie of the fixed order"
+        raise InputError(
+            protocol.path,
+            f"blocks[{b}].practice",
+            f"the practice movie {last!r} is {why}: it would be shown twice in a row; practise on another movie"
+            + ("" if len(ids) == 1 else ", or put another movie first"),
+        )
+    return ids
+
+
+def plan_trials(protocol: Protocol, stimset: StimulusSet, row: int) -> list[PlannedTrial]:
     """The session's showings in order: per block its practice movies, then its rated movies.
 
     Parameters
     ----------
     protocol, stimset
         Checked with `check_stimuli` first.
-    participant : str
-        The participant id (seeds the random order).
-    index : int
-        How many sessions the database held before this one (row of the counterbalancing square).
+    row : int
+        The session's list (`assign_list`): the row of every Latin square, the draw of a random order.
+
+    Raises
+    ------
+    InputError
+        For an id the set lacks or puts in another block, or a practice movie that the fixed order shows
+        again at once.
     """
     check_stimuli(protocol, stimset)
-    blocks = list(protocol.blocks)
-    if protocol.block_order == "counterbalanced":
-        blocks = [blocks[i] for i in balanced_latin_square_row(len(blocks), index)]
-    digest = hashlib.sha256(f"{protocol.seed}:{participant}".encode()).digest()
-    rng = np.random.default_rng(int.from_bytes(digest[:8], "little"))
+    blocks = list(enumerate(protocol.blocks))
+    if protocol.block_order == "latin":
+        blocks = [blocks[i] for i in balanced_latin_square_row(len(blocks), row)]
     out: list[PlannedTrial] = []
     rated = 0
-    for block in blocks:
-        ids = list(block.stimuli)
-        if protocol.order == "random":
-            ids = [ids[i] for i in rng.permutation(len(ids))]
-        elif protocol.order == "counterbalanced":
-            ids = [ids[i] for i in balanced_latin_square_row(len(ids), index)]
+    for b, block in blocks:
+        ids = _movies(protocol, b, block, row)
         for sid in block.practice:
             out.append(PlannedTrial(len(out) + 1, None, block.id, stimset.stimuli[sid], True))
         for sid in ids:

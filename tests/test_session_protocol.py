@@ -15,7 +15,7 @@ from morphlab.errors import InputError
 from morphlab.experiment.protocol import load_protocol
 from morphlab.experiment.session import prepare
 from morphlab.experiment.timing import FrameStats, rate_warnings
-from morphlab.experiment.trials import balanced_latin_square_row, plan_trials
+from morphlab.experiment.trials import assign_list, plan_trials
 from morphlab.manifest import read_set
 from tests.session_harness import REPO, display, xdisplay  # noqa: F401  (fixtures)
 from tests.stimset import PAPER_IDS, make_set
@@ -83,7 +83,7 @@ def test_manifest_fields_and_movie_hashes_checked(tmp_path):
 
 def test_protocol_field_errors(tmp_path):
     path = _protocol(tmp_path, 'order = "fixed"', 'order = "shuffled"')
-    with pytest.raises(InputError, match=r"session\.order: expected one of fixed, random, counterbalanced"):
+    with pytest.raises(InputError, match=r"session\.order: expected one of fixed, random, latin"):
         load_protocol(path)
     path = _protocol(tmp_path, "movie_size =", "movie_sise =")
     with pytest.raises(InputError, match=r"display\.movie_sise: unknown field \(did you mean 'movie_size'\?\)"):
@@ -122,25 +122,20 @@ def test_used_id_refused_unless_resuming_and_changed_set_refused(tmp_path):
         prepare(PAPER, folder, db, "P01", resume=True)
 
 
-def test_orders_fixed_random_counterbalanced(tmp_path, stimset):
+def test_orders_fixed_random_latin(tmp_path, stimset):
+    """More in tests/test_session_orders.py (Williams squares, lists by participant, practice)."""
     stimset = read_set(stimset)
-    fixed = plan_trials(load_protocol(PAPER), stimset, "P01", 0)
+    fixed = plan_trials(load_protocol(PAPER), stimset, 0)
     ids = [t.stimulus.id for t in fixed]
     assert ids[:5] == [f"kata_{m}" for m in ("hstmm-constant", "hstmm-constant-notw", "hstmm-continuous",
                                              "hstmm-continuous-notw", "pca")]  # fmt: skip
     assert [t.trial for t in fixed] == list(range(1, 13)) and {t.block for t in fixed[5:]} == {"locomotion"}
     random = load_protocol(_protocol(tmp_path, 'order = "fixed"', 'order = "random"'))
-    a, b = (plan_trials(random, stimset, p, 0) for p in ("P01", "P02"))
-    assert [t.stimulus.id for t in a] == [t.stimulus.id for t in plan_trials(random, stimset, "P01", 5)]
+    a, b = (plan_trials(random, stimset, assign_list(random, p)) for p in ("P01", "P02"))
     assert [t.stimulus.id for t in a] != [t.stimulus.id for t in b]
     assert sorted(t.stimulus.id for t in a[:5]) == sorted(ids[:5])  # shuffled within the block
-    counter = load_protocol(_protocol(tmp_path, 'block_order = "fixed"', 'block_order = "counterbalanced"'))
-    assert plan_trials(counter, stimset, "P01", 1)[0].block == "locomotion"
-    rows = [balanced_latin_square_row(4, r) for r in range(4)]
-    for pos in range(4):  # each item once per position, each ordered pair once
-        assert sorted(r[pos] for r in rows) == [0, 1, 2, 3]
-    pairs = [(r[i], r[i + 1]) for r in rows for i in range(3)]
-    assert len(set(pairs)) == 12
+    latin = load_protocol(_protocol(tmp_path, 'block_order = "fixed"', 'block_order = "latin"'))
+    assert plan_trials(latin, stimset, 1)[0].block == "locomotion"
 
 
 def test_frame_statistics():

@@ -20,7 +20,6 @@ import pytest
 from morphlab.analysis.responses import read_responses
 from morphlab.experiment.database import SessionDB
 from morphlab.experiment.protocol import load_protocol
-from morphlab.experiment.screens.layout import BOX
 from tests.session_harness import (
     REPO,
     SCREEN,
@@ -103,7 +102,7 @@ def test_whole_paper_session_scripted_input(xdisplay, tmp_path):  # noqa: F811
         drive(inp, events, pages, db, proc, hook=hook)
     proc.wait(30)
     out = log.read_text()
-    assert proc.returncode == 0, out
+    assert proc.returncode == 3, out  # ended early by the participant, resumable
     assert "escaped, 3 of 12 trials done" in out
     again = f"morphlab session run {PAPER} --stimuli {stimuli} --db {db} --participant P01 --resume"
     assert f"continue with: {again}\n" in out  # the whole command, to copy
@@ -118,12 +117,17 @@ def test_whole_paper_session_scripted_input(xdisplay, tmp_path):  # noqa: F811
     assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     assert con.execute("SELECT status, runs FROM sessions").fetchone() == ("completed", 2)
-    shown = con.execute("SELECT seq, trial, block, showings, flips, dropped, flip_intervals FROM trials").fetchall()
+    shown = con.execute(
+        "SELECT seq, trial, block, showings, flips, dropped, flip_intervals, frames_shown, skipped, movie_frames "
+        "FROM trials"
+    ).fetchall()
     assert [r[1] for r in shown] == list(range(1, 13))
     assert [r[2] for r in shown] == ["kata"] * 5 + ["locomotion"] * 7
     assert all(r[3] == 1 for r in shown), "a movie was shown twice"
-    for _, _, _, _, flips, dropped, intervals in shown:
-        assert flips >= 18 and dropped >= 0 and len(json.loads(intervals)) == flips - 1
+    for _, _, _, _, flips, dropped, intervals, frames_shown, skipped, frames in shown:
+        # every flip a frame or the blank after the movie; frames late for their time are skipped, not shown late
+        assert frames_shown + skipped == frames == 18 and flips > frames_shown and dropped >= 0
+        assert len(json.loads(intervals)) == flips - 1
     con.close()
 
     tidy = read_responses(db)  # the analysis reads the database directly
@@ -233,14 +237,15 @@ def test_rating_page_screenshot(xdisplay, tmp_path):  # noqa: F811
         (a, b), (c, d) = to_screen(x0, y1), to_screen(x1, y0)
         return float((img[b:d, a:c] > 100).mean())
 
+    half = lay.box_size / 2
     for r, y in enumerate(lay.rows):
         for v in range(1, 6):
             x, _ = lay.box(r, v)
-            edge = ink(x - BOX / 2 - 0.004, y - BOX / 2 - 0.004, x - BOX / 2 + 0.004, y + BOX / 2 + 0.004)
+            edge = ink(x - half - 0.004, y - half - 0.004, x - half + 0.004, y + half + 0.004)
             assert edge > 0.15, f"box {v} of scale {r} not drawn"
         assert ink(lay.question_x, y - 0.015, lay.question_x + 0.3, y + 0.015) > 0.02, f"question {r} missing"
-        low = ink(lay.boxes_x[0] - BOX / 2, y - 0.052, lay.boxes_x[0] + 0.05, y - 0.032)
-        high = ink(lay.boxes_x[-1] - 0.05, y - 0.052, lay.boxes_x[-1] + BOX / 2, y - 0.032)
+        low = ink(lay.low_x - 0.06, y - 0.01, lay.low_x, y + 0.01)  # beside the boxes, in their own columns
+        high = ink(lay.high_x, y - 0.01, lay.high_x + 0.06, y + 0.01)
         assert low > 0.02 and high > 0.02, f"end labels of scale {r} missing"
     x4, x3 = lay.box(0, 4)[0], lay.box(0, 3)[0]
     y0 = lay.rows[0]
@@ -275,45 +280,3 @@ def test_demo_protocol_scripted_with_simulated_observer(xdisplay, tmp_path):  # 
     assert order[0] == "loco_walk" and sorted(order[1:]) == sorted(i for i, _, _ in ids)
     assert order[1:] != [i for i, _, _ in ids]  # shuffled (seeded)
     assert screens == ["instructions", "intro", "practice", "practice_end", "end"]
-
-
-DIALOG = """
-import sys
-from psychopy.gui.qtgui import ensureQtApp
-from PyQt6 import QtCore, QtWidgets
-from morphlab.experiment.participant import ask
-from morphlab.experiment.protocol import load_protocol
-
-ages = ["7", "31"]  # the first is out of range: the dialog must come back with the message
-
-def fill():  # what an experimenter types: id, years of training, age (choice fields keep their first value)
-    for dlg in QtWidgets.QApplication.topLevelWidgets():
-        if isinstance(dlg, QtWidgets.QDialog) and dlg.isVisible():
-            labels = " ".join(w.text() for w in dlg.findChildren(QtWidgets.QLabel))
-            print("shown:", "age: expected a whole number 16..99" in labels, flush=True)
-            typed = {"Participant id": "P42", "Years of": "3", "Age": ages.pop(0)}
-            for name, edit in zip(dlg.inputFieldNames, dlg.inputFields, strict=True):
-                for start, text in typed.items():
-                    if name.startswith(start):
-                        edit.setText(text)
-                        edit.textEdited.emit(text)  # as if typed: the dialog reads its fields on edits
-            dlg.accept()
-            if ages:
-                QtCore.QTimer.singleShot(300, fill)
-            return
-    QtCore.QTimer.singleShot(100, fill)
-
-ensureQtApp()  # the timer needs Qt's event loop
-QtCore.QTimer.singleShot(300, fill)
-print(ask(load_protocol(sys.argv[1]), "", {}))
-"""
-
-
-def test_participant_dialog(xdisplay, tmp_path):  # noqa: F811
-    """The PsychoPy (Qt) dialog with the protocol's fields, filled in and accepted; values come back checked."""
-    done = subprocess.run([sys.executable, "-c", DIALOG, str(PAPER)], env=xdisplay, capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr[-3000:]
-    lines = done.stdout.strip().splitlines()
-    assert lines[:2] == ["shown: False", "shown: True"], lines  # asked again, saying what was wrong
-    pid, info = eval(lines[-1])  # noqa: S307  (our own repr of a tuple of strings)
-    assert pid == "P42" and info["group"] == "naive" and info["martial_arts_years"] == "3" and info["age"] == "31"

@@ -1,9 +1,12 @@
-"""Movie playback locked to the display: every movie frame shown for the same number of refreshes.
+"""Movie playback that keeps the movie's duration on the display's refreshes.
 
-Frames are decoded ahead by ffmpeg (imageio-ffmpeg) in a background thread and uploaded into one texture;
-frame k is shown on refreshes k*n .. k*n+n-1 (n = refresh rate / movie rate), so no frame is skipped and
-the timing of each flip is recorded. Without vsync (Xvfb, some drivers) flips return at once; the player
-then paces them itself at the protocol's refresh rate and says so in the statistics.
+Frames are decoded ahead by ffmpeg (imageio-ffmpeg) in a background thread and uploaded into one texture.
+Movie frame k is due at t0 + k/fps on the display clock (t0: the flip of frame 0); every refresh shows the
+frame due for the larger part of it (`timing.due_frame`), so a movie lasts its own duration whether or not its
+rate divides the refresh rate: frames are held for an extra refresh where the schedule says so, and frames
+whose time passed while a flip was late are skipped (decoded, never uploaded). The time of each flip is
+recorded, the last one being the blank after the movie. Without vsync (Xvfb, some drivers) flips return at
+once; the player then paces them itself at the protocol's refresh rate and says so in the statistics.
 
 The decoded stream is checked against the manifest entry: the size the decoder reports before any frame is
 uploaded (the texture has the entry's size), and the number of frames decoded; a movie that differs is an
@@ -13,7 +16,9 @@ InputError naming the manifest and the stimulus, so the session stops instead of
 from __future__ import annotations
 
 import ctypes
+import math
 import queue
+import sys
 import threading
 
 import imageio_ffmpeg
@@ -23,11 +28,14 @@ from pyglet import gl
 
 from morphlab.errors import InputError
 from morphlab.experiment.screens.ui import Screen, wait_until
-from morphlab.experiment.timing import FrameStats
+from morphlab.experiment.timing import FrameStats, due_frame, held_frames
 from morphlab.manifest import MANIFEST, Entry, StimulusSet
 
 _AHEAD = 30  # decoded frames buffered ahead of the display
 _PREFILL = 10  # frames decoded before the first flip (ffmpeg starts slower than it runs)
+# while a movie plays, a thread waiting for the GIL gets it within this many seconds (Python's default, 5 ms, is
+# most of a 144 Hz period: the flip waited for the decoder thread's turn)
+_SWITCH = 0.0005
 
 
 class _Decoder(threading.Thread):
@@ -98,10 +106,26 @@ def play(
         return InputError(sset.folder / MANIFEST, f"stimulus {stim.id}", f"movie {stim.file!r} {what}")
 
     decoder = _Decoder(stim.path, (w, h))
-    times: list[float] = []
-    shown = 0
+    times: list[float] = []  # flip times, the last one the blank after the movie
+    refreshes: list[int] = []  # the refresh number of each flip
+    shown: list[int] = []  # the movie frame of each flip
+    decoded = 0
+
+    def take() -> bytes:
+        """The next decoded frame; InputError when the movie ends (or fails) before the manifest's count."""
+        nonlocal decoded
+        frame = decoder.frames.get()
+        if frame is None:
+            if decoder.error is not None:
+                raise refuse(f"cannot be decoded ({decoder.error})")
+            raise refuse(f"decodes to {decoded} frames, the manifest says {stim.frames}")
+        decoded += 1
+        return frame
+
     screen.clear_input()
     decoder.ready.wait()
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(_SWITCH)
     try:
         if decoder.size is not None and decoder.size != (w, h):
             raise refuse(f"decodes to {decoder.size[0]}x{decoder.size[1]} pixels, the manifest says {w}x{h}")
@@ -113,29 +137,54 @@ def play(
         image = visual.ImageStim(
             win, image=np.zeros((h, w, 3)), size=size, units="pix", flipVert=True, interpolate=size_mode != "native"
         )
-        repeats = max(1, round(refresh_hz / stim.fps))
         period = 1.0 / refresh_hz
-        while (frame := decoder.frames.get()) is not None:
-            if shown == stim.frames:
-                raise refuse(f"decodes to more than {stim.frames} frames, the manifest says {stim.frames}")
-            _upload(image, frame, w, h)
-            shown += 1
-            for _ in range(repeats):
-                image.draw()
-                if paced and times:  # the next refresh slot after now, as a display with vsync would
-                    slot = max(len(times), int(np.ceil((core.getTime() - times[0]) / period)))
-                    wait_until(times[0] + slot * period)
-                times.append(screen.flip())
-                if any(k.name == "escape" for k in screen.keys()):
-                    return None
+        refresh, current = 0, -1  # refresh number of the coming flip (0: frame 0's), frame in the texture
+        while (k := due_frame(refresh, stim.fps, refresh_hz)) < stim.frames:
+            while decoded <= k:  # frames whose time has passed are taken from the decoder, never uploaded
+                frame = take()
+            if k != current:
+                _upload(image, frame, w, h)
+                current = k
+            image.draw()
+            if times:  # the refresh the flip can still reach: later than planned when the upload outlasted it
+                refresh = max(refresh, _next_refresh(times, refreshes, period))
+                if due_frame(refresh, stim.fps, refresh_hz) >= stim.frames:
+                    break  # past the movie's end: the blank instead
+            _flip(screen, times, refreshes, refresh, paced, period)
+            shown.append(k)
+            if any(key.name == "escape" for key in screen.keys()):
+                return None
+            refresh = _next_refresh(times, refreshes, period)
+        _flip(screen, times, refreshes, refresh, paced, period)  # the blank, due at t0 + frames / fps
+        while decoded < stim.frames:  # frames skipped at the end are counted too
+            take()
+        if decoder.frames.get() is not None:
+            raise refuse(f"decodes to more than {stim.frames} frames, the manifest says {stim.frames}")
         if decoder.error is not None:
             raise refuse(f"cannot be decoded ({decoder.error})")
-        if shown != stim.frames:
-            raise refuse(f"decodes to {shown} frames, the manifest says {stim.frames}")
     finally:
+        sys.setswitchinterval(switch)
         decoder.stop.set()
-        win.flip()  # blank screen after the last frame
-    return FrameStats(refresh_hz, paced, stim.fps, stim.frames, shown, np.diff(np.asarray(times)))
+        win.flip()  # a blank screen also when the movie was refused or interrupted
+    held = held_frames(shown, refreshes, stim.frames, stim.fps, refresh_hz)
+    return FrameStats(refresh_hz, paced, stim.fps, stim.frames, len(set(shown)), np.diff(np.asarray(times)), held)
+
+
+def _next_refresh(times: list[float], refreshes: list[int], period: float) -> int:
+    """The first refresh a flip requested now can reach: the one after the last flip's, or later when the work
+    since the last flip outlasted it."""
+    return refreshes[-1] + max(1, math.ceil((core.getTime() - times[-1]) / period))
+
+
+def _flip(screen: Screen, times: list[float], refreshes: list[int], refresh: int, paced: bool, period: float):
+    """Flip for refresh number `refresh` and record when it happened and which refresh it was: paced, at its
+    slot on the clock of the first flip; with vsync, where the display put it (a late flip counts as later)."""
+    if paced and times:
+        wait_until(times[0] + refresh * period)
+    times.append(screen.flip())
+    if len(times) > 1:
+        refresh = refreshes[-1] + max(1, round((times[-1] - times[-2]) / period))
+    refreshes.append(refresh)
 
 
 def _upload(image: visual.ImageStim, frame: bytes, w: int, h: int) -> None:

@@ -33,42 +33,68 @@ class RatingPage:
         Ratings given earlier (scale index -> value), e.g. before a crash.
     text : str
         The free report typed earlier.
+    progress : (k, n) or None
+        This is movie k of n: shown (top right) with the protocol's ``texts.progress``; None shows none.
+    practice : bool
+        A practice movie's page: marked with ``texts.practice_label`` (top left).
     """
 
-    def __init__(self, screen: Screen, block: Block, values: dict[int, int] | None = None, text: str = ""):
+    def __init__(
+        self,
+        screen: Screen,
+        block: Block,
+        values: dict[int, int] | None = None,
+        text: str = "",
+        progress: tuple[int, int] | None = None,
+        practice: bool = False,
+    ):
         self.screen, self.block = screen, block
         self.values: dict[int, int] = dict(values or {})
-        win = screen.win
+        win, texts = screen.win, screen.texts
         self.layout = lay = layout(len(block.scales), win.size[0] / win.size[1])
         fg, bg = screen.display.foreground, screen.display.background
+        box, size = lay.box_size, lay.row_height
+
+        def fitted(text, pos, height, width, anchor, color=None):
+            return _fit(screen.text(text, pos, height * lay.scale, wrap=width, anchor=anchor, color=color), width, size)
+
         self.questions = [
-            screen.text(s.question, (lay.question_x, y), 0.024, wrap=lay.question_wrap, anchor="left")
+            fitted(s.question, (lay.question_x, y), 0.024, lay.question_wrap, "left")
             for s, y in zip(block.scales, lay.rows, strict=True)
         ]
-        left, right = lay.boxes_x[0] - BOX / 2, lay.boxes_x[-1] + BOX / 2
         self.ends = [
             stim
             for s, y in zip(block.scales, lay.rows, strict=True)
             for stim in (
-                screen.text(s.low, (left, y - 0.042), 0.017, anchor="left"),
-                screen.text(s.high, (right, y - 0.042), 0.017, anchor="right"),
+                fitted(s.low, (lay.low_x, y), 0.017, lay.label_width, "right"),
+                fitted(s.high, (lay.high_x, y), 0.017, lay.label_width, "left"),
             )
         ]
+        self.header = []  # the practice mark (top left) and the progress (top right)
+        header = {"height": 0.022 * lay.scale, "wrap": lay.right - 0.02}  # each in its half of the width
+        if practice:
+            pos = (lay.question_x, lay.header_y)
+            self.header.append(screen.text(texts.practice_label, pos, color=HIGHLIGHT, anchor="left", **header))
+        if progress is not None and texts.progress:
+            label = texts.progress.format(k=progress[0], n=progress[1])
+            self.header.append(screen.text(label, (lay.right, lay.header_y), anchor="right", **header))
         boxes = [
-            visual.Rect(win, width=BOX, height=BOX, pos=lay.box(r, v), lineColor=fg, fillColor=None, lineWidth=2)
+            visual.Rect(win, width=box, height=box, pos=lay.box(r, v), lineColor=fg, fillColor=None, lineWidth=2)
             for r in range(len(block.scales))
             for v in range(1, SCALE_POINTS + 1)
         ]
+        digit = 0.026 * box / BOX
         digits = [
-            screen.text(str(v), lay.box(r, v), 0.026)
+            screen.text(str(v), lay.box(r, v), digit)
             for r in range(len(block.scales))
             for v in range(1, SCALE_POINTS + 1)
         ]
-        self.chosen = visual.Rect(win, width=BOX, height=BOX, lineColor=fg, fillColor=fg)
-        self.chosen_digits = [screen.text(str(v), height=0.026, color=bg) for v in range(1, SCALE_POINTS + 1)]
+        self.chosen = visual.Rect(win, width=box, height=box, lineColor=fg, fillColor=fg)
+        self.chosen_digits = [screen.text(str(v), height=digit, color=bg) for v in range(1, SCALE_POINTS + 1)]
         self.frame = visual.Rect(win, lineColor=HIGHLIGHT, lineWidth=2, fillColor=None)
+        prompt = block.free_report.prompt
         self.prompt = screen.text(
-            block.free_report.prompt, (lay.question_x, lay.prompt_y), 0.022, wrap=1.2, anchor="left"
+            prompt, (lay.question_x, lay.prompt_y), 0.022 * lay.scale, lay.text_size[0], anchor="left"
         )
         self.textbox = visual.TextBox2(
             win,
@@ -76,7 +102,7 @@ class RatingPage:
             font=screen.display.font,
             pos=lay.text_pos,
             size=lay.text_size,
-            letterHeight=0.022,
+            letterHeight=0.022 * lay.scale,
             color=fg,
             borderColor=fg,
             fillColor=None,
@@ -85,12 +111,14 @@ class RatingPage:
             alignment="top-left",
         )
         self.button = visual.Rect(win, width=lay.button_size[0], height=lay.button_size[1], pos=lay.button_pos)
-        self.button_label = screen.text(screen.texts.continue_label, lay.button_pos, 0.026)
-        self.missing = screen.text(screen.texts.missing, (0, lay.button_pos[1] + 0.055), 0.02, color="tomato")
-        self.show_missing = False
+        self.button_label = screen.text(texts.continue_label, lay.button_pos, 0.026 * lay.scale)
+        self.missing = screen.text(texts.missing, (0, lay.button_pos[1] + 0.055), 0.02 * lay.scale, color="tomato")
+        self.show_missing = False  # set by a Continue with gaps, cleared when the last gap is filled
         self.focus = 0  # 0..n-1 scales, n text box, n+1 Continue
         # the unchanging part drawn once into one texture: text rendering is slow (llvmpipe: ~150 ms a page)
-        self.static = visual.BufferImageStim(win, stim=[*self.questions, *self.ends, *boxes, *digits, self.prompt])
+        self.static = visual.BufferImageStim(
+            win, stim=[*self.header, *self.questions, *self.ends, *boxes, *digits, self.prompt]
+        )
         self._style: tuple | None = None
 
     # --- drawing -------------------------------------------------------------------------------------------
@@ -109,7 +137,7 @@ class RatingPage:
         self.textbox.draw()
         self.button.draw()
         self.button_label.draw()
-        if self.show_missing:
+        if self.warning():
             self.missing.draw()
 
     def _restyle(self, focus: int, ready: bool) -> None:
@@ -117,8 +145,8 @@ class RatingPage:
         fg, bg = self.screen.display.foreground, self.screen.display.background
         self._style = (focus, ready)
         if focus < n:
-            self.frame.pos = ((lay.question_x + lay.boxes_x[-1] + BOX) / 2, lay.rows[focus] - 0.012)
-            self.frame.size = (lay.boxes_x[-1] + BOX - lay.question_x + 0.01, 0.085)
+            self.frame.pos = ((lay.question_x + lay.right) / 2, lay.rows[focus])
+            self.frame.size = (lay.right - lay.question_x + 0.02, lay.row_height + 0.004)
         self.textbox.borderColor = HIGHLIGHT if focus == n else fg
         self.button.fillColor = fg if ready else None
         self.button.lineColor = HIGHLIGHT if focus == n + 1 else fg
@@ -135,6 +163,18 @@ class RatingPage:
 
     def complete(self) -> bool:
         return not self.gaps()
+
+    def warning(self) -> bool:
+        """Whether the "please answer every scale" warning shows: after a Continue with gaps, until none is left."""
+        if self.show_missing and self.complete():
+            self.show_missing = False  # gone for good: a later gap (a required report emptied) waits for Continue
+        return self.show_missing
+
+    def text_boxes(self) -> dict[str, list[tuple[float, float, float, float]]]:
+        """Where the page's texts are drawn, (x0, y0, x1, y1) in height units: questions, end labels (low, high
+        of each scale in turn) and the header."""
+        return {"questions": [_extent(s) for s in self.questions], "ends": [_extent(s) for s in self.ends],
+                "header": [_extent(s) for s in self.header]}  # fmt: skip
 
     def _set_focus(self, focus: int) -> None:
         n = len(self.block.scales)
@@ -242,3 +282,24 @@ class RatingPage:
     @staticmethod
     def _inside(pos, size, x: float, y: float) -> bool:
         return abs(x - pos[0]) <= size[0] / 2 and abs(y - pos[1]) <= size[1] / 2
+
+
+def _extent(stim: visual.TextStim) -> tuple[float, float, float, float]:
+    """(x0, y0, x1, y1) of a text as laid out, in height units (anchored left, right or centre; centred
+    vertically)."""
+    w, h = (v / stim.win.size[1] for v in stim.boundingBox)  # pixels, whatever the stim's units
+    x, y = stim.pos
+    x0 = {"left": x, "right": x - w}.get(stim.anchorHoriz, x - w / 2)
+    return x0, y - h / 2, x0 + w, y + h / 2
+
+
+def _fit(stim: visual.TextStim, width: float, height: float) -> visual.TextStim:
+    """The text made smaller until it fits its column (a word longer than the column) and its row (too many
+    lines): it never reaches a neighbour."""
+    for _ in range(12):
+        x0, y0, x1, y1 = _extent(stim)
+        if x1 - x0 <= width and y1 - y0 <= height:
+            break
+        stim.height = stim.height * max(0.7, 0.97 * min(width / (x1 - x0), height / (y1 - y0)))
+        stim.setText(log=False)  # lay it out again now (PsychoPy would on the next draw)
+    return stim

@@ -56,8 +56,11 @@ def cases(n: int):
     )
 
 
-def record(prop: str, argv, check) -> None:
-    """Run one example's checks; a failure is kept with its command line, so every failing case is listed."""
+def record(prop: str, argv, check, code) -> None:
+    """Run one example's checks and count its exit code; a failure is kept with its command line, so every
+    failing case is listed."""
+    TALLY.add(prop, f"exit {code}")
+    event(f"{prop}: exit {code}")
     try:
         check()
     except AssertionError as exc:
@@ -221,9 +224,7 @@ def test_build_with_mutated_protocols_and_outputs(inputs, built, tmp_path_factor
                     assert (work / out).resolve() in e.path.resolve().parents, (argv, e.file)
                 assert not [k for k in after if k.endswith(".part")], (argv, "temporary files left", diff)
 
-        record("build", [*argv, f"mutations: {muts}", f"prebuilt set/: {prebuilt}"], check)
-        TALLY.add("build", f"exit {code}")
-        event(f"build: exit {code}")
+        record("build", [*argv, f"mutations: {muts}", f"prebuilt set/: {prebuilt}"], check, code)
 
     prop()
     no_failures("build")
@@ -277,9 +278,7 @@ def test_render_with_hostile_arguments_and_settings(inputs, tmp_path_factory, ca
                     assert sorted(target.glob("*.png")), (argv, "no PNG frames")
                 assert not [k for k in after if k.endswith(".part")], (argv, "temporary files left")
 
-        record("render", [*argv, f"settings: {settings_muts}"], check)
-        TALLY.add("render", f"exit {code}")
-        event(f"render: exit {code}")
+        record("render", [*argv, f"settings: {settings_muts}"], check, code)
 
     prop()
     no_failures("render")
@@ -364,9 +363,7 @@ def test_preview_with_mutated_manifests_and_outputs(inputs, built, tmp_path_fact
                 assert (work / target).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
                 assert not [k for k in after if k.endswith(".part")], (argv, "temporary files left")
 
-        record("preview", [*argv, f"manifest: {what}"], check)
-        TALLY.add("preview", f"exit {code}")
-        event(f"preview: exit {code}")
+        record("preview", [*argv, f"manifest: {what}"], check, code)
 
     prop()
     no_failures("preview")
@@ -436,9 +433,7 @@ def test_session_run_with_mutations(inputs, built, runner, study, tmp_path_facto
                                           f"WHERE s.participant = '{participant}' AND t.done IS NOT NULL")  # fmt: skip
                 assert done[0][0] >= 2, (argv, "session ended without its trials done", done)
 
-        record("session", [*argv, what], check)
-        TALLY.add("session", f"exit {code}")
-        event(f"session: exit {code}")
+        record("session", [*argv, what], check, code)
 
     prop()
     no_failures("session")
@@ -518,9 +513,7 @@ def test_export_with_damaged_databases_and_hostile_outputs(inputs, study, tmp_pa
                     assert len(rows) == responses, (argv, len(rows), responses)
                 assert not [k for k in after if k.endswith(".part")], (argv, "temporary files left")
 
-        record("export", [*argv, f"db: {kind}"], check)
-        TALLY.add("export", f"exit {code}")
-        event(f"export: exit {code}")
+        record("export", [*argv, f"db: {kind}"], check, code)
 
     prop()
     no_failures("export")
@@ -574,9 +567,7 @@ def test_analyze_reads_the_named_database_and_no_other(inputs, study, tmp_path_f
             if code == 0:
                 assert (work / out / "report.html").is_file()
 
-        record("analyze", [*argv, f"literal: {literal}, decoy: {decoy}"], check)
-        TALLY.add("analyze", f"exit {code}")
-        event(f"analyze: exit {code}")
+        record("analyze", [*argv, f"literal: {literal}, decoy: {decoy}"], check, code)
 
     prop()
     no_failures("analyze")

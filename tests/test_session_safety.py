@@ -54,14 +54,18 @@ def _one_line(done: subprocess.CompletedProcess, *says: str) -> str:
     return lines[0]
 
 
+def _query(db: Path, sql: str, params: tuple = ()) -> list[tuple]:
+    con = sqlite3.connect(db)
+    try:
+        return con.execute(sql, params).fetchall()
+    finally:
+        con.close()
+
+
 def _sessions(db: Path) -> list[tuple]:
     if not db.exists():
         return []
-    con = sqlite3.connect(db)
-    try:
-        return con.execute("SELECT participant, status, protocol_name FROM sessions ORDER BY session").fetchall()
-    finally:
-        con.close()
+    return _query(db, "SELECT participant, status, protocol_name FROM sessions ORDER BY session")
 
 
 def _edit_manifest(folder: Path, edit) -> None:
@@ -103,9 +107,7 @@ def test_resume_refuses_a_movie_replaced_with_its_manifest_entry_updated(tmp_pat
     prep = prepare(PAPER, folder, db, "P01", INFO)
     prep.close()
     entry = manifest.read_set(folder).stimuli["loco_limp"]
-    con = sqlite3.connect(db)
-    recorded = con.execute("SELECT sha256 FROM trials WHERE stimulus = 'loco_limp'").fetchone()[0]
-    con.close()
+    recorded = _query(db, "SELECT sha256 FROM trials WHERE stimulus = 'loco_limp'")[0][0]
     assert recorded == entry.sha256 == manifest.sha256_file(entry.path)  # the row says what will be shown
 
     write_movie(entry.path, 4, seed=99)  # replaced during a break; the manifest's entry and set hash updated
@@ -250,19 +252,11 @@ def _start(cmd: list[str], env: dict, out: Path) -> subprocess.Popen:
 
 
 def _order(db: Path) -> list[str]:
-    con = sqlite3.connect(db)
-    try:
-        return [r[0] for r in con.execute("SELECT stimulus FROM trials ORDER BY seq")]
-    finally:
-        con.close()
+    return [r[0] for r in _query(db, "SELECT stimulus FROM trials ORDER BY seq")]
 
 
 def _answers(db: Path) -> list[tuple]:
-    con = sqlite3.connect(db)
-    try:
-        return con.execute("SELECT stimulus, scale, value, text FROM responses ORDER BY stimulus, scale").fetchall()
-    finally:
-        con.close()
+    return _query(db, "SELECT stimulus, scale, value, text FROM responses ORDER BY stimulus, scale")
 
 
 def test_sigkill_leaves_a_stale_lock_that_resume_takes_over(xdisplay, tmp_path):  # noqa: F811
@@ -299,11 +293,9 @@ def test_movie_swapped_during_the_session_stops_it_cleanly(xdisplay, tmp_path): 
     err = log.with_suffix(".err").read_text().strip().splitlines()
     assert [line for line in err if not line.startswith("morphlab session: warning:")] == [err[-1]], err
     assert err[-1].startswith(f"morphlab session run: {stimuli.resolve() / 'manifest.json'}, stimulus {victim}.sha256")
-    con = sqlite3.connect(db)
-    done = [r[0] for r in con.execute("SELECT stimulus FROM trials WHERE done IS NOT NULL ORDER BY seq")]
-    shown = con.execute("SELECT showings FROM trials WHERE stimulus = ? AND practice = 0", (victim,)).fetchone()[0]
-    events = [r[0] for r in con.execute("SELECT detail FROM events WHERE kind = 'error'")]
-    con.close()
+    done = [r[0] for r in _query(db, "SELECT stimulus FROM trials WHERE done IS NOT NULL ORDER BY seq")]
+    shown = _query(db, "SELECT showings FROM trials WHERE stimulus = ? AND practice = 0", (victim,))[0][0]
+    events = [r[0] for r in _query(db, "SELECT detail FROM events WHERE kind = 'error'")]
     assert _sessions(db)[0][1] == "stopped" and shown == 0 and len(events) == 1
     kept = "the session stopped, every answer stored before is kept (--resume continues it)"
     assert err[-1] == f"morphlab session run: {events[0]}; {kept}"

@@ -55,11 +55,16 @@ COLUMNS: tuple[Column, ...] = (
     Column("sex", "str", False, "participant sex as reported (constant per participant)"),
     Column("martial_arts", "flag", False, "participant has >= 1 year of martial-arts training: yes / no"),
     Column("simulated", "flag", False, "yes on every row of simulated observers (the report labels them)"),
+    Column("test", "flag", False, "yes on every row of a session run with --test (analyze leaves them out)"),
+    Column(
+        "repetition", "int", False, "showing of the movie to the participant, 1-based (protocol repeats)",
+        low=1, high=MAX_TRIAL,
+    ),
 )
 REQUIRED = tuple(c.name for c in COLUMNS if c.required)
-PARTICIPANT_FIELDS = ("group", "age", "sex", "martial_arts", "simulated")  # constant per participant
+PARTICIPANT_FIELDS = ("group", "age", "sex", "martial_arts", "simulated", "test")  # constant per participant
 STIMULUS_FIELDS = ("method",)  # constant per (block, stimulus)
-ANSWER_KEY = ("participant", "block", "stimulus", "part", "scale")  # one rating per key
+ANSWER_KEY = ("participant", "block", "stimulus", "repetition", "part", "scale")  # one rating per key
 FLAGS = ("yes", "no")
 
 _SQL_TYPES = {"int": "INTEGER", "rating": "INTEGER", "seconds": "REAL"}
@@ -318,7 +323,7 @@ def check_responses(
             _fail_where(
                 source,
                 where,
-                ~s.isin(FLAGS) & ~((s == "") & (col.name == "simulated")),
+                ~s.isin(FLAGS) & ~((s == "") & (col.name in ("simulated", "test"))),
                 col.name,
                 " or ".join(FLAGS),
                 s,
@@ -382,14 +387,16 @@ def _check_constant(source, where, cells: pd.DataFrame, key, fields: list[str]) 
 
 
 def _check_duplicates(source, where, cells: pd.DataFrame) -> None:
-    """One rating per answer key; cells keeps the positional index of the full table."""
-    dup = cells.duplicated(list(ANSWER_KEY), keep=False)
+    """One rating per answer key (without a repetition column: one showing each); cells keeps the positional
+    index of the full table."""
+    key = [c for c in ANSWER_KEY if c in cells.columns]
+    dup = cells.duplicated(key, keep=False)
     if dup.any():
-        first = cells.loc[dup, list(ANSWER_KEY)].iloc[0]
-        same = cells.index[(cells[list(ANSWER_KEY)] == first).all(axis=1)]
+        first = cells.loc[dup, key].iloc[0]
+        same = cells.index[(cells[key] == first).all(axis=1)]
         raise InputError(
             source,
-            f"{where[same[1]]}, columns {', '.join(ANSWER_KEY)}",
-            f"expected one rating per participant, block, stimulus, part and scale; found "
+            f"{where[same[1]]}, columns {', '.join(key)}",
+            f"expected one rating per {', '.join(key[:-1])} and {key[-1]}; found "
             f"{'/'.join(first.astype(str))} again (first at {where[same[0]]})",
         )

@@ -335,7 +335,7 @@ def simulate_study(
         .sort_values(["participant", "trial", "_q", "part"], kind="stable")
         .drop(columns="_q")
     )
-    columns = [c.name for c in rsp.COLUMNS]
+    columns = [c.name for c in rsp.COLUMNS if c.name in responses.columns]  # one showing each, no test rows
     return SimulatedStudy(responses[columns].reset_index(drop=True), coding, _metrics(movies, rng))
 
 

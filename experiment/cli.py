@@ -41,7 +41,13 @@ def register(jobs) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     r.add_argument("protocol", help="session protocol TOML (e.g. protocols/session_paper.toml)")
-    r.add_argument("--stimuli", required=True, help="stimulus set folder (holds manifest.json)")
+    r.add_argument(
+        "--stimuli",
+        required=True,
+        action="append",
+        metavar="SET",
+        help="stimulus set folder (holds manifest.json); once per set where the protocol's movies come from several",
+    )
     r.add_argument("--db", default="sessions.db", help="session database (SQLite; default: sessions.db)")
     r.add_argument("--participant", help="pseudonymous participant id (asked in a dialog when absent)")
     r.add_argument(
@@ -55,6 +61,12 @@ def register(jobs) -> None:
     )
     r.add_argument("--seed", type=int, default=0, help="seed of the simulated observer (default 0)")
     r.add_argument("--list", type=int, metavar="N", help=LIST_HELP)
+    r.add_argument(
+        "--test",
+        action="store_true",
+        help="a test of the setup, not a participant: the session and its answers are marked test = yes, and "
+        "analyze leaves them out",
+    )
     r.set_defaults(run=_run)
     o = sub.add_parser(
         "orders",
@@ -66,20 +78,45 @@ def register(jobs) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     o.add_argument("protocol", help="session protocol TOML")
-    o.add_argument("--stimuli", required=True, help="stimulus set folder (holds manifest.json)")
+    o.add_argument("--stimuli", required=True, action="append", metavar="SET", help="stimulus set folder, once per set")
     o.add_argument("--participants", required=True, nargs="+", metavar="ID", help="participant ids")
     o.add_argument("--list", type=int, metavar="N", help=LIST_HELP)
     o.add_argument("--csv", action="store_true", help="CSV, one row per showing, instead of a table")
     o.set_defaults(run=_orders)
     e = sub.add_parser(
         "export",
-        help="write a session database as tidy CSV and one wide CSV per session",
-        epilog="example: morphlab session export sessions.db --out export/",
+        help="write session databases as tidy CSV, one wide CSV, the sessions, events and a codebook",
+        epilog="example: morphlab session export sessions.db --out export/\n"
+        "example (two lab computers): morphlab session export labA.db labB.db --out export/",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    e.add_argument("db", help="session database (read only)")
+    e.add_argument("db", nargs="+", help="session database(s) (read only); several are merged as by 'session merge'")
     e.add_argument("--out", required=True, help="output folder (new, empty, or of an earlier export)")
     e.add_argument("--force", action="store_true", help="replace other files in the output folder (never the database)")
     e.set_defaults(run=_export)
+    m = sub.add_parser(
+        "merge",
+        help="merge the session databases of several lab computers into one",
+        description="Copy every session of the databases into a new one: sessions numbered anew in the order "
+        "given, each keeping its origin (database and session number); a participant found in two databases is "
+        "refused unless it is the same session (then the copy with more answers is kept), and databases of "
+        "different studies (protocol names) or of other stimulus sets for the same protocol are refused. The "
+        "inputs are only read.",
+        epilog="example: morphlab session merge labA.db labB.db --out study.db",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    m.add_argument("db", nargs="+", help="session databases (read only)")
+    m.add_argument("--out", required=True, help="the merged database (a new file; --force replaces one)")
+    m.add_argument("--force", action="store_true", help="replace an existing --out database (never an input)")
+    m.set_defaults(run=_merge)
+    st = sub.add_parser(
+        "status",
+        help="list a database's participants, their sessions' state and flagged trials (reads only)",
+        epilog="example: morphlab session status sessions.db",
+    )
+    st.add_argument("db", nargs="+", help="session database(s) (read only)")
+    st.add_argument("--csv", action="store_true", help="CSV, one row per session, instead of a table")
+    st.set_defaults(run=_status)
 
 
 def _run(args) -> int:
@@ -97,6 +134,7 @@ def _run(args) -> int:
         args.simulate,
         args.seed,
         args.list,
+        args.test,
     )
     if prep is None:
         print("morphlab session: cancelled in the participant dialog; nothing stored", file=sys.stderr)
@@ -109,8 +147,9 @@ def _run(args) -> int:
     done = sum(r.done is not None for r in rows)
     print(f"session of {prep.participant}: {status}, {done} of {len(rows)} trials done, data in {prep.db.path}")
     if status != "completed":
-        again = ["morphlab", "session", "run", args.protocol, "--stimuli", args.stimuli, "--db", args.db]
-        again += ["--participant", prep.participant, "--resume"]
+        again = ["morphlab", "session", "run", args.protocol, *(a for s in args.stimuli for a in ("--stimuli", s))]
+        again += ["--db", args.db, "--participant", prep.participant, "--resume"]
+        again += ["--test"] if args.test else []
         again += ["--simulate", "--seed", str(args.seed)] if args.simulate else []
         again += ["--list", str(args.list)] if args.list is not None else []
         print(f"continue with: {shlex.join(again)}")
@@ -125,11 +164,11 @@ def _orders(args) -> int:
     from morphlab.experiment.participant import check_id
     from morphlab.experiment.protocol import load_protocol
     from morphlab.experiment.trials import assign_list, plan_trials
-    from morphlab.manifest import read_set
+    from morphlab.experiment.stimuli import open_stimuli
     from morphlab.output import spreadsheet_safe
 
     protocol = load_protocol(args.protocol)
-    stimset = read_set(args.stimuli, verify=False)  # the plan needs ids and blocks; run checks the movies
+    stimset = open_stimuli(args.stimuli, verify=False)  # the plan needs ids and blocks; run checks the movies
     ids = [check_id(protocol, p, "--participants") for p in args.participants]
     rows = [assign_list(protocol, p, args.list) for p in ids]
     plans = [(p, row, plan_trials(protocol, stimset, row)) for p, row in zip(ids, rows, strict=True)]
@@ -166,4 +205,19 @@ def _export(args) -> int:
     )
     for p in paths:
         print(p)
+    return 0
+
+
+def _merge(args) -> int:
+    from morphlab.experiment.merge import merge
+
+    summary = merge(args.db, args.out, args.force, log=lambda line: print(f"morphlab session merge: {line}", file=sys.stderr))
+    print(summary)
+    return 0
+
+
+def _status(args) -> int:
+    from morphlab.experiment.status import status
+
+    sys.stdout.write(status(args.db, csv=args.csv))
     return 0

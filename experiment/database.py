@@ -32,11 +32,24 @@ from morphlab.analysis.responses import ANSWER_KEY, COLUMNS, REQUIRED, TABLE, sq
 from morphlab.errors import InputError
 from morphlab.output import connect_sqlite, sqlite_errors
 
-SCHEMA_VERSION = "1"
+SCHEMA_VERSION = "2"
 PRACTICE_TABLE = "practice_responses"
+HISTORY_TABLE = "answer_history"
 EXTRA_COLUMNS = ("session", "answered_at")
-# timing columns of `trials` added after the first databases were made: added to a database that lacks them
-TRIAL_TIMING = {"intended_s": "REAL", "held": "INTEGER", "skipped": "INTEGER", "timing_flag": "TEXT"}
+# columns added after the first databases were made: added (NULL, or the default) to a database that lacks them
+ADDED_COLUMNS = {
+    "trials": {
+        "intended_s": "REAL", "held": "INTEGER", "skipped": "INTEGER", "timing_flag": "TEXT",
+        "repetition": "INTEGER NOT NULL DEFAULT 1",
+    },
+    "sessions": {
+        "test": "INTEGER NOT NULL DEFAULT 0",  # 1: a --test session (its answers marked test = yes)
+        "environment": "TEXT",  # JSON: screen, refresh, pixels per degree, OS, versions (experiment/environment.py)
+        "stimuli": "TEXT",  # JSON list of the session's sets: {"folder", "content_hash"}; NULL: stimuli_dir alone
+        "origin": "TEXT",  # JSON {"db", "session"} of a session merged from another database; NULL where begun here
+    },
+}  # fmt: skip
+RESPONSE_DEFAULTS = {"repetition": "DEFAULT 1"}  # for the rows of a database made before the column
 
 _TABLES = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -60,6 +73,10 @@ CREATE TABLE IF NOT EXISTS trials (
 CREATE TABLE IF NOT EXISTS events (
     id INTEGER PRIMARY KEY, session INTEGER NOT NULL, time TEXT NOT NULL, seq INTEGER, kind TEXT NOT NULL,
     detail TEXT NOT NULL DEFAULT '');
+CREATE TABLE IF NOT EXISTS answer_history (
+    id INTEGER PRIMARY KEY, session INTEGER NOT NULL, practice INTEGER NOT NULL, block TEXT NOT NULL,
+    stimulus TEXT NOT NULL, repetition INTEGER NOT NULL, part TEXT NOT NULL, scale TEXT NOT NULL, value INTEGER,
+    text TEXT, rt_s REAL, answered_at TEXT NOT NULL);
 """
 
 
@@ -82,6 +99,7 @@ class TrialRow:
     content_hash: str
     movie_end: str | None
     done: str | None
+    repetition: int = 1  # the movie's showing to the participant (protocol repeats)
 
 
 class SessionDB:
@@ -109,18 +127,23 @@ class SessionDB:
             with self._tx() as con:
                 con.executescript(_TABLES)
                 con.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (SCHEMA_VERSION,))
-                have = {r[1] for r in con.execute("PRAGMA table_info(trials)")}
-                for col, kind in TRIAL_TIMING.items():
-                    if col not in have:
-                        con.execute(f"ALTER TABLE trials ADD COLUMN {col} {kind}")
+                for table, added in ADDED_COLUMNS.items():
+                    have = {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
+                    for col, kind in added.items():
+                        if col not in have:
+                            con.execute(f"ALTER TABLE {table} ADD COLUMN {col} {kind}")
                 for table in (TABLE, PRACTICE_TABLE):
                     con.execute(sqlite_schema(self.columns).replace(f"EXISTS {TABLE} ", f"EXISTS {table} ", 1))
                     have = {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
                     for col in self.columns:
-                        if col not in have:  # a protocol with more participant fields than earlier ones
-                            con.execute(f'ALTER TABLE {table} ADD COLUMN "{col}"')
+                        if col not in have:  # a protocol with more participant fields, or an older database
+                            con.execute(f'ALTER TABLE {table} ADD COLUMN "{col}" {RESPONSE_DEFAULTS.get(col, "")}')
+                    indexed = [r[2] for r in con.execute(f"PRAGMA index_info({table}_answer)")]
+                    if indexed and indexed != list(ANSWER_KEY):  # an older key (without repetition)
+                        con.execute(f"DROP INDEX {table}_answer")
                     key = ", ".join(f'"{c}"' for c in ANSWER_KEY)
                     con.execute(f"CREATE UNIQUE INDEX IF NOT EXISTS {table}_answer ON {table} ({key})")
+                con.execute("UPDATE meta SET value = ? WHERE key = 'schema'", (SCHEMA_VERSION,))
         except BaseException:
             self.con.close()
             raise
@@ -169,7 +192,7 @@ class SessionDB:
         """
         rows = [
             (t.seq, t.trial, int(t.practice), t.block, t.stimulus.id, t.stimulus.method, str(t.stimulus.path),
-             t.stimulus.sha256, t.stimulus.content_hash, session["manifest_hash"])
+             t.stimulus.sha256, t.stimulus.content_hash, session["manifest_hash"], t.repetition)
             for t in trials
         ]  # fmt: skip
         with sqlite_errors(self.path):
@@ -187,7 +210,7 @@ class SessionDB:
                     sid = cur.lastrowid
                     con.executemany(
                         "INSERT INTO trials (session, seq, trial, practice, block, stimulus, method, file, sha256, "
-                        "content_hash, manifest_hash) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                        "content_hash, manifest_hash, repetition) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                         [(sid, *r) for r in rows],
                     )
             except sqlite3.IntegrityError as exc:
@@ -209,6 +232,17 @@ class SessionDB:
         with self._tx() as con:
             con.execute("UPDATE sessions SET status = ?, ended = ? WHERE session = ?", (status, now(), session))
 
+    def set_environment(self, session: int, environment: dict) -> None:
+        """Store the environment of the session's latest run (`experiment.environment.describe`); each run's is
+        also kept as an ``environment`` event."""
+        text = json.dumps(environment, sort_keys=True)
+        with self._tx() as con:
+            con.execute("UPDATE sessions SET environment = ? WHERE session = ?", (text, session))
+            con.execute(
+                "INSERT INTO events (session, time, kind, detail) VALUES (?, ?, 'environment', ?)",
+                (session, now(), text),
+            )
+
     def event(self, session: int, kind: str, detail: str = "", seq: int | None = None) -> None:
         """Log what the participant was shown or did (screens, escape, warnings): the session's audit trail."""
         with self._tx() as con:
@@ -220,7 +254,7 @@ class SessionDB:
     # --- trials --------------------------------------------------------------------------------------------
     def trials(self, session: int) -> list[TrialRow]:
         rows = self._rows(
-            "SELECT seq, trial, practice, block, stimulus, method, sha256, content_hash, movie_end, done "
+            "SELECT seq, trial, practice, block, stimulus, method, sha256, content_hash, movie_end, done, repetition "
             "FROM trials WHERE session = ? ORDER BY seq",
             (session,),
         )
@@ -263,29 +297,37 @@ class SessionDB:
 
     # --- answers -------------------------------------------------------------------------------------------
     def answer(self, base: dict, part: str, scale: str, value: int | None, rt_s: float | None, text: str | None):
-        """Insert or update one answer (a rating, or the free report typed so far) in one transaction.
+        """Insert or update one answer (a rating, or the free report typed so far) and append it to the answer
+        history, in one transaction: the responses table holds the last answer, the history every one.
 
-        base: the row's participant, participant columns, block, trial, stimulus, method, session and
+        base: the row's participant, participant columns, block, trial, stimulus, repetition, method, session and
         ``practice`` (True sends it to the practice table).
         """
-        row = {k: v for k, v in base.items() if k != "practice"}
+        row = {"repetition": 1, **{k: v for k, v in base.items() if k != "practice"}}
         row.update(part=part, scale=scale, value=value, rt_s=rt_s, text=text, answered_at=now())
         table = PRACTICE_TABLE if base["practice"] else TABLE
         cols = ", ".join(f'"{c}"' for c in row)
         key = ", ".join(f'"{c}"' for c in ANSWER_KEY)
         updates = ", ".join(f'"{c}" = excluded."{c}"' for c in ("trial", "value", "rt_s", "text", "answered_at"))
+        history = ("session", "block", "stimulus", "repetition", "part", "scale", "value", "text", "rt_s")
         with self._tx() as con:
             con.execute(
                 f"INSERT INTO {table} ({cols}) VALUES ({', '.join('?' * len(row))}) "
                 f"ON CONFLICT ({key}) DO UPDATE SET {updates}",
                 tuple(row.values()),
             )
+            con.execute(
+                f"INSERT INTO {HISTORY_TABLE} (practice, answered_at, {', '.join(history)}) "
+                f"VALUES (?, ?, {', '.join('?' * len(history))})",
+                (int(bool(base["practice"])), row["answered_at"], *(row[c] for c in history)),
+            )
 
-    def answers(self, session: int, block: str, stimulus: str, practice: bool) -> dict[tuple[str, str], tuple]:
-        """The stored answers of one movie: (scale, part) -> (value, text)."""
-        table = PRACTICE_TABLE if practice else TABLE
+    def answers(self, session: int, trial: TrialRow) -> dict[tuple[str, str], tuple]:
+        """The stored answers of one showing: (scale, part) -> (value, text)."""
+        table = PRACTICE_TABLE if trial.practice else TABLE
         rows = self._rows(
-            f"SELECT scale, part, value, text FROM {table} WHERE session = ? AND block = ? AND stimulus = ?",
-            (session, block, stimulus),
+            f"SELECT scale, part, value, text FROM {table} "
+            "WHERE session = ? AND block = ? AND stimulus = ? AND repetition = ?",
+            (session, trial.block, trial.stimulus, trial.repetition),
         )
         return {(r[0], r[1]): (r[2], r[3]) for r in rows}

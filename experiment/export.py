@@ -91,7 +91,10 @@ def export(
     list of Path
         The files written.
     """
-    db_path = Path(db_path)
+    paths = [db_path] if isinstance(db_path, (str, Path)) else list(db_path)
+    if len(paths) != 1:
+        raise InputError("DB", None, f"expected one session database, found {len(paths)}; merge them first")
+    db_path = Path(paths[0])
     con = connect_sqlite(db_path, "DB", readonly=True)
     try:
         with sqlite_errors(db_path):

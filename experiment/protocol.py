@@ -23,6 +23,9 @@ PARTS = ("whole", "beginning", "end")
 MOVIE_SIZES = ("native", "fullscreen")
 TIMINGS = ("keep-duration", "refuse-nonmultiple")  # [display] timing: see experiment/timing.py
 FIELD_KINDS = ("choice", "int", "text")
+MAX_REPEATS = 100  # showings of one movie to one participant
+GEOMETRY = {"screen_width_cm": (1.0, 2000.0), "viewing_distance_cm": (5.0, 5000.0)}  # bounds of a lab setup
+DEGREES = {"movie_width_deg": (0.1, 170.0), "text_height_deg": (0.05, 20.0)}
 WINDOW_SIDE = (100, 16384)  # pixels: a window side outside these is no lab display (nor a texture a GPU takes)
 # tidy columns a participant field may fill; others become extra participant columns
 RESERVED_COLUMNS = ("participant", "block", "trial", "stimulus", "method", "part", "scale", "value", "rt_s", "text")
@@ -91,6 +94,18 @@ class Display:
     timing: str = "keep-duration"  # or refuse-nonmultiple: no session when a movie rate does not divide refresh_hz
     max_duration_error_ms: float | None = None  # a showing off by more is flagged; None: one refresh period
     max_dropped_frames: int = 1  # a showing that skips more movie frames is flagged
+    # geometry (experiment/geometry.py): the screen's visible width and the eye's distance, or a PsychoPy Monitor
+    # Center profile (explicit width and distance override the profile's); needed for sizes in degrees
+    screen_width_cm: float | None = None
+    viewing_distance_cm: float | None = None
+    monitor: str = ""
+    movie_width_deg: float | None = None  # the movie's width in degrees of visual angle (instead of movie_size)
+    text_height_deg: float | None = None  # the texts' letter height in degrees (None: the window's own scale)
+
+    @property
+    def in_degrees(self) -> bool:
+        """Whether any size is given in degrees of visual angle."""
+        return self.movie_width_deg is not None or self.text_height_deg is not None
 
 
 @dataclass(frozen=True)
@@ -125,6 +140,9 @@ class Protocol:
     display: Display
     texts: Texts
     blocks: tuple[Block, ...]
+    repeats: int = 1  # showings of every rated movie, each with its own answers (repetition 1..repeats)
+    break_every_trials: int = 0  # a break after every N rated showings within a block (0: between blocks only)
+    break_every_minutes: float = 0  # a break when N minutes passed since the last one (0: none)
 
     def block(self, block_id: str) -> Block:
         return next(b for b in self.blocks if b.id == block_id)
@@ -157,7 +175,8 @@ class _Table:
                 self.fail(key, "missing field")
             return default
         value = self.data[key]
-        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        if not isinstance(value, kind) or (isinstance(value, bool) and bool not in kinds):
             names = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
             self.fail(key, f"expected {names}, found {value!r}")
         return value
@@ -211,7 +230,7 @@ def load_protocol(path: str | Path) -> Protocol:
     top = _Table(path, load_toml(path), "")
     top.only("session", "display", "participant", "texts", "blocks")
     session = top.sub("session")
-    session.only("name", "order", "block_order", "seed")
+    session.only("name", "order", "block_order", "seed", "repeats", "break_every_trials", "break_every_minutes")
     participant = top.sub("participant")
     participant.only("id_pattern", "id_hint", "fields")
     id_pattern = participant.get("id_pattern", str, r"^[A-Za-z]{0,4}[0-9]{1,6}$")
@@ -239,7 +258,19 @@ def load_protocol(path: str | Path) -> Protocol:
         display=_display(top.sub("display")),
         texts=_texts(top.sub("texts")),
         blocks=blocks,
+        repeats=_bounded(session, "repeats", int, 1, (1, MAX_REPEATS), "showings of each movie"),
+        break_every_trials=_bounded(session, "break_every_trials", int, 0, (0, 10**6), "rated showings"),
+        break_every_minutes=float(_bounded(session, "break_every_minutes", (int, float), 0, (0, 24 * 60), "minutes")),
     )
+
+
+def _bounded(t: _Table, key: str, kind, default, bounds: tuple, what: str):
+    """A number field within bounds (inclusive)."""
+    value = t.get(key, kind, default)
+    lo, hi = bounds
+    if not lo <= value <= hi:
+        t.fail(key, f"expected {what} from {lo:g} to {hi:g}, found {value!r}")
+    return value
 
 
 def _order(t: _Table, key: str, allowed: tuple[str, ...]) -> str:
@@ -280,6 +311,7 @@ def _display(t: _Table) -> Display:
     t.only(
         "fullscreen", "size", "movie_size", "refresh_hz", "background", "foreground", "font",
         "timing", "max_duration_error_ms", "max_dropped_frames",
+        "screen_width_cm", "viewing_distance_cm", "monitor", "movie_width_deg", "text_height_deg",
     )  # fmt: skip
     size = t.get("size", list, [1280, 1024])
     lo, hi = WINDOW_SIDE
@@ -294,6 +326,21 @@ def _display(t: _Table) -> Display:
     max_dropped = t.get("max_dropped_frames", int, 1)
     if max_dropped < 0:
         t.fail("max_dropped_frames", f"expected a number of frames >= 0, found {max_dropped}")
+    sizes = {k: _bounded(t, k, (int, float), None, b, "centimetres") for k, b in GEOMETRY.items() if k in t.data}
+    degrees = {k: _bounded(t, k, (int, float), None, b, "degrees") for k, b in DEGREES.items() if k in t.data}
+    monitor = t.get("monitor", str, "").strip()
+    if len(sizes) == 1:
+        have, lack = next(iter(sizes)), next(k for k in GEOMETRY if k not in sizes)
+        if not monitor:
+            t.fail(lack, f"missing field: {have} is given, sizes on the screen need both {' and '.join(GEOMETRY)}")
+    if degrees and not (len(sizes) == 2 or monitor):
+        t.fail(
+            next(iter(degrees)),
+            f"sizes in degrees need the geometry: expected {' and '.join(GEOMETRY)} (or a PsychoPy monitor profile "
+            "name in 'monitor') in [display]",
+        )
+    if "movie_width_deg" in degrees and "movie_size" in t.data:
+        t.fail("movie_size", "expected either movie_size or movie_width_deg, found both")
     return Display(
         fullscreen=t.get("fullscreen", bool, True),
         size=(size[0], size[1]),
@@ -305,6 +352,11 @@ def _display(t: _Table) -> Display:
         timing=t.choice("timing", TIMINGS, "keep-duration"),
         max_duration_error_ms=None if max_error is None else float(max_error),
         max_dropped_frames=max_dropped,
+        screen_width_cm=None if "screen_width_cm" not in sizes else float(sizes["screen_width_cm"]),
+        viewing_distance_cm=None if "viewing_distance_cm" not in sizes else float(sizes["viewing_distance_cm"]),
+        monitor=monitor,
+        movie_width_deg=None if "movie_width_deg" not in degrees else float(degrees["movie_width_deg"]),
+        text_height_deg=None if "text_height_deg" not in degrees else float(degrees["text_height_deg"]),
     )
 
 

@@ -34,19 +34,21 @@ import os
 import platform
 import socket
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from morphlab import manifest
 from morphlab.analysis.responses import FREE_REPORT
 from morphlab.errors import InputError
+from morphlab.experiment import environment
 from morphlab.experiment import participant as pt
 from morphlab.experiment.database import SessionDB, TrialRow, now
 from morphlab.experiment.protocol import Protocol, load_protocol
 from morphlab.experiment.simulate import SimulatedObserver
+from morphlab.experiment.stimuli import SessionStimuli, open_stimuli
 from morphlab.experiment.timing import flips_per_frame, rate_warnings
 from morphlab.experiment.trials import assign_list, plan_trials
-from morphlab.manifest import MANIFEST, StimulusSet
 from morphlab.output import Lock, os_errors
 
 NO_VSYNC = 1.5  # a measured rate above this many times the nominal one means flips do not wait for vsync
@@ -55,7 +57,7 @@ NO_VSYNC = 1.5  # a measured rate above this many times the nominal one means fl
 @dataclass
 class Prepared:
     protocol: Protocol
-    stimset: StimulusSet
+    stimuli: SessionStimuli
     db: SessionDB
     participant: str
     info: dict[str, str]
@@ -63,6 +65,7 @@ class Prepared:
     resumed: bool
     observer: SimulatedObserver | None
     simulated: bool  # the session's answers are marked simulated = yes
+    test: bool  # a --test session: its answers are marked test = yes
     lock: Lock  # held while this process runs the session
 
     def close(self) -> None:
@@ -86,7 +89,7 @@ def check_display() -> None:
 
 def prepare(
     protocol_path: str | Path,
-    stimuli: str | Path,
+    stimuli: str | Path | list[str | Path],
     db_path: str | Path,
     participant: str | None,
     info: list[str] = (),
@@ -94,9 +97,11 @@ def prepare(
     simulate: bool = False,
     seed: int = 0,
     order_list: int | None = None,
+    test: bool = False,
 ) -> Prepared | None:
     """Check everything and open (or create) the participant's session, locked for this process; None when the
-    dialog was cancelled. Call ``close()`` on the result when the session ends.
+    dialog was cancelled. Call ``close()`` on the result when the session ends. `stimuli`: one set folder or a
+    list of them (`experiment.stimuli`); `test`: a test of the setup, marked so that analyze leaves it out.
 
     Raises
     ------
@@ -106,9 +111,9 @@ def prepare(
         since the session began; a new session of another protocol than the database's sessions.
     """
     protocol = load_protocol(protocol_path)
-    stimset = manifest.read_set(stimuli, verify=True)
-    plan_trials(protocol, stimset, assign_list(protocol, "", order_list))  # unknown ids, wrong blocks, --list
-    check_rates(protocol, stimset, protocol.display.refresh_hz, "display.refresh_hz")
+    stimuli = open_stimuli(stimuli, verify=True)
+    plan_trials(protocol, stimuli, assign_list(protocol, "", order_list))  # unknown ids, wrong blocks, --list
+    check_rates(protocol, stimuli, protocol.display.refresh_hz, "display.refresh_hz")
     values = pt.parse_info(protocol, list(info))
     if participant is not None:
         participant = pt.check_id(protocol, participant)
@@ -119,28 +124,30 @@ def prepare(
         observer = SimulatedObserver(participant, seed)
     db = SessionDB(db_path, tuple(f.column for f in protocol.fields))
     try:
-        return _open(protocol, stimset, db, participant, values, resume, simulate, observer, order_list)
+        return _open(protocol, stimuli, db, participant, values, resume, simulate, observer, order_list, test)
     except BaseException:
         db.close()
         raise
 
 
 def _open(
-    protocol, stimset, db: SessionDB, participant, values, resume, simulate, observer, order_list
+    protocol, stimuli, db: SessionDB, participant, values, resume, simulate, observer, order_list, test
 ) -> Prepared | None:
     stored = db.session_of(participant) if participant is not None else None
     if stored is not None:
         sid = stored["session"]
         lock = _lock(db, sid, participant, "--resume" if resume else "--participant")
         try:
-            _check_resume(db, stored, protocol, stimset, resume)
-            if db.is_simulated(participant) != simulate:
-                raise InputError(
-                    "--simulate",
-                    None,
-                    f"the session of {participant!r} was begun "
-                    f"{'with' if not simulate else 'without'} --simulate; resume it the same way",
-                )
+            _check_resume(db, stored, protocol, stimuli, resume)
+            for flag, given, stored_as in (("--simulate", simulate, db.is_simulated(participant)),
+                                           ("--test", test, bool(stored["test"]))):  # fmt: skip
+                if given != stored_as:
+                    raise InputError(
+                        flag,
+                        None,
+                        f"the session of {participant!r} was begun {'with' if stored_as else 'without'} {flag}; "
+                        "resume it the same way",
+                    )
             if order_list is not None and order_list != stored["order_index"]:
                 raise InputError(
                     "--list",
@@ -154,7 +161,7 @@ def _open(
         except BaseException:
             lock.release()
             raise
-        return Prepared(protocol, stimset, db, participant, info, sid, True, observer, simulate, lock)
+        return Prepared(protocol, stimuli, db, participant, info, sid, True, observer, simulate, test, lock)
     if resume:
         raise InputError("--resume", None, f"no session of participant {participant!r} in {str(db.path)!r}")
     _check_study(db, protocol)
@@ -174,14 +181,16 @@ def _open(
             )
     checked = pt.check_info(protocol, values)
     index = assign_list(protocol, participant, order_list)  # by the participant, never by the sessions stored
-    trials = plan_trials(protocol, stimset, index)
+    trials = plan_trials(protocol, stimuli, index)
     session = {
         "protocol_name": protocol.name,
         "protocol_file": str(protocol.path.resolve()),
         "protocol_sha256": protocol.sha256,
         "protocol_text": protocol.path.read_text(encoding="utf-8"),
-        "stimuli_dir": str(stimset.folder),
-        "manifest_hash": stimset.content_hash,
+        "stimuli_dir": str(stimuli.sets[0].folder),
+        "stimuli": stimuli.record(),
+        "manifest_hash": stimuli.content_hash,
+        "test": int(test),
         "order_mode": protocol.order,
         "block_order": protocol.block_order,
         "seed": protocol.seed,
@@ -192,17 +201,17 @@ def _open(
     check_display()
     sid = db.create_session(participant, checked, simulate, session, trials)
     lock = _lock(db, sid, participant, "--participant")
-    return Prepared(protocol, stimset, db, participant, checked, sid, False, observer, simulate, lock)
+    return Prepared(protocol, stimuli, db, participant, checked, sid, False, observer, simulate, test, lock)
 
 
-def check_rates(protocol: Protocol, stimset: StimulusSet, refresh_hz: float, found: str) -> None:
+def check_rates(protocol: Protocol, stimuli: SessionStimuli, refresh_hz: float, found: str) -> None:
     """With ``display.timing = "refuse-nonmultiple"``: InputError naming the first movie of the protocol whose rate
     does not divide the refresh rate (`found` says where that rate comes from). Keep-duration plays any rate."""
     if protocol.display.timing != "refuse-nonmultiple":
         return
     for block in protocol.blocks:
         for sid in (*block.practice, *block.stimuli):
-            fps = stimset.stimuli[sid].fps
+            fps = stimuli.stimuli[sid].fps
             if flips_per_frame(fps, refresh_hz) is None:
                 raise InputError(
                     protocol.path,
@@ -254,7 +263,7 @@ def _check_study(db: SessionDB, protocol: Protocol) -> None:
         )
 
 
-def _check_resume(db: SessionDB, stored: dict, protocol: Protocol, stimset: StimulusSet, resume: bool) -> None:
+def _check_resume(db: SessionDB, stored: dict, protocol: Protocol, stimuli: SessionStimuli, resume: bool) -> None:
     who = stored["participant"]
     if not resume:
         raise InputError(
@@ -269,17 +278,17 @@ def _check_resume(db: SessionDB, stored: dict, protocol: Protocol, stimset: Stim
         raise InputError(
             protocol.path, None, f"the protocol changed since the session of {who!r} began ({stored['protocol_file']})"
         )
-    if stored["manifest_hash"] != stimset.content_hash:
+    if stored["manifest_hash"] != stimuli.content_hash:
         changed = [
-            f"{t.stimulus} ({'missing' if t.stimulus not in stimset.stimuli else 'movie changed'})"
+            f"{t.stimulus} ({'missing' if t.stimulus not in stimuli.stimuli else 'movie changed'})"
             for t in db.trials(stored["session"])
-            if t.stimulus not in stimset.stimuli or stimset.stimuli[t.stimulus].sha256 != t.sha256
+            if t.stimulus not in stimuli.stimuli or stimuli.stimuli[t.stimulus].sha256 != t.sha256
         ]
         raise InputError(
-            stimset.folder / MANIFEST,
+            stimuli.manifests,
             "content_hash",
             f"the stimulus set changed since the session of {who!r} began: content_hash was "
-            f"{stored['manifest_hash'][:16]}..., now {stimset.content_hash[:16]}...; "
+            f"{stored['manifest_hash'][:16]}..., now {stimuli.content_hash[:16]}...; "
             + (f"changed stimuli: {', '.join(changed)}" if changed else "the movies are the same but the set is not")
             + "; resume with the set the session began with",
         )
@@ -307,27 +316,32 @@ def run(prep: Prepared) -> str:
 
     try:
         refresh, paced = _refresh(screen, protocol, db, sid)
-        check_rates(protocol, prep.stimset, refresh, "measured" if not paced else "display.refresh_hz")
+        db.set_environment(sid, environment.describe(screen, protocol, refresh, paced))
+        check_rates(protocol, prep.stimuli, refresh, "measured" if not paced else "display.refresh_hz")
         rows = db.trials(sid)
         todo = [r for r in rows if r.done is None]
-        for w in rate_warnings(refresh, [prep.stimset.stimuli[r.stimulus].fps for r in todo]):
+        for w in rate_warnings(refresh, [prep.stimuli.stimuli[r.stimulus].fps for r in todo]):
             _warn(db, sid, w)
         if prep.resumed:  # then the instructions again, and the intros of where it stopped (below)
             show("resume", protocol.texts.resume)
         show("instructions", protocol.texts.instructions)
         first = rows.index(todo[0]) if todo else len(rows)
         rated = sum(not r.practice for r in rows)  # "movie k of n" counts the rated movies
+        since, rest = 0, time.monotonic()  # rated showings and the clock since the last break (or the start)
         for i in range(first, len(rows)):
             row, before = rows[i], rows[i - 1] if i > first else None  # a resume begins as a fresh start
             after = rows[i + 1] if i + 1 < len(rows) else None
             block = protocol.block(row.block)
-            if before is not None and before.block != row.block:
+            within = before is not None and before.block == row.block and not (row.practice or before.practice)
+            if (before is not None and before.block != row.block) or (within and _break_due(protocol, since, rest)):
                 show("break", protocol.texts.block_break, row.seq)
+                since, rest = 0, time.monotonic()
             if (before is None or before.block != row.block) and block.intro:
                 show("intro", block.intro, row.seq)
             if row.practice and (before is None or not before.practice):
                 show("practice", protocol.texts.practice_intro, row.seq)
             _trial(prep, screen, row, refresh, paced, rated)
+            since += not row.practice
             if row.practice and (after is None or not after.practice or after.block != row.block):
                 show("practice_end", protocol.texts.practice_end, row.seq)
         db.end_session(sid, "completed")
@@ -368,6 +382,13 @@ def _refresh(screen, protocol: Protocol, db: SessionDB, sid: int) -> tuple[float
     return measured, False
 
 
+def _break_due(protocol: Protocol, since: int, rest: float) -> bool:
+    """Whether a break is due within a block: after every ``break_every_trials`` rated showings, or once
+    ``break_every_minutes`` passed since the last break."""
+    every, minutes = protocol.break_every_trials, protocol.break_every_minutes
+    return bool(every and since >= every) or bool(minutes and time.monotonic() - rest >= 60 * minutes)
+
+
 def _timing_summary(db: SessionDB, sid: int) -> None:
     """The movie timing of the session's trials so far, on stderr and as a ``timing`` event."""
     rows = db.timing(sid)
@@ -394,12 +415,12 @@ def _trial(prep: Prepared, screen, row: TrialRow, refresh: float, paced: bool, r
     from morphlab.experiment.screens.rating import RatingPage
 
     db, sid, block = prep.db, prep.session, prep.protocol.block(row.block)
-    stim = prep.stimset.stimuli[row.stimulus]
+    stim = prep.stimuli.stimuli[row.stimulus]
     while row.movie_end is None:
-        manifest.check_movie(prep.stimset, stim)  # the file is still the one the session recorded
+        manifest.check_movie(prep.stimuli.set_of(stim.id), stim)  # the file is still the one the session recorded
         db.movie_started(sid, row.seq)
         db.event(sid, "movie", row.stimulus, row.seq)
-        stats = play(screen, prep.stimset, stim, refresh, paced, prep.protocol.display.movie_size)
+        stats = play(screen, prep.stimuli.set_of(stim.id), stim, refresh, paced, prep.protocol.display.movie_size)
         if stats is not None:
             display = prep.protocol.display
             limit = None if display.max_duration_error_ms is None else display.max_duration_error_ms / 1000
@@ -413,12 +434,14 @@ def _trial(prep: Prepared, screen, row: TrialRow, refresh: float, paced: bool, r
         block=row.block,
         trial=row.trial,
         stimulus=row.stimulus,
+        repetition=row.repetition,
         method=row.method,
         simulated="yes" if prep.simulated else "no",
+        test="yes" if prep.test else "no",
         session=sid,
         practice=row.practice,
     )
-    stored = db.answers(sid, row.block, row.stimulus, row.practice)
+    stored = db.answers(sid, row)
     values = {i: stored[(s.scale, s.part)][0] for i, s in enumerate(block.scales) if (s.scale, s.part) in stored}
     text = (stored.get((FREE_REPORT, "whole")) or (None, ""))[1] or ""
     progress = None if row.practice else (row.trial, rated)

@@ -11,8 +11,12 @@ given (``session run --list N``) or a stable hash of the participant id modulo t
 none. The list used is stored with the session (``order_index``); a resumed session reads its trial order back
 and never re-draws it. ``session orders`` prints the lists a set of ids gets.
 
-A block's last practice movie is never followed by the same movie: a Latin row that would begin with it has its
-first movie moved to its end, a random draw that would is drawn again, and a fixed order that does is refused.
+With ``repeats = N`` every rated movie of a block is shown N times, in N passes over the block: pass r (0-based)
+uses list + r of a Latin order and its own random draw, so each showing (``repetition`` r + 1) has its own
+answers. No movie follows itself: a block's last practice movie is never its first rated movie (a Latin row
+that would begin with it has its first movie moved to its end, a random draw that would is drawn again, a fixed
+order that does is refused), and a pass never begins with the movie that ended the pass before it (moved to
+its end).
 """
 
 from __future__ import annotations
@@ -25,7 +29,8 @@ import numpy as np
 
 from morphlab.errors import InputError
 from morphlab.experiment.protocol import Block, Protocol
-from morphlab.manifest import MANIFEST, Entry, StimulusSet
+from morphlab.experiment.stimuli import SessionStimuli, of_sets
+from morphlab.manifest import Entry, StimulusSet
 
 RANDOM_LISTS = 10**6  # draws a random order chooses among (times the rows of a Latin block order)
 
@@ -37,10 +42,12 @@ class PlannedTrial:
     block: str
     stimulus: Entry
     practice: bool
+    repetition: int = 1  # the movie's showing to the participant, 1-based
 
 
-def check_stimuli(protocol: Protocol, stimset: StimulusSet) -> None:
-    """Every stimulus id of the protocol exists in the set, in the block the protocol puts it.
+def check_stimuli(protocol: Protocol, stimuli: SessionStimuli) -> None:
+    """Every stimulus id of the protocol exists in the session's sets; every rated one in the block the protocol
+    puts it (practice movies may come from any block or set).
 
     Raises
     ------
@@ -51,14 +58,10 @@ def check_stimuli(protocol: Protocol, stimset: StimulusSet) -> None:
         for key, ids in (("stimuli", block.stimuli), ("practice", block.practice)):
             for i, sid in enumerate(ids):
                 where = f"blocks[{b}].{key}[{i}]"
-                stim = stimset.stimuli.get(sid)
+                stim = stimuli.stimuli.get(sid)
                 if stim is None:
-                    known = ", ".join(sorted(stimset.stimuli))
-                    raise InputError(
-                        protocol.path,
-                        where,
-                        f"unknown stimulus id {sid!r}: {stimset.folder / MANIFEST} has {known}",
-                    )
+                    known = ", ".join(sorted(stimuli.stimuli))
+                    raise InputError(protocol.path, where, f"unknown stimulus id {sid!r}: {stimuli.manifests} has {known}")
                 if key == "stimuli" and stim.block != block.id:
                     raise InputError(
                         protocol.path,
@@ -120,22 +123,25 @@ def assign_list(protocol: Protocol, participant: str, chosen: int | None = None)
     return chosen
 
 
-def _movies(protocol: Protocol, b: int, block: Block, row: int) -> list[str]:
-    """The block's rated movies in the list's order, never beginning with the block's last practice movie."""
+def _movies(protocol: Protocol, b: int, block: Block, row: int, repetition: int, last: str | None) -> list[str]:
+    """The block's rated movies of one pass (`repetition`, 0-based) in the list's order, never beginning with
+    `last`, the movie shown just before (the block's last practice movie, or the previous pass's last)."""
     ids = list(block.stimuli)
-    last = block.practice[-1] if block.practice else None
     if protocol.order == "latin":
-        ids = [ids[i] for i in balanced_latin_square_row(len(ids), row)]
+        ids = [ids[i] for i in balanced_latin_square_row(len(ids), row + repetition)]
         if ids[0] == last:  # the least change to the row's carry-over pairs: one pair replaced
             ids = ids[1:] + ids[:1]
     elif protocol.order == "random":
-        digest = hashlib.sha256(f"{protocol.seed}:{row}:{block.id}".encode()).digest()
+        draw = f"{protocol.seed}:{row}:{block.id}" + (f":{repetition}" if repetition else "")
+        digest = hashlib.sha256(draw.encode()).digest()
         rng = np.random.default_rng(int.from_bytes(digest[:8], "little"))
         order = rng.permutation(len(ids))
         while ids[order[0]] == last and len(ids) > 1:  # drawn again from the same generator: deterministic
             order = rng.permutation(len(ids))
         ids = [ids[i] for i in order]
-    if ids[0] == last:
+    if repetition and ids[0] == last and len(ids) > 1:
+        ids = ids[1:] + ids[:1]
+    if ids[0] == last and not repetition:
         why = "the block's only rated movie" if len(ids) == 1 else "the first rated movie of the fixed order"
         raise InputError(
             protocol.path,
@@ -146,13 +152,14 @@ def _movies(protocol: Protocol, b: int, block: Block, row: int) -> list[str]:
     return ids
 
 
-def plan_trials(protocol: Protocol, stimset: StimulusSet, row: int) -> list[PlannedTrial]:
-    """The session's showings in order: per block its practice movies, then its rated movies.
+def plan_trials(protocol: Protocol, stimuli: SessionStimuli | StimulusSet, row: int) -> list[PlannedTrial]:
+    """The session's showings in order: per block its practice movies, then its rated movies (``repeats``
+    passes).
 
     Parameters
     ----------
-    protocol, stimset
-        Checked with `check_stimuli` first.
+    protocol, stimuli
+        The session's stimuli (or one set), checked with `check_stimuli` first.
     row : int
         The session's list (`assign_list`): the row of every Latin square, the draw of a random order.
 
@@ -162,17 +169,21 @@ def plan_trials(protocol: Protocol, stimset: StimulusSet, row: int) -> list[Plan
         For an id the set lacks or puts in another block, or a practice movie that the fixed order shows
         again at once.
     """
-    check_stimuli(protocol, stimset)
+    stimuli = stimuli if isinstance(stimuli, SessionStimuli) else of_sets(stimuli)
+    check_stimuli(protocol, stimuli)
     blocks = list(enumerate(protocol.blocks))
     if protocol.block_order == "latin":
         blocks = [blocks[i] for i in balanced_latin_square_row(len(blocks), row)]
     out: list[PlannedTrial] = []
     rated = 0
     for b, block in blocks:
-        ids = _movies(protocol, b, block, row)
         for sid in block.practice:
-            out.append(PlannedTrial(len(out) + 1, None, block.id, stimset.stimuli[sid], True))
-        for sid in ids:
-            rated += 1
-            out.append(PlannedTrial(len(out) + 1, rated, block.id, stimset.stimuli[sid], False))
+            out.append(PlannedTrial(len(out) + 1, None, block.id, stimuli.stimuli[sid], True))
+        last = block.practice[-1] if block.practice else None
+        for repetition in range(protocol.repeats):
+            ids = _movies(protocol, b, block, row, repetition, last)
+            for sid in ids:
+                rated += 1
+                out.append(PlannedTrial(len(out) + 1, rated, block.id, stimuli.stimuli[sid], False, repetition + 1))
+            last = ids[-1]
     return out

@@ -113,7 +113,7 @@ def test_resume_refuses_a_movie_replaced_with_its_manifest_entry_updated(tmp_pat
     write_movie(entry.path, 4, seed=99)  # replaced during a break; the manifest's entry and set hash updated
     digest = manifest.sha256_file(entry.path)
     _edit_manifest(folder, lambda items: [e.update(sha256=digest) for e in items if e["id"] == "loco_limp"])
-    assert manifest.read_set(folder).content_hash != prep.stimset.content_hash  # a valid set, but another one
+    assert manifest.read_set(folder).content_hash != prep.stimuli.content_hash  # a valid set, but another one
     with pytest.raises(InputError, match=r"stimulus set changed .*changed stimuli: loco_limp \(movie changed\)"):
         prepare(PAPER, folder, db, "P01", resume=True)
 

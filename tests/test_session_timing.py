@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from morphlab.experiment.database import TRIAL_TIMING, SessionDB
+from morphlab.experiment.database import ADDED_COLUMNS, SessionDB
 from morphlab.experiment.protocol import load_protocol
 from morphlab.experiment.timing import LATE, due_frame, held_frames, planned_refreshes
 from tests.session_harness import (
@@ -200,7 +200,7 @@ def test_an_old_database_gains_the_timing_columns(tmp_path):
     db = tmp_path / "old.db"
     SessionDB(db).close()
     con = sqlite3.connect(db)
-    for col in TRIAL_TIMING:
+    for col in ADDED_COLUMNS["trials"]:
         con.execute(f"ALTER TABLE trials DROP COLUMN {col}")
     con.execute(
         "INSERT INTO trials (session, seq, practice, block, stimulus, method, file, sha256, content_hash, "
@@ -215,7 +215,7 @@ def test_an_old_database_gains_the_timing_columns(tmp_path):
         row = con.execute("SELECT duration_s, intended_s, timing_flag FROM trials").fetchone()
     finally:
         con.close()
-    assert set(TRIAL_TIMING) <= have and row == (0.5, None, None)
+    assert set(ADDED_COLUMNS["trials"]) <= have and row == (0.5, None, None)
 
 
 class Stop(Exception):

@@ -163,8 +163,8 @@ def _orders(args) -> int:
 
     from morphlab.experiment.participant import check_id
     from morphlab.experiment.protocol import load_protocol
-    from morphlab.experiment.trials import assign_list, plan_trials
     from morphlab.experiment.stimuli import open_stimuli
+    from morphlab.experiment.trials import assign_list, plan_trials
     from morphlab.output import spreadsheet_safe
 
     protocol = load_protocol(args.protocol)
@@ -211,7 +211,9 @@ def _export(args) -> int:
 def _merge(args) -> int:
     from morphlab.experiment.merge import merge
 
-    summary = merge(args.db, args.out, args.force, log=lambda line: print(f"morphlab session merge: {line}", file=sys.stderr))
+    summary = merge(
+        args.db, args.out, args.force, log=lambda line: print(f"morphlab session merge: {line}", file=sys.stderr)
+    )
     print(summary)
     return 0
 

@@ -61,7 +61,9 @@ def check_stimuli(protocol: Protocol, stimuli: SessionStimuli) -> None:
                 stim = stimuli.stimuli.get(sid)
                 if stim is None:
                     known = ", ".join(sorted(stimuli.stimuli))
-                    raise InputError(protocol.path, where, f"unknown stimulus id {sid!r}: {stimuli.manifests} has {known}")
+                    raise InputError(
+                        protocol.path, where, f"unknown stimulus id {sid!r}: {stimuli.manifests} has {known}"
+                    )
                 if key == "stimuli" and stim.block != block.id:
                     raise InputError(
                         protocol.path,

@@ -175,18 +175,20 @@ def _orders(args) -> int:
     out = io.StringIO()
     if args.csv:
         writer = csv.writer(out, lineterminator="\r\n")
-        writer.writerow(["participant", "list", "seq", "block", "trial", "stimulus", "practice"])
+        writer.writerow(["participant", "list", "seq", "block", "trial", "stimulus", "repetition", "practice"])
         for p, row, trials in plans:
             for t in trials:
-                cells = [p, row, t.seq, t.block, "" if t.trial is None else t.trial, t.stimulus.id, int(t.practice)]
+                trial = "" if t.trial is None else t.trial
+                cells = [p, row, t.seq, t.block, trial, t.stimulus.id, t.repetition, int(t.practice)]
                 writer.writerow([spreadsheet_safe(c) for c in cells])
     else:
         width = max(len("participant"), *(len(p) for p in ids))
-        out.write(f"{'participant':<{width}}  {'list':>7}  order ((p): practice)\n")
+        out.write(f"{'participant':<{width}}  {'list':>7}  order ((p): practice, #k: k-th showing)\n")
         for p, row, trials in plans:
             blocks: dict[str, list[str]] = {}
             for t in trials:
-                blocks.setdefault(t.block, []).append(t.stimulus.id + ("(p)" if t.practice else ""))
+                mark = "(p)" if t.practice else f"#{t.repetition}" if t.repetition > 1 else ""
+                blocks.setdefault(t.block, []).append(t.stimulus.id + mark)
             order = " | ".join(f"{b}: {' '.join(movies)}" for b, movies in blocks.items())
             out.write(f"{p:<{width}}  {row:>7}  {order}\n")
     try:

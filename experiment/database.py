@@ -5,12 +5,15 @@ Every answer is written the moment it is given, in its own transaction, with WAL
 intact. All SQL is parameterised. `responses` has the tidy columns of analysis/README.md
 (`analysis.responses.sqlite_schema()`) plus the protocol's participant columns, ``session`` and
 ``answered_at``, so ``morphlab analyze`` reads the database directly. A rating changed on the same page
-updates its row (one rating per participant, block, stimulus, part and scale); a free report is
-updated as it is typed, so not even half a report is lost. Practice answers go to
+updates its row (one rating per participant, block, stimulus, repetition, part and scale) and every answer
+ever given is appended to `answer_history` in the same transaction; a free report is updated as it is
+typed, so not even half a report is lost. Practice answers go to
 `practice_responses` (same columns) so they never enter an analysis. Each trial keeps the timing of its
 movie's last showing (`timing.FrameStats.as_row()`: intended and actual duration, frames shown, held and
 skipped, the flip intervals) and ``timing_flag``, the reason its timing is off or NULL; a database made
-before a timing column existed gains it (NULL for the trials it holds) when it is opened.
+before a column existed (`ADDED_COLUMNS`: timing, repetition, the session's test mark, environment, sets
+and origin) gains it when it is opened (NULL or the default for the rows it holds), and an answer key without
+``repetition`` is rebuilt with it.
 
 The file is opened by its path (`morphlab.output.connect_sqlite`), and every statement runs inside
 `output.sqlite_errors`: a folder, a text file, a truncated or corrupt database, a read-only file system or a

@@ -1,5 +1,12 @@
 """One lab session: checks first, then the window: instructions, practice, blocks, breaks, end.
 
+The movies may come from several stimulus sets (`experiment.stimuli`), each checked by its own manifest.
+``repeats`` shows every rated movie in as many passes (`trials`), each showing with its own answers; breaks
+come between blocks and, within one, after every ``break_every_trials`` rated showings or once
+``break_every_minutes`` passed since the last break. A ``--test`` session is marked (``sessions.test``,
+``test = yes`` on its answers) and resumes only as one. Each run stores its environment (screen, refresh,
+pixels per degree, OS, versions: `experiment.environment`).
+
 Everything that can be wrong with the input (protocol, stimulus set, participant id and fields, a used
 id, a changed stimulus set on resume, a database of another study) is found by `prepare`, before a window
 opens. The stimulus set is read through the contract `morphlab.manifest.read_set`: every movie's sha256, size,

@@ -288,3 +288,26 @@ def test_a_schema_1_database_is_brought_up_to_date(tmp_path):
         con.close()
     assert rows == [(1, 3, 1.0), (2, 4, 2.5)]
     assert history == [(2, 5), (2, 4)] and schema == "2" and set(ADDED_COLUMNS["sessions"]) <= have
+
+
+def test_orders_lists_every_showing(two_sets, tmp_path, capsys):
+    """`session orders --csv` from two sets with repeats: one row per showing, its repetition, as run plans it."""
+    import csv
+
+    from morphlab.cli import main
+
+    kata, loco = two_sets
+    path = _protocol(tmp_path, {'order = "fixed"': 'order = "random"\nrepeats = 2'})
+    code = main(["session", "orders", str(path), "--stimuli", str(kata), "--stimuli", str(loco), "--participants",
+                 "P01", "--csv"])  # fmt: skip
+    rows = list(csv.DictReader(capsys.readouterr().out.splitlines()))
+    planned = plan_trials(load_protocol(path), open_stimuli([kata, loco]), _list(path))
+    assert code == 0
+    assert [(r["stimulus"], int(r["repetition"])) for r in rows] == [(t.stimulus.id, t.repetition) for t in planned]
+    assert Counter(int(r["repetition"]) for r in rows) == {1: 12, 2: 12}
+
+
+def _list(path: Path) -> int:
+    from morphlab.experiment.trials import assign_list
+
+    return assign_list(load_protocol(path), "P01")

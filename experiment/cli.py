@@ -99,9 +99,9 @@ def register(jobs) -> None:
         help="merge the session databases of several lab computers into one",
         description="Copy every session of the databases into a new one: sessions numbered anew in the order "
         "given, each keeping its origin (database and session number); a participant found in two databases is "
-        "refused unless it is the same session (then the copy with more answers is kept), and databases of "
-        "different studies (protocol names) or of other stimulus sets for the same protocol are refused. The "
-        "inputs are only read.",
+        "refused unless it is the same session (then the copy with more trials done, then more answers, is kept), "
+        "and databases of different studies (protocol names) or of other stimulus sets for the same protocol are "
+        "refused. The inputs are only read.",
         epilog="example: morphlab session merge labA.db labB.db --out study.db",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

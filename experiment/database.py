@@ -105,6 +105,37 @@ class TrialRow:
     repetition: int = 1  # the movie's showing to the participant (protocol repeats)
 
 
+def response_columns(participant_columns: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """The responses tables' columns: the tidy format's, the protocol's other participant columns, then
+    `EXTRA_COLUMNS`."""
+    known = [c.name for c in COLUMNS]
+    extra = [c for c in participant_columns if c not in known]
+    return tuple(dict.fromkeys([*REQUIRED, *known[len(REQUIRED) :], *extra, *EXTRA_COLUMNS]))
+
+
+def create_schema(con: sqlite3.Connection, columns: tuple[str, ...]) -> None:
+    """Create the session database's tables on `con`, or bring an older database's up to date: added columns, an answer key with ``repetition``, the schema version."""
+    con.executescript(_TABLES)
+    con.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (SCHEMA_VERSION,))
+    for table, added in ADDED_COLUMNS.items():
+        have = {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
+        for col, kind in added.items():
+            if col not in have:
+                con.execute(f"ALTER TABLE {table} ADD COLUMN {col} {kind}")
+    for table in (TABLE, PRACTICE_TABLE):
+        con.execute(sqlite_schema(columns).replace(f"EXISTS {TABLE} ", f"EXISTS {table} ", 1))
+        have = {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
+        for col in columns:
+            if col not in have:  # a protocol with more participant fields, or an older database
+                con.execute(f'ALTER TABLE {table} ADD COLUMN "{col}" {RESPONSE_DEFAULTS.get(col, "")}')
+        indexed = [r[2] for r in con.execute(f"PRAGMA index_info({table}_answer)")]
+        if indexed and indexed != list(ANSWER_KEY):  # an older key (without repetition)
+            con.execute(f"DROP INDEX {table}_answer")
+        key = ", ".join(f'"{c}"' for c in ANSWER_KEY)
+        con.execute(f"CREATE UNIQUE INDEX IF NOT EXISTS {table}_answer ON {table} ({key})")
+    con.execute("UPDATE meta SET value = ? WHERE key = 'schema'", (SCHEMA_VERSION,))
+
+
 class SessionDB:
     """One open session database (created on first use).
 
@@ -119,34 +150,14 @@ class SessionDB:
     def __init__(self, path: str | Path, participant_columns: tuple[str, ...] = ()):
         self.path = Path(path)
         self.con = connect_sqlite(self.path, "--db", create=True)
-        known = [c.name for c in COLUMNS]
-        extra = [c for c in participant_columns if c not in known]
-        self.columns = tuple(dict.fromkeys([*REQUIRED, *known[len(REQUIRED) :], *extra, *EXTRA_COLUMNS]))
+        self.columns = response_columns(participant_columns)
         try:
             with sqlite_errors(self.path):
                 self.con.execute("PRAGMA journal_mode=WAL")
                 self.con.execute("PRAGMA synchronous=FULL")
                 self.con.execute("PRAGMA foreign_keys=ON")
             with self._tx() as con:
-                con.executescript(_TABLES)
-                con.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (SCHEMA_VERSION,))
-                for table, added in ADDED_COLUMNS.items():
-                    have = {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
-                    for col, kind in added.items():
-                        if col not in have:
-                            con.execute(f"ALTER TABLE {table} ADD COLUMN {col} {kind}")
-                for table in (TABLE, PRACTICE_TABLE):
-                    con.execute(sqlite_schema(self.columns).replace(f"EXISTS {TABLE} ", f"EXISTS {table} ", 1))
-                    have = {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
-                    for col in self.columns:
-                        if col not in have:  # a protocol with more participant fields, or an older database
-                            con.execute(f'ALTER TABLE {table} ADD COLUMN "{col}" {RESPONSE_DEFAULTS.get(col, "")}')
-                    indexed = [r[2] for r in con.execute(f"PRAGMA index_info({table}_answer)")]
-                    if indexed and indexed != list(ANSWER_KEY):  # an older key (without repetition)
-                        con.execute(f"DROP INDEX {table}_answer")
-                    key = ", ".join(f'"{c}"' for c in ANSWER_KEY)
-                    con.execute(f"CREATE UNIQUE INDEX IF NOT EXISTS {table}_answer ON {table} ({key})")
-                con.execute("UPDATE meta SET value = ? WHERE key = 'schema'", (SCHEMA_VERSION,))
+                create_schema(con, self.columns)
         except BaseException:
             self.con.close()
             raise

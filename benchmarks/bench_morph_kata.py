@@ -27,7 +27,8 @@ sys.path.insert(0, str(REPO))
 
 from morphlab.resources import mocap_dir  # noqa: E402
 from morphlab.stimuli.io.load import load_motion  # noqa: E402
-from morphlab.stimuli.morph.methods import METHODS, build_model, synthesize  # noqa: E402
+from morphlab.stimuli.morph.methods import METHODS, synthesize  # noqa: E402
+from morphlab.stimuli.morph.model import build_model  # noqa: E402
 from morphlab.stimuli.morph.schedule import ramp  # noqa: E402
 from morphlab.stimuli.morph.segmentation import segment_like  # noqa: E402
 from morphlab.stimuli.morph.segmentation_file import read_segmentation  # noqa: E402

@@ -32,7 +32,8 @@ import pandas as pd
 from morphlab.stimuli.core.motion import forward_kinematics
 from morphlab.stimuli.example import builtin_prototypes, gait_cycles
 from morphlab.stimuli.io.load import load_motion
-from morphlab.stimuli.morph.methods import METHODS, build_model, combine, synthesize
+from morphlab.stimuli.morph.methods import METHODS, synthesize, synthesize_trajectory
+from morphlab.stimuli.morph.model import build_model
 from morphlab.stimuli.morph.schedule import ramp
 from morphlab.stimuli.morph.segmentation import Segmentation, key_events, limb_signals, segment_like
 from morphlab.stimuli.morph.segmentation_file import read_segmentation
@@ -92,7 +93,7 @@ def report(title: str, table: pd.DataFrame) -> None:
 
 def alpha(model, method: str, **options) -> np.ndarray:
     """(n,) each primitive's mean joint-angle posture projected onto the prototypes' difference (0 = first)."""
-    x, _, bounds = combine(model, method, ramp([1.0, 0.0], [0.0, 1.0]), **options)
+    x, _, bounds = synthesize_trajectory(model, method, ramp([1.0, 0.0], [0.0, 1.0]), **options)
     rot = model.layouts[0].rotations
     means = [
         np.stack([t[s.boundaries[i] : s.boundaries[i + 1] + 1, rot].mean(0) for i in range(model.n_primitives)])

@@ -21,7 +21,8 @@ from morphlab.resources import protocol_file
 from morphlab.stimuli.core.motion import Motion, forward_kinematics
 from morphlab.stimuli.example import builtin_prototypes, gait_cycles
 from morphlab.stimuli.io.bvh import read_bvh, write_bvh
-from morphlab.stimuli.morph.methods import METHODS, build_model, synthesize
+from morphlab.stimuli.morph.methods import METHODS, synthesize
+from morphlab.stimuli.morph.model import build_model
 from morphlab.stimuli.physics.validate import table_rows, validate
 
 # columns of the printed validation table: metric -> heading

@@ -2,7 +2,7 @@
 
 The flow, one subpackage per stage: ``core`` (motion types, forward kinematics, rotations, the flat
 trajectory, resampling), ``io`` (BVH, ASF/AMC, C3D), ``morph`` (segmentation, space-time correspondence,
-the five methods), ``physics`` (body model, ZMP, contacts, artifact metrics, validation).
+the morph model, the five methods), ``physics`` (body model, ZMP, contacts, artifact metrics, validation).
 
 The names below load lazily, so importing this package costs nothing until one is used.
 
@@ -14,6 +14,8 @@ Examples
 >>> half = ms.synthesize(model, "hstmm-constant", [0.5, 0.5])
 >>> half.skeleton.n_joints == walk.skeleton.n_joints
 True
+>>> ms.morph_prototypes("pca", [walk, limp], None, [0.5, 0.5]).fps  # build_model and synthesize in one call
+120.0
 """
 
 from morphlab._lazy import lazy_api
@@ -52,11 +54,11 @@ _EXPORTS = {
     "per_primitive": ".morph.schedule",
     "ramp": ".morph.schedule",
     "piecewise": ".morph.schedule",
+    "MorphModel": ".morph.model",
+    "build_model": ".morph.model",
     "METHODS": ".morph.methods",
-    "MorphModel": ".morph.methods",
-    "build_model": ".morph.methods",
     "synthesize": ".morph.methods",
-    "morph": ".morph.methods",
+    "morph_prototypes": ".morph.methods",
     "foot_skate_cleanup": ".morph.cleanup",
     "MorphJob": ".morph.protocol",
     "read_morph_protocol": ".morph.protocol",

@@ -5,7 +5,7 @@ import pytest
 
 from morphlab.stimuli.morph.correspondence import (
     average_reference,
-    combine,
+    blend_correspondences,
     correspond,
     sample,
     smooth_warp,
@@ -124,9 +124,9 @@ def test_combination_interpolates_between_two_warped_copies():
     ref, corrs = average_reference([a, b])
     # the space-time average sits half way in time: the two shifts are opposite
     assert np.max(np.abs(corrs[0].T + corrs[1].T)) < 2.0
-    np.testing.assert_allclose(combine(ref, corrs, [1.0, 0.0]), a, atol=1e-12)
-    np.testing.assert_allclose(combine(ref, corrs, [0.0, 1.0]), b, atol=1e-12)
-    half = combine(ref, corrs, [0.5, 0.5])
+    np.testing.assert_allclose(blend_correspondences(ref, corrs, [1.0, 0.0]), a, atol=1e-12)
+    np.testing.assert_allclose(blend_correspondences(ref, corrs, [0.0, 1.0]), b, atol=1e-12)
+    half = blend_correspondences(ref, corrs, [0.5, 0.5])
     halfway = sample(base, 0.5 * (np.arange(len(phi)) + phi))  # base warped half as far
     assert np.max(np.abs(half - halfway)) < 0.05 * np.max(np.abs(base))
 

@@ -10,7 +10,14 @@ from morphlab.stimuli.core.motion import forward_kinematics
 from morphlab.stimuli.core.ops import resample_fps, trim
 from morphlab.stimuli.core.trajectory import from_trajectory, to_trajectory
 from morphlab.stimuli.example import builtin_prototypes
-from morphlab.stimuli.morph.methods import METHODS, build_model, combine, continuous_combination, morph, synthesize
+from morphlab.stimuli.morph.methods import (
+    METHODS,
+    continuous_combination,
+    morph_prototypes,
+    synthesize,
+    synthesize_trajectory,
+)
+from morphlab.stimuli.morph.model import build_model, resample_rows
 from morphlab.stimuli.morph.registration import apply_alignment, blend_skeleton, planar_alignment
 from morphlab.stimuli.morph.schedule import constant, per_primitive, piecewise, ramp
 from morphlab.stimuli.morph.segmentation import Segmentation, key_events, limb_signals
@@ -141,7 +148,7 @@ def test_no_jumps_at_primitive_boundaries_of_the_kata_morph(kata, kata_model, me
         schedules.append(per_primitive(np.tile([[1.0, 0.0], [0.0, 1.0]], (11, 1))))
     for schedule in schedules:
         out = synthesize(kata_model, method, schedule)
-        frames = np.rint(combine(kata_model, method, schedule).boundaries * out.fps).astype(int)[1:-1]
+        frames = np.rint(synthesize_trajectory(kata_model, method, schedule).boundaries * out.fps).astype(int)[1:-1]
         v, a = boundary_kinematics(out, frames)
         # the performers pause at boundaries: the morph must not move faster or jerk harder there than they do
         assert v < 2.0 * max(ref_v), (schedule.kind, v, ref_v)
@@ -208,7 +215,7 @@ def test_all_methods_run_on_the_bandai_walk_styles(mocap_dir, method):
 
     walks = [load_motion(mocap_dir / "bandai_namco" / f"dataset-1_walk_{s}_001.bvh") for s in ("normal", "old")]
     segs = [heel_strikes(m, "Foot_L", base="Hips") for m in walks]
-    out = morph(method, walks, segs, [0.5, 0.5])
+    out = morph_prototypes(method, walks, segs, [0.5, 0.5])
     lengths, cadences = zip(
         *(gait(original_span(m, s), "Foot_L", "Foot_R", "Hips") for m, s in zip(walks, segs, strict=True)), strict=True
     )
@@ -241,19 +248,17 @@ def test_registration_aligns_planar_frames_and_keeps_the_inverse_exact(walks):
 
 def test_pca_with_all_components_is_the_plain_combination_and_default_keeps_99_percent(kata_model):
     schedule = ramp([1, 0], [0, 1])
-    full = combine(kata_model, "pca", schedule, pca_components=len(kata_model.posture_pca[1])).x
+    full = synthesize_trajectory(kata_model, "pca", schedule, pca_components=len(kata_model.posture_pca[1])).x
     _, eq6, _, dt = continuous_combination(kata_model, schedule, warping=False, integrate=())
     times = np.concatenate([[0.0], np.cumsum(dt)])
-    from morphlab.stimuli.morph.methods import _interpolate
-
-    expected = _interpolate(times, eq6, np.arange(len(full)) / kata_model.fps, "cubic")
+    expected = resample_rows(times, eq6, np.arange(len(full)) / kata_model.fps, "cubic")
     np.testing.assert_allclose(full, expected, atol=1e-9)
     _, s, _ = kata_model.posture_pca
     share = np.cumsum(s**2) / np.sum(s**2)
     k = int(np.searchsorted(share, 0.99) + 1)
     assert k < len(s)
-    reduced = combine(kata_model, "pca", schedule).x
-    few = combine(kata_model, "pca", schedule, pca_components=k - 1).x
+    reduced = synthesize_trajectory(kata_model, "pca", schedule).x
+    few = synthesize_trajectory(kata_model, "pca", schedule, pca_components=k - 1).x
     assert np.sqrt(np.mean((reduced - full) ** 2)) < np.sqrt(np.mean((few - full) ** 2))
 
 

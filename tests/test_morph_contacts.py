@@ -11,7 +11,8 @@ from morphlab.errors import InputError
 from morphlab.stimuli.core.motion import forward_kinematics
 from morphlab.stimuli.core.trajectory import from_trajectory
 from morphlab.stimuli.example import builtin_prototypes, gait_cycles
-from morphlab.stimuli.morph.methods import METHODS, build_model, combine, morph, synthesize
+from morphlab.stimuli.morph.methods import METHODS, morph_prototypes, synthesize, synthesize_trajectory
+from morphlab.stimuli.morph.model import build_model
 from morphlab.stimuli.morph.schedule import ramp
 from morphlab.stimuli.morph.segmentation import Segmentation
 from morphlab.stimuli.physics.validate import validate
@@ -158,14 +159,15 @@ def kata_model(mocap_dir):
 
 @pytest.mark.parametrize("method", METHODS)
 def test_kata_ramp_style_follows_the_weights(kata_model, method):
-    a = alpha_per_primitive(kata_model, combine(kata_model, method, ramp([1, 0], [0, 1])))
+    a = alpha_per_primitive(kata_model, synthesize_trajectory(kata_model, method, ramp([1, 0], [0, 1])))
     assert a[0] <= 0.1 and a[-1] >= 0.9, a
     assert np.all(np.diff(a) > -0.05), a  # monotone up to the posture noise of single techniques
 
 
 def test_paper_literal_integration_drifts_back_toward_the_first_performer(kata_model):
     a = alpha_per_primitive(
-        kata_model, combine(kata_model, "hstmm-continuous", ramp([1, 0], [0, 1]), integrate="paper-literal")
+        kata_model,
+        synthesize_trajectory(kata_model, "hstmm-continuous", ramp([1, 0], [0, 1]), integrate="paper-literal"),
     )
     assert a[-1] < 0.5, a  # eq. 8 with a ramp cancels the mean posture difference (module docstring: 0.20)
 
@@ -214,7 +216,7 @@ def test_prototypes_with_different_end_sites_morph_over_the_common_structure(wal
     sk = limp.skeleton
     keep = np.array([sk.names[j] != "Head" for j in sk.end_parents])
     bare = replace(limp, skeleton=replace(sk, end_parents=sk.end_parents[keep], end_offsets=sk.end_offsets[keep]))
-    out = morph("hstmm-continuous", [walk, bare], segs, [0.5, 0.5])
+    out = morph_prototypes("hstmm-continuous", [walk, bare], segs, [0.5, 0.5])
     assert len(out.skeleton.end_parents) == len(sk.end_parents) - 1
     assert any("end sites" in n and "Head" in n for n in out.notes)
 
@@ -222,17 +224,19 @@ def test_prototypes_with_different_end_sites_morph_over_the_common_structure(wal
 def test_unknown_options_are_named_with_the_valid_ones(walks, walk_model):
     with pytest.raises(InputError, match="build_model, lamda: unknown option; did you mean 'lam'\\?.*contact_weight"):
         build_model(*walks, lamda=2.0)
-    with pytest.raises(InputError, match="morph, pca_component: unknown option; did you mean 'pca_components'"):
-        morph("pca", *walks, [0.5, 0.5], pca_component=3)
+    with pytest.raises(
+        InputError, match="morph_prototypes, pca_component: unknown option; did you mean 'pca_components'"
+    ):
+        morph_prototypes("pca", *walks, [0.5, 0.5], pca_component=3)
     with pytest.raises(InputError, match="synthesize, clean_up: .*'cleanup'"):
         synthesize(walk_model, "pca", [0.5, 0.5], clean_up=True)
     with pytest.raises(InputError, match='synthesize, integrate: expected "paper-literal" or a tuple'):
         synthesize(walk_model, "hstmm-continuous", [0.5, 0.5], integrate=("knees",))
     with pytest.raises(InputError, match="combination: expected one of corresponding, eq4"):
         synthesize(walk_model, "hstmm-constant", [0.5, 0.5], combination="eq5")
-    # options reach their function through morph()
-    a = morph("pca", *walks, [0.5, 0.5], pca_components=1, steps=20)
-    b = morph("pca", *walks, [0.5, 0.5], steps=20)
+    # options reach their function through morph_prototypes()
+    a = morph_prototypes("pca", *walks, [0.5, 0.5], pca_components=1, steps=20)
+    b = morph_prototypes("pca", *walks, [0.5, 0.5], steps=20)
     assert np.abs(a.rotations - b.rotations).max() > 1e-3
 
 
@@ -242,7 +246,7 @@ def test_model_repr_names_prototypes_primitives_steps_and_rate(walk_model):
 
 def test_whole_motions_without_segmentation_morph_as_one_primitive(walks):
     (walk, limp), _ = walks
-    out = morph("hstmm-constant", [walk, limp], None, [0.5, 0.5], steps=50)
+    out = morph_prototypes("hstmm-constant", [walk, limp], None, [0.5, 0.5], steps=50)
     assert out.n_frames > 0 and isinstance(Segmentation.whole(walk.n_frames), Segmentation)
 
 
@@ -270,7 +274,7 @@ def test_kata_primitive_5_misalignment_is_the_performers_not_the_matching(kata_m
 @pytest.mark.parametrize(
     "call, where",
     [
-        (lambda w, s: morph("pca", ["a.bvh", "b.bvh"], None, [0.5, 0.5]), "morph, prototypes"),
+        (lambda w, s: morph_prototypes("pca", ["a.bvh", "b.bvh"], None, [0.5, 0.5]), "morph_prototypes, prototypes"),
         (lambda w, s: build_model(["a.bvh"]), "build_model, prototypes"),
         (lambda w, s: build_model("a.bvh"), "build_model, prototypes"),
         (lambda w, s: build_model([]), "build_model, prototypes"),
@@ -293,9 +297,15 @@ def test_kata_primitive_5_misalignment_is_the_performers_not_the_matching(kata_m
         (lambda w, s: synthesize(build_model(w, s), "pca", [1.0]), "synthesize, schedule"),
         (lambda w, s: synthesize(build_model(w, s), "pca", ["a", "b"]), "synthesize, schedule"),
         (lambda w, s: synthesize(build_model(w, s), "pca", [0.5, 0.5], cleanup="yes"), "synthesize, cleanup"),
-        (lambda w, s: synthesize(build_model(w, s), "hstmm", [0.5, 0.5]), "combine, method"),
-        (lambda w, s: combine(build_model(w, s), "pca", [0.5, 0.5], combination="x"), "combine, combination"),
-        (lambda w, s: combine(build_model(w, s), "pca", [0.5, 0.5], integrate="x"), "synthesize, integrate"),
+        (lambda w, s: synthesize(build_model(w, s), "hstmm", [0.5, 0.5]), "synthesize_trajectory, method"),
+        (
+            lambda w, s: synthesize_trajectory(build_model(w, s), "pca", [0.5, 0.5], combination="x"),
+            "synthesize_trajectory, combination",
+        ),
+        (
+            lambda w, s: synthesize_trajectory(build_model(w, s), "pca", [0.5, 0.5], integrate="x"),
+            "synthesize, integrate",
+        ),
     ],
 )
 def test_bad_arguments_of_the_morph_api_are_argument_errors(walks, call, where):
@@ -338,4 +348,4 @@ def test_bad_arguments_of_correspond_schedules_and_segmentation_are_argument_err
         with pytest.raises(ArgumentError, match=f"^{where}"):
             call()
     with pytest.raises(ArgumentError, match="load it first"):  # says what to do with a file name
-        morph("pca", ["a.bvh", "b.bvh"], None, [0.5, 0.5])
+        morph_prototypes("pca", ["a.bvh", "b.bvh"], None, [0.5, 0.5])

@@ -131,7 +131,8 @@ def test_posture_distance_is_zero_to_itself_and_positive_to_another_performer(re
 def test_morphs_of_the_kata_pair_validate_within_the_prototypes_magnitude(results):
     from pathlib import Path
 
-    from morphlab.stimuli.morph.methods import METHODS, build_model, synthesize
+    from morphlab.stimuli.morph.methods import METHODS, synthesize
+    from morphlab.stimuli.morph.model import build_model
     from morphlab.stimuli.morph.schedule import ramp
     from morphlab.stimuli.morph.segmentation_file import read_segmentation
 

@@ -2,7 +2,7 @@
 
 Eq. 2 matches joint-angle shapes and knows nothing of the feet; on the built-in walk -> limp pair its warps
 put one prototype's heel strike up to a fifth of a stride away from the other's, and a morph that blends
-such samples slides. Two remedies, each an option of build_model (morph.methods):
+such samples slides. Two remedies, each an option of build_model (morph.model):
 
 - features: per frame and foot, its contact state (morphlab.stimuli.physics.contacts, smoothed over
   FLAG_SMOOTH_S so that the DP sees a slope; 0 = in the air, 1 = on the floor) and its lowest point's height

@@ -331,14 +331,18 @@ def _smooth(warp, kernel):
     return out
 
 
-def combine(x_r: np.ndarray, corrs: Sequence[Correspondence], w: np.ndarray, extrapolate: bool = False) -> np.ndarray:
+def blend_correspondences(
+    x_r: np.ndarray, corrs: Sequence[Correspondence], w: np.ndarray, extrapolate: bool = False
+) -> np.ndarray:
     """Eq. 3-4 with constant weights w (P,): x(t) = x_r(t + Σ w_p T_p(t)) + Σ w_p X_p(t)."""
-    w = check_weights(w, extrapolate, function="combine", argument="w")
+    w = check_weights(w, extrapolate, function="blend_correspondences", argument="w")
     if len(w) != len(corrs):
-        raise ArgumentError("combine", "w", f"{len(w)} weights for {len(corrs)} prototypes")
+        raise ArgumentError("blend_correspondences", "w", f"{len(w)} weights for {len(corrs)} prototypes")
     warp = np.tensordot(w, np.stack([c.warp for c in corrs]), axes=1)
     if np.any(np.diff(warp) <= 0):
-        raise ArgumentError("combine", "w", "the combined time warp is not monotone (extrapolation too far)")
+        raise ArgumentError(
+            "blend_correspondences", "w", "the combined time warp is not monotone (extrapolation too far)"
+        )
     return sample(x_r, warp) + np.tensordot(w, np.stack([c.X for c in corrs]), axes=1)
 
 

@@ -1,7 +1,8 @@
 """Defaults of the morphing engine in one place: the methods, the command line and the protocol read them here.
 
 Nothing in this module imports the numeric stack, so the command line can show them in its help cheaply.
-Why each value was chosen is said where it is used (morph.methods, morph.correspondence, morph.cleanup).
+Why each value was chosen is said where it is used (morph.model, morph.methods, morph.correspondence,
+morph.cleanup).
 """
 
 from __future__ import annotations

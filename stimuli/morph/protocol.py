@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -41,6 +42,9 @@ from morphlab.stimuli.morph.defaults import (
     METHOD_NAMES,
 )
 from morphlab.stimuli.morph.schedule import Schedule, constant, per_primitive, piecewise, ramp
+
+if TYPE_CHECKING:  # a heavy module: prepare_job imports it when it runs
+    from morphlab.stimuli.morph.model import MorphModel
 
 SCHEDULES = ("weights", "per_primitive", "ramp", "piecewise")
 FIELDS = {
@@ -269,21 +273,21 @@ def read_morph_protocol(path: str | Path) -> MorphJob:
 
 
 @dataclass(frozen=True, eq=False)
-class Prepared:
+class PreparedJob:
     """What a job's morph starts from and what depends on neither its method nor its weights: the prototypes as
-    loaded (the model's own have their end sites made common) and the morph model (methods.build_model). Jobs
+    loaded (the model's own have their end sites made common) and the morph model (morph.model.build_model). Jobs
     that share prototypes, segmentations, steps, fps, lambda and reference can share one (a set's movies do)."""
 
     prototypes: tuple[Motion, ...]
-    model: object  # methods.MorphModel
+    model: MorphModel
 
 
-def prepare_job(job: MorphJob) -> Prepared:
+def prepare_job(job: MorphJob) -> PreparedJob:
     """Load the prototypes and segmentations of a job, segment, and build the morph model.
 
     Errors name the job's source and the field they concern."""
     from morphlab.stimuli.io.load import load_motion
-    from morphlab.stimuli.morph.methods import build_model
+    from morphlab.stimuli.morph.model import build_model
     from morphlab.stimuli.morph.segmentation import KATA_JOINTS, segment_like
     from morphlab.stimuli.morph.segmentation_file import read_segmentation
 
@@ -311,10 +315,10 @@ def prepare_job(job: MorphJob) -> Prepared:
         model = build_model(protos, segs, steps=job.steps, fps=job.fps, lam=job.lam, reference=job.reference)
     except ValueError as exc:
         raise InputError(job.source, job.where("prototypes"), _detail(exc)) from None
-    return Prepared(tuple(protos), model)
+    return PreparedJob(prototypes=tuple(protos), model=model)
 
 
-def run_job(job: MorphJob, prepared: Prepared | None = None) -> Motion:
+def run_job(job: MorphJob, prepared: PreparedJob | None = None) -> Motion:
     """Morph (from ``prepared``, prepare_job's result for this job's inputs, when given), and write BVH to
     job.out when set.
 

@@ -87,7 +87,7 @@ def register(
     """Align every prototype to prototype 0 at corresponding boundary frames (planar_alignment with headings).
 
     paths: per prototype the body's path in the trajectory's frame, (positions (F, 3), headings (F,) rad),
-    where the root joint does not carry it (a static root: morph.methods finds the pelvis); default the root
+    where the root joint does not carry it (a static root: morph.model finds the pelvis); default the root
     columns. The alignment turns and shifts the root, which carries the whole body."""
 
     def path(k):

@@ -42,8 +42,8 @@ def _add_morph(sub) -> None:
         "the protocol's. One segmentation file is the template for the first "
         "prototype (the others are segmented like it); without one every motion is a "
         "single primitive. Weights default to equal weights. A path written "
-        "mocap:<path> is taken from the motion-capture folder ($MORPHLAB_MOCAP_DIR, "
-        "default ../shared/mocap beside the repository).",
+        "mocap:<dataset>/<file> is taken from $MORPHLAB_MOCAP_DIR if set and it is there, else from the "
+        "folder 'morphlab data fetch' downloads into (see 'morphlab data list').",
         epilog="example: morphlab stimuli morph protocols/morph_kata.toml --out kata.bvh\n"
         "example: morphlab stimuli morph --prototype a.bvh --prototype b.bvh "
         "--method hstmm-constant --weights 0.3,0.7 --out ab.bvh\n"

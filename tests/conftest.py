@@ -1,4 +1,5 @@
-"""Shared fixtures: the real motion-capture folder (MORPHLAB_MOCAP_DIR, default ../shared/mocap)."""
+"""Shared fixtures: the real motion-capture folder (MORPHLAB_MOCAP_DIR, default ../shared/mocap beside the checkout,
+else the folder `morphlab data fetch` downloads into)."""
 
 from __future__ import annotations
 
@@ -8,12 +9,28 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-MOCAP_DIR = Path(os.environ.get("MORPHLAB_MOCAP_DIR", REPO.parent / "shared" / "mocap"))
+SHARED = REPO.parent / "shared" / "mocap"
+FETCH = "morphlab data fetch cmu_asfamc bandai_namco hachaj_kata_pairs c3d_org_samples --accept-terms"
+
+
+def _mocap_dir() -> Path:
+    if os.environ.get("MORPHLAB_MOCAP_DIR"):
+        return Path(os.environ["MORPHLAB_MOCAP_DIR"])
+    if SHARED.is_dir():
+        return SHARED
+    from morphlab.data.registry import cache_dir
+
+    return cache_dir()
+
+
+MOCAP_DIR = _mocap_dir()
+if MOCAP_DIR.is_dir():  # the commands the tests start resolve mocap: paths there too
+    os.environ.setdefault("MORPHLAB_MOCAP_DIR", str(MOCAP_DIR))
 
 
 @pytest.fixture(scope="session")
 def mocap_dir() -> Path:
     """The real motion-capture folder; tests that need it skip (with the reason) when it is absent."""
     if not MOCAP_DIR.is_dir():
-        pytest.skip(f"motion-capture folder {MOCAP_DIR} not found (set MORPHLAB_MOCAP_DIR)")
+        pytest.skip(f"motion-capture folder {MOCAP_DIR} not found (set MORPHLAB_MOCAP_DIR, or run `{FETCH}`)")
     return MOCAP_DIR

@@ -18,6 +18,7 @@ SOURCES = {
     "morphlab.stimuli": "stimuli",
     "morphlab.analysis": "analysis",
     "morphlab.experiment": "experiment",
+    "morphlab.data": "data",
     "morphlab.protocols": "protocols",
 }
 NUMERIC = ("numpy", "scipy", "pandas", "matplotlib", "numba", "psychopy", "pyrender", "OpenGL")

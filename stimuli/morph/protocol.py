@@ -1,7 +1,7 @@
 """A morph job from a protocol file or command-line arguments, and running it (`morphlab stimuli morph`).
 
 Protocol format (a [morph] table). Paths are relative to the protocol file; "mocap:<path>" is relative to the
-motion-capture folder ($MORPHLAB_MOCAP_DIR, default ../shared/mocap beside the repository), on the command
+motion-capture folder ($MORPHLAB_MOCAP_DIR, else the folder `morphlab data fetch` downloads into), on the command
 line as well:
 
     [morph]

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 MAX_POWER = 1_000_000  # = analysis.power.MAX_SIMS (not imported: `morphlab --help` stays free of numpy)
+INCLUDE = ("test", "simulated", "flagged")  # = analysis.exclusions.INCLUDE (not imported, as above)
 
 
 def _count(text: str) -> int:
@@ -30,6 +31,15 @@ def _seed(text: str) -> int:
     return n
 
 
+def _include(text: str) -> frozenset[str]:
+    """--include: a comma list of what is left out by default but analysed here."""
+    names = [n.strip() for n in text.split(",")]
+    bad = [n for n in names if n not in INCLUDE]
+    if bad:
+        raise argparse.ArgumentTypeError(f"expected a comma list of {', '.join(INCLUDE)}, found {bad[0]!r}")
+    return frozenset(names)
+
+
 def register(jobs) -> None:
     p = jobs.add_parser(
         "analyze",
@@ -39,12 +49,22 @@ def register(jobs) -> None:
         "figures and a self-contained report.html into an output folder of its own "
         "(a re-run replaces the earlier run's files; other files are refused without --force).",
         epilog="example: morphlab analyze protocols/paper_analysis.toml --data responses.csv --out results/\n"
-        "example: morphlab analyze protocols/paper_analysis.toml --simulate --out sim/ --power 10000",
+        "example: morphlab analyze protocols/paper_analysis.toml --data labA.db --data labB.db --out results/\n"
+        "example: morphlab analyze protocols/paper_analysis.toml --simulate --out sim/ --power 10000\n\n"
+        "Left out by default (each named on stderr and in the report): participants of 'session run --test' "
+        "sessions, simulated observers beside real participants, and what the plan's [exclude] table names; "
+        "--include test,simulated,flagged analyses them.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("plan", help="analysis plan TOML (e.g. protocols/paper_analysis.toml)")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--data", help="tidy responses: .csv, or .db/.sqlite with a 'responses' table")
+    src.add_argument(
+        "--data",
+        action="append",
+        metavar="FILE",
+        help="tidy responses: .csv, or .db/.sqlite with a 'responses' table; repeat it for several files analysed "
+        "together (one per lab computer; a participant may be in one file only)",
+    )
     src.add_argument(
         "--simulate",
         action="store_true",
@@ -62,6 +82,16 @@ def register(jobs) -> None:
         help=f"also estimate the power of every test from N simulated studies (e.g. 10000; at most {MAX_POWER:,})",
     )
     p.add_argument("--seed", type=_seed, default=0, help="seed (>= 0) of --simulate and --power (default 0)")
+    p.add_argument(
+        "--include",
+        type=_include,
+        action="append",
+        default=[],
+        metavar="WHAT",
+        help="analyse what is left out by default, a comma list of: test (participants of --test sessions), "
+        "simulated (simulated observers beside real participants), flagged (answers of flagged movie showings "
+        "that the plan's [exclude].flagged_trials leaves out)",
+    )
     # one line on stderr for every usage error, like the InputErrors below (the usage is in --help)
     p.error = lambda message: p.exit(2, f"morphlab analyze: {message} (see morphlab analyze --help)\n")
     p.set_defaults(run=_run)
@@ -84,6 +114,7 @@ def _run(args) -> int:
         power_sims=args.power,
         seed=args.seed,
         force=args.force,
+        include=frozenset().union(*args.include),
         log=note,
     )
     print(f"report: {path}")

@@ -1,15 +1,20 @@
 """Analysis plans: a TOML file (protocols/paper_analysis.toml) -> typed specs, and running them.
 
 A plan holds ANOVAs (a block and a scale of the tidy responses, within and between factors), post-hoc
-comparisons of one level against the others, free-report keyword rules and the scales held against
-stimulus metrics. Every bad field is an InputError naming the plan file and the field; every column
-the plan names but the data lack is an InputError naming the data file, the column and the plan field.
+comparisons of one level against the others, free-report keyword rules, the scales held against
+stimulus metrics and what to leave out ([exclude]: participants, rows or participants by rule, movie showings
+whose timing was flagged; applied by analysis/exclusions.py). Every bad field is an InputError naming the plan
+file and the field; every column the plan names but the data lack is an InputError naming the data file, the
+column and the plan field.
 """
 
 from __future__ import annotations
 
 import difflib
+import itertools
+import math
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +26,7 @@ from morphlab.analysis import free_reports as fr
 from morphlab.analysis import metrics as mx
 from morphlab.analysis import responses as rsp
 from morphlab.analysis.engine import AnovaResult, anova
+from morphlab.analysis.exclusions import Data, Selection, as_data, leave_out
 from morphlab.analysis.free_reports import Category, FreeReportSpec
 from morphlab.analysis.posthoc import PADJUST, adjust_p, pairwise_tests
 from morphlab.errors import InputError, load_toml
@@ -63,6 +69,7 @@ FIGURE_METRICS = {
     "zmp_distance_mean": "balance (ZMP)",
 }
 UNKNOWN_LEVELS = ("error", "drop", "keep")  # [plan].unknown_levels: what a level the plan does not know does
+RULE_LEVELS = ("row", "participant")  # exclude.rules[i].level: a matching row leaves out itself, or its participant
 
 
 @dataclass(frozen=True)
@@ -71,6 +78,40 @@ class MetricsSpec:
 
     scales: tuple[str, ...]
     figure: tuple[str, ...] = tuple(FIGURE_METRICS)
+
+
+@dataclass(frozen=True)
+class ExcludeRule:
+    """exclude.rules[i]: rows whose `column` lies below `below` or above `above`, or equals one of `equals`; at
+    level "participant" such a row leaves out its whole participant."""
+
+    column: str
+    below: float | None = None
+    above: float | None = None
+    equals: tuple[str | float, ...] = ()
+    level: str = "row"
+    reason: str = ""
+    where: str = ""  # "exclude.rules[0]"
+
+    def describe(self) -> str:
+        """The condition in words, e.g. "rt_s below 0.2 or above 30"."""
+        if self.equals:
+            cond = f"{self.column} equals {' or '.join(repr(v) for v in self.equals)}"
+        else:
+            bounds = [f"below {v:g}" for v in (self.below,) if v is not None]
+            bounds += [f"above {v:g}" for v in (self.above,) if v is not None]
+            cond = f"{self.column} {' or '.join(bounds)}"
+        return cond + (f" ({self.reason})" if self.reason else "")
+
+
+@dataclass(frozen=True)
+class ExcludeSpec:
+    """[exclude]: participants left out by id, rules over columns, and whether to leave out the answers of movie
+    showings whose timing was flagged (the session database's trials.timing_flag, or a timing_flag column)."""
+
+    participants: tuple[str, ...] = ()
+    flagged_trials: bool = False
+    rules: tuple[ExcludeRule, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -85,6 +126,7 @@ class Plan:
     subject: str = "participant"
     ss_type: int = 3
     unknown_levels: str = "error"
+    exclude: ExcludeSpec = ExcludeSpec()
 
     def known_levels(self) -> dict[str, set[str]]:
         """The block and scale levels the plan knows: those it analyses, plus any listed under [levels]."""
@@ -171,7 +213,9 @@ def read_plan(path: str | Path) -> Plan:
     ('kata_naturalness', ('method',), 'error')
     """
     path = Path(path)
-    doc = _Fields(path, "top level", load_toml(path), ("plan", "levels", "anova", "posthoc", "free_reports", "metrics"))
+    doc = _Fields(
+        path, "top level", load_toml(path), ("plan", "levels", "anova", "posthoc", "free_reports", "metrics", "exclude")
+    )
     for key in ("anova", "posthoc"):
         if isinstance(doc.table.get(key), dict):
             raise InputError(
@@ -198,6 +242,7 @@ def read_plan(path: str | Path) -> Plan:
     _unique_ids(path, "[[posthoc]]", [p.id for p in posthocs])
     free = doc.get("free_reports", dict, None)
     metrics = doc.get("metrics", dict, None)
+    exclude = doc.get("exclude", dict, None)
     return Plan(
         name=head.get("name", str),
         source=str(path),
@@ -209,6 +254,69 @@ def read_plan(path: str | Path) -> Plan:
         subject=head.get("subject", str, "participant"),
         ss_type=ss_type,
         unknown_levels=unknown_levels,
+        exclude=ExcludeSpec() if exclude is None else _exclude(path, exclude),
+    )
+
+
+def _exclude(path: Path, table) -> ExcludeSpec:
+    f = _Fields(path, "[exclude]", table, ("participants", "flagged_trials", "rules"))
+    if isinstance(table.get("rules"), dict):
+        raise InputError(
+            path,
+            "[exclude.rules]",
+            "expected [[exclude.rules]] tables (double brackets, one per rule), found a single [exclude.rules] table",
+        )
+    return ExcludeSpec(
+        participants=f.strings("participants", ()),
+        flagged_trials=f.get("flagged_trials", bool, False),
+        rules=tuple(_rule(path, i, t) for i, t in enumerate(f.get("rules", list, []))),
+    )
+
+
+def _rule(path: Path, i: int, table) -> ExcludeRule:
+    where = f"exclude.rules[{i}]"
+    f = _Fields(path, where, table, ("column", "below", "above", "equals", "level", "reason"))
+    column = f.get("column", str)
+    bounds = {}
+    for key in ("below", "above"):
+        value = f.get(key, float, None)
+        if value is not None and not math.isfinite(value):
+            raise InputError(path, f"{where}.{key}", f"expected a finite number, found {value}")
+        bounds[key] = value
+    equals = f.get("equals", list, None)
+    if equals is not None:
+        bad = [v for v in equals if isinstance(v, bool) or not isinstance(v, (str, int, float))]
+        bad += [v for v in equals if isinstance(v, str) and not v.strip()]
+        bad += [v for v in equals if isinstance(v, float) and not math.isfinite(v)]
+        if bad or not equals:
+            found = repr(bad[0]) if bad else "an empty list"
+            raise InputError(path, f"{where}.equals", f"expected a list of values (text or numbers), found {found}")
+        if len({str(v) for v in equals}) != len(equals):
+            raise InputError(path, f"{where}.equals", f"expected distinct entries, found {equals}")
+        if any(v is not None for v in bounds.values()):
+            raise InputError(
+                path, f"{where}.equals", "expected either equals or below / above, found both (write two rules)"
+            )
+    elif all(v is None for v in bounds.values()):
+        raise InputError(path, where, "expected a condition: below, above or equals, found none")
+    below, above = bounds["below"], bounds["above"]
+    if below is not None and above is not None and above < below:
+        raise InputError(
+            path,
+            f"{where}.above",
+            f"expected above >= below ({below:g}), found {above:g}: the rule would leave out every row",
+        )
+    level = f.get("level", str, "row")
+    if level not in RULE_LEVELS:
+        raise InputError(path, f"{where}.level", f"expected one of {', '.join(RULE_LEVELS)}, found {level!r}")
+    return ExcludeRule(
+        column=column,
+        below=below,
+        above=above,
+        equals=tuple(equals or ()),
+        level=level,
+        reason=f.get("reason", str, ""),
+        where=where,
     )
 
 
@@ -377,7 +485,8 @@ def unknown_levels(plan: Plan, data: pd.DataFrame, source: str | Path) -> tuple[
 
 
 def select(spec: AnovaSpec, plan: Plan, data: pd.DataFrame, source: str | Path) -> pd.DataFrame:
-    """One value per subject and design cell: the spec's rating rows, averaged within each cell."""
+    """One value per subject and design cell: the spec's rating rows averaged over the showings of each movie
+    (column repetition, where present), then over the movies of each cell."""
     rows = data[(data["block"] == spec.block) & (data["scale"] == spec.scale)]
     if rows.empty:
         rated = rsp.ratings(data)
@@ -402,7 +511,11 @@ def select(spec: AnovaSpec, plan: Plan, data: pd.DataFrame, source: str | Path) 
                 f"found {int(empty.sum())} empty (participant(s) {', '.join(who[:5])}"
                 f"{', ...' if len(who) > 5 else ''})",
             )
-    return rows.groupby(keys, sort=False, observed=True)["value"].mean().reset_index()
+    # two steps, so that each movie counts once in its cell however often it was shown: a participant's ratings
+    # of one movie and part averaged over its showings (repetition), then the movies of a cell averaged
+    movie = list(dict.fromkeys([*keys, "stimulus", "part"]))
+    per_movie = rows.groupby(movie, sort=False, observed=True)["value"].mean().reset_index()
+    return per_movie.groupby(keys, sort=False, observed=True)["value"].mean().reset_index()
 
 
 def level_order(plan: Plan, column: str, present) -> list[str]:
@@ -410,6 +523,18 @@ def level_order(plan: Plan, column: str, present) -> list[str]:
     present = list(dict.fromkeys(present))
     listed = [v for v in plan.levels.get(column, ()) if v in present]
     return listed + sorted((v for v in present if v not in listed), key=_natural_key)
+
+
+def in_level_order(plan: Plan, frame: pd.DataFrame, columns) -> pd.DataFrame:
+    """The rows sorted by the plan's level order of `columns` (those present), stably: the rows of one level
+    keep their order."""
+    columns = [c for c in columns if c in frame.columns]
+    if frame.empty or not columns:
+        return frame
+    rank = {c: {v: i for i, v in enumerate(level_order(plan, c, frame[c].astype(str)))} for c in columns}
+    keys = pd.DataFrame({c: frame[c].astype(str).map(rank[c]).to_numpy() for c in columns})
+    order = np.lexsort([keys[c].to_numpy() for c in reversed(columns)])
+    return frame.iloc[order].reset_index(drop=True)
 
 
 def _natural_key(text: str) -> list:
@@ -504,6 +629,14 @@ class PlanResult:
     metrics: MetricsOutcome | None
     notes: tuple[str, ...]
     dropped: tuple[Dropped, ...] = ()
+    selection: Selection | None = None  # the data files, what was left out before the analyses, flagged showings
+    repetitions: int = 1  # the most showings of one movie to one participant (column repetition)
+    test_retest: pd.DataFrame | None = None  # with repetitions > 1: per block, scale and pair of showings
+
+    @property
+    def data_files(self) -> tuple[str, ...]:
+        """Every data file analysed."""
+        return self.selection.files if self.selection else (self.data_source,)
 
     def dropped_lines(self) -> list[str]:
         """One line per participant and reason, naming the analyses they were left out of."""
@@ -515,32 +648,38 @@ class PlanResult:
 
 def run_plan(
     plan: Plan,
-    data: pd.DataFrame,
+    data: pd.DataFrame | Data,
     source: str | Path,
     coding: str | Path | None = None,
     metrics: str | Path | None = None,
+    include: Iterable[str] = (),
 ) -> PlanResult:
-    """Run every analysis of the plan on checked tidy responses (`read_responses`).
+    """Run every analysis of the plan on checked tidy responses (`read_responses`), after leaving out what the
+    defaults and the plan's [exclude] table leave out (`exclusions.leave_out`).
 
     Parameters
     ----------
     plan : Plan
         From `read_plan`.
-    data : DataFrame
-        Tidy responses.
+    data : DataFrame or Data
+        Tidy responses, or the files of `exclusions.read_data` (with their flagged movie showings; a DataFrame
+        has them in a timing_flag column, if at all).
     source : str or Path
         Names the data in messages.
     coding : str or Path, optional
         Manual coding CSV of the free reports (compared with the keyword coding).
     metrics : str or Path, optional
         Per-stimulus metrics CSV (correlated with the plan's [metrics] scales).
+    include : iterable of str
+        What is left out by default but analysed here: "test", "simulated", "flagged" (`exclusions.INCLUDE`).
 
     Returns
     -------
     PlanResult
-        One outcome per ANOVA and post hoc test, the free reports, the metrics, notes, and ``dropped``: every
-        participant left out of an analysis with the reason (no rows of its block and scale, a missing cell,
-        rows with levels unknown to the plan).
+        One outcome per ANOVA and post hoc test, the free reports, the metrics, notes, ``selection`` (what was
+        left out before the analyses, the flagged showings), the test-retest table with repeated showings, and
+        ``dropped``: every participant left out of an analysis with the reason (no rows of its block and scale,
+        a missing cell, rows with levels unknown to the plan).
 
     Examples
     --------
@@ -551,9 +690,13 @@ def run_plan(
     ([4.0, 68.0], ())
     """
     source = str(source)
+    files = data if isinstance(data, Data) else as_data(data, source)
+    data, selection = leave_out(plan, files, include)
     check_columns(plan, data, source)
     everyone = list(dict.fromkeys(data[plan.subject].astype(str)))
     data, notes, unknown = unknown_levels(plan, data, source)
+    notes = [*files.notes, *notes]
+    repetitions = int(data["repetition"].max()) if "repetition" in data.columns else 1
     dropped: list[Dropped] = []
     outcomes = []
     for spec in plan.anovas:
@@ -591,7 +734,42 @@ def run_plan(
         held,
         tuple(dict.fromkeys(notes)),
         tuple(dropped),
+        selection,
+        repetitions,
+        retest_table(plan, data) if repetitions > 1 else None,
     )
+
+
+def retest_table(plan: Plan, data: pd.DataFrame) -> pd.DataFrame:
+    """Agreement of a participant's ratings of one movie across its showings (column repetition).
+
+    Per block and scale (in the plan's level order) and per pair of showings a < b: the pairs of ratings of one
+    participant, movie and part in showings a and b (n), their Pearson r and p, Spearman rho, and the share of
+    identical ratings. r and rho are NaN with fewer than three pairs or ratings that do not vary.
+    """
+    rated = rsp.ratings(data).dropna(subset=["value"])
+    wide = rated.pivot_table(
+        index=["block", "scale", "participant", "stimulus", "part"], columns="repetition", values="value",
+        aggfunc="first", observed=True,
+    )  # fmt: skip
+    showings = sorted(int(r) for r in wide.columns)
+    wide.columns = showings
+    pairs = wide.reset_index()
+    pairs = in_level_order(plan, pairs, ["block", "scale"])
+    rows = []
+    for (block, scale), part in pairs.groupby(["block", "scale"], sort=False):
+        for a, b in itertools.combinations(showings, 2):
+            both = part[[a, b]].dropna()
+            x, y = both[a].to_numpy(float), both[b].to_numpy(float)
+            varies = len(both) >= 3 and np.ptp(x) > 0 and np.ptp(y) > 0
+            r, p = stats.pearsonr(x, y) if varies else (np.nan, np.nan)
+            rho = stats.spearmanr(x, y)[0] if varies else np.nan
+            rows.append(
+                dict(block=block, scale=scale, repetition_a=a, repetition_b=b, n=len(both), pearson_r=float(r),
+                     pearson_p=float(p), spearman_rho=float(rho),
+                     identical=float(np.mean(x == y)) if len(both) else np.nan)
+            )  # fmt: skip
+    return pd.DataFrame(rows)
 
 
 def _dropped(spec: AnovaSpec, plan: Plan, cells: pd.DataFrame, incomplete, everyone, unknown) -> list[Dropped]:
@@ -643,15 +821,17 @@ def _free(plan: Plan, data: pd.DataFrame, coding) -> FreeReportOutcome:
     reports = rsp.free_reports(data)
     people = fr.participants_of(data)
     coded = fr.code_reports(reports, spec)
-    shares, by_level = [fr.share_table(coded, people, spec)], [fr.by_level_table(coded, spec)]
+    codings = [("keywords", coded)]
     manual = agreement = None
     if coding is not None:
         sheet = fr.read_manual_coding(coding, spec)
         manual = fr.match_coding(coded, sheet, coding)
         manual = coded.drop(columns=[c.id for c in spec.categories]).merge(manual, on=list(fr.UNIT), how="left")
         agreement = fr.agreement_table(coded, manual, spec)
-        shares.append(fr.share_table(manual, people, spec, coding="manual"))
-        by_level.append(fr.by_level_table(manual, spec, coding="manual"))
+        codings.append(("manual", manual))
+    # in the plan's level order (as the cell means), not in the data's
+    shares = [in_level_order(plan, fr.share_table(c, people, spec, coding=k), ["group"]) for k, c in codings]
+    by_level = [in_level_order(plan, fr.by_level_table(c, spec, coding=k), [spec.by, spec.group]) for k, c in codings]
     return FreeReportOutcome(
         coded, pd.concat(shares, ignore_index=True), pd.concat(by_level, ignore_index=True), manual, agreement
     )

@@ -24,6 +24,10 @@ from morphlab.analysis.engine import format_effect, format_p
 from morphlab.analysis.plan import FIGURE_METRICS, AnovaOutcome, MetricsOutcome, PlanResult
 
 SIMULATED = "SIMULATED DATA: these responses come from simulated observers (analysis/simulate.py), not from people."
+MIXED = (
+    "SIMULATED DATA MIXED WITH REAL: {k} of the {n} participants analysed are simulated observers "
+    "(analysis/simulate.py), analysed with the real ones on request (--include simulated)."
+)
 MAUCHLY_ALPHA = 0.05
 
 
@@ -38,6 +42,29 @@ def shown(path) -> str:
         return p.resolve().relative_to(Path.cwd().resolve()).as_posix()
     except (ValueError, OSError):
         return p.name
+
+
+def banner(res: PlanResult) -> str | None:
+    """The warning that heads the report: every participant simulated, or some of them; None for real data."""
+    if not res.simulated:
+        return None
+    people = res.participants
+    k = int((people["simulated"] == "yes").sum()) if "simulated" in people.columns else 0
+    return SIMULATED if k in (0, len(people)) else MIXED.format(k=k, n=len(people))
+
+
+def data_text(res: PlanResult) -> str:
+    """Every data file analysed, as the report names them."""
+    return "; ".join(shown(f) for f in res.data_files)
+
+
+def repetition_text(res: PlanResult) -> str:
+    """How repeated showings of a movie enter the analyses."""
+    return (
+        f"Each movie was shown up to {res.repetitions} times to a participant (column repetition): a participant's "
+        "ratings of one movie (and part) were averaged over its showings, then over the movies of a design cell, "
+        "before the cell means and the ANOVAs."
+    )
 
 
 def _run_text(run) -> str:
@@ -99,12 +126,33 @@ def text_report(res: PlanResult, power: pd.DataFrame | None = None, run=None) ->
     """All results as plain text (the readable form of the CSV tables); run: the output RunFolder (its id and
     start time head the text, as in report.html, so that the two are seen to come from one run)."""
     out = []
-    if res.simulated:
-        out += [SIMULATED, ""]
-    out += [res.plan.name, f"plan: {shown(res.plan.source)}", f"data: {shown(res.data_source)}", _sample_text(res)]
+    if (head := banner(res)) is not None:
+        out += [head, ""]
+    out += [res.plan.name, f"plan: {shown(res.plan.source)}", f"data: {data_text(res)}", _sample_text(res)]
     out += [_run_text(run), ""] if run is not None else [""]
+    sel = res.selection
+    if sel and (sel.excluded or sel.notes):
+        out += ["Left out before the analyses"] + [f"  {e.line()}" for e in sel.excluded]
+        out += [f"  {n}" for n in sel.notes] + [""]
+    if sel and not sel.flagged.empty:
+        out += [f"Movie showings with flagged timing ({len(sel.flagged)})"]
+        out += [
+            f"  {r.participant} {r.block}/{r.stimulus} showing {r.repetition}, trial {r.trial}: {r.flag} "
+            f"[answers: {r.answers}]"
+            for r in sel.flagged.itertuples()
+        ] + [""]
     if res.dropped:
         out += ["Participants left out"] + [f"  {line}" for line in res.dropped_lines()] + [""]
+    if res.repetitions > 1:
+        out += ["Repeated showings", f"  {repetition_text(res)}"]
+        if res.test_retest is not None and not res.test_retest.empty:
+            out.append("  test-retest: ratings of one participant, movie and part in two showings")
+            out += [
+                f"    {r.block} {r.scale}, showing {r.repetition_a} vs {r.repetition_b}: n = {r.n}, "
+                f"r = {_r(r.pearson_r)}, rho = {_r(r.spearman_rho)}, identical {_share(r.identical)}"
+                for r in res.test_retest.itertuples()
+            ]
+        out.append("")
     out += [anova_text(o) + "\n" for o in res.anovas]
     for p in res.posthocs:
         out += [f"{p.spec.id}: {p.spec.title}"] + ([f"  paper: {p.spec.paper}"] if p.spec.paper else [])
@@ -269,6 +317,10 @@ def _r(value: float) -> str:
     return "n/a" if np.isnan(value) else f"{value:.2f}"  # n/a: a constant metric, too few stimuli or subjects
 
 
+def _share(value: float) -> str:
+    return "n/a" if np.isnan(value) else f"{100 * value:.0f}%"
+
+
 def figures(res: PlanResult) -> dict[str, bytes]:
     """Every figure of the report as PNG bytes, keyed by a file-name stem."""
     out = {f"anova_{o.spec.id}": anova_figure(o) for o in res.anovas}
@@ -361,16 +413,39 @@ def html_report(
     figs = figures(res) if figs is None else figs
     title = f"morphlab analysis: {res.plan.name}"
     body = []
-    if res.simulated:
-        body.append(f'<div class="simulated" id="simulated-banner">{html.escape(SIMULATED)}</div>')
+    if (head := banner(res)) is not None:
+        body.append(f'<div class="simulated" id="simulated-banner">{html.escape(head)}</div>')
     stamp = f"; {_run_text(run)}" if run is not None else ""
     body.append(
         f"<h1>{html.escape(title)}</h1><p class='note' id='provenance'>plan {html.escape(shown(res.plan.source))}; "
-        f"data {html.escape(shown(res.data_source))}; {html.escape(_sample_text(res))}{html.escape(stamp)}. "
+        f"data {html.escape(data_text(res))}; {html.escape(_sample_text(res))}{html.escape(stamp)}. "
         "Cell means with 95% t confidence intervals of the subjects' cell values, drawn to their computed ends "
         f"(past the rating scale where they reach past it; grey band: the scale 1-{rsp.SCALE_POINTS}); p values "
         "uncorrected unless marked GG (Greenhouse-Geisser) or Holm/Bonferroni.</p>"
     )
+    sel = res.selection
+    if sel and (sel.excluded or sel.notes):
+        body.append(
+            "<section id='exclusions'><h2>Left out before the analyses</h2><ul class='note'>"
+            + "".join(f"<li>{html.escape(line)}</li>" for line in [*(e.line() for e in sel.excluded), *sel.notes])
+            + "</ul></section>"
+        )
+    if sel and not sel.flagged.empty:
+        body.append(
+            "<section id='flagged-trials'><h2>Movie showings with flagged timing</h2><p class='note'>Showings whose "
+            "movie duration or dropped frames were off by more than the protocol's threshold, and what became of "
+            "their answers ([exclude].flagged_trials = true in the plan leaves them out).</p>"
+            + _table(sel.flagged.assign(file=sel.flagged["file"].map(shown)), "table-flagged-trials")
+            + "</section>"
+        )
+    if res.repetitions > 1:
+        body.append(
+            f"<section id='repetitions'><h2>Repeated showings</h2><p class='note'>{html.escape(repetition_text(res))}"
+            " Test-retest: the ratings of one participant, movie and part in two showings, across participants "
+            "and movies.</p>"
+            + (_table(res.test_retest, "table-test-retest") if res.test_retest is not None else "")
+            + "</section>"
+        )
     if res.dropped:
         body.append(
             "<section id='left-out'><h2>Participants left out</h2><ul class='note'>"

@@ -57,8 +57,12 @@ COLUMNS: tuple[Column, ...] = (
     Column("simulated", "flag", False, "yes on every row of simulated observers (the report labels them)"),
     Column("test", "flag", False, "yes on every row of a session run with --test (analyze leaves them out)"),
     Column(
-        "repetition", "int", False, "showing of the movie to the participant, 1-based (protocol repeats)",
-        low=1, high=MAX_TRIAL,
+        "repetition",
+        "int",
+        False,
+        "showing of the movie to the participant, 1-based (protocol repeats)",
+        low=1,
+        high=MAX_TRIAL,
     ),
 )
 REQUIRED = tuple(c.name for c in COLUMNS if c.required)
@@ -221,6 +225,53 @@ def protocol_note(path: str | Path) -> str | None:
         return None
     shown = "; ".join(f"{name!r} (sha256 {str(sha)[:12]}): {n} session(s)" for name, sha, n in found)
     return f"{path}: its sessions ran under {len(found)} different protocols, analysed together: {shown}"
+
+
+TIMING_FLAGS = ("participant", "block", "stimulus", "repetition", "trial", "flag")  # columns of `timing_flags`
+
+
+def timing_flags(path: str | Path) -> pd.DataFrame | None:
+    """The rated movie showings of a session database whose timing was flagged (``trials.timing_flag`` set: the
+    movie's duration or dropped frames were off), in session order; None for a database without movie timing
+    (no trials and sessions tables, or trials made before timing_flag). Practice showings are not listed: their
+    answers never enter an analysis.
+
+    Returns
+    -------
+    DataFrame or None
+        Columns `TIMING_FLAGS`: participant, block, stimulus, repetition (1 in a database made before repeated
+        showings), trial, flag (the reason, as the session recorded it).
+    """
+    with _database(Path(path)) as con:
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        if not {"trials", "sessions"} <= tables:
+            return None
+        have = {r[1] for r in con.execute("PRAGMA table_info(trials)")}
+        if "timing_flag" not in have:
+            return None
+        needed = {
+            "trials": ("session", "practice", "block", "stimulus", "trial"),
+            "sessions": ("session", "participant"),
+        }
+        for table, columns in needed.items():
+            found = have if table == "trials" else {r[1] for r in con.execute("PRAGMA table_info(sessions)")}
+            missing = [c for c in columns if c not in found]
+            if missing:
+                raise InputError(path, f"table {table}", f"expected the column(s) {', '.join(missing)}")
+        repetition = "t.repetition" if "repetition" in have else "1"
+        rows = con.execute(
+            f"SELECT s.participant, t.block, t.stimulus, CAST(COALESCE({repetition}, 1) AS INTEGER), "
+            "CAST(t.trial AS INTEGER), t.timing_flag "
+            "FROM trials t JOIN sessions s ON s.session = t.session "
+            "WHERE t.practice = 0 AND t.timing_flag IS NOT NULL AND TRIM(t.timing_flag) != '' "
+            "ORDER BY t.session, t.seq"
+        ).fetchall()
+    frame = pd.DataFrame(rows, columns=list(TIMING_FLAGS), dtype=object)
+    for col in ("participant", "block", "stimulus", "flag"):
+        frame[col] = frame[col].astype(str)
+    frame["repetition"] = frame["repetition"].astype("int64")
+    frame["trial"] = pd.array(list(frame["trial"]), dtype="Int64")
+    return frame
 
 
 # --- validation ----------------------------------------------------------------------------

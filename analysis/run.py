@@ -15,14 +15,13 @@ formula injection (`morphlab.output.spreadsheet_safe`); the response data in dat
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
-from dataclasses import replace
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import pandas as pd
 
 from morphlab.analysis import report
-from morphlab.analysis import responses as rsp
+from morphlab.analysis.exclusions import check_include, read_data
 from morphlab.analysis.plan import read_plan, run_plan
 from morphlab.analysis.power import plan_power
 from morphlab.analysis.simulate import SimulatedStudy, check_seed, write_study
@@ -34,7 +33,7 @@ KIND = "analyze"
 
 def analyze(
     plan_path: str | Path,
-    data: str | Path | SimulatedStudy,
+    data: str | Path | Iterable[str | Path] | SimulatedStudy,
     out_dir: str | Path,
     *,
     coding: str | Path | None = None,
@@ -42,6 +41,7 @@ def analyze(
     power_sims: int = 0,
     seed: int = 0,
     force: bool = False,
+    include: Iterable[str] = (),
     log: Callable[[str], None] | None = None,
 ) -> Path:
     """Run a plan on response data and write every table, figure and report.html into a run folder.
@@ -50,8 +50,9 @@ def analyze(
     ----------
     plan_path : str or Path
         Analysis plan TOML (e.g. ``morphlab.resources.protocol_file("paper_analysis.toml")``).
-    data : str, Path or SimulatedStudy
-        Tidy responses (.csv, or .db/.sqlite with a ``responses`` table), or a simulated study, whose
+    data : str, Path, iterable of them, or SimulatedStudy
+        Tidy responses (.csv, or .db/.sqlite with a ``responses`` table): one file or several analysed together
+        (one per lab computer; a participant in two files is refused), or a simulated study, whose
         responses, coding sheet and metrics are written to ``data/`` of the output folder and analysed
         (``coding`` and ``metrics`` default to the study's).
     out_dir : str or Path
@@ -64,16 +65,22 @@ def analyze(
         Seed (>= 0) of the power simulation.
     force : bool
         Replace whatever the output folder holds.
+    include : iterable of str
+        Analyse what is left out by default (analysis/exclusions.py): "test" (participants of --test
+        sessions), "simulated" (simulated observers beside real participants), "flagged" (the answers of
+        flagged movie showings that the plan's [exclude].flagged_trials leaves out).
     log : callable, optional
-        Called with one line per participant left out of an analysis, and with the note on a database whose
-        sessions ran under more than one protocol (the CLI prints them on stderr).
+        Called with the note on a database whose sessions ran under more than one protocol, one line per step
+        that left rows out before the analyses, one on the flagged movie showings, and one per participant left
+        out of an analysis (the CLI prints them on stderr).
 
     Returns
     -------
     Path
         The report.html written. Beside it: anova.csv, cell_means.csv, posthoc.csv, free_reports_*.csv,
-        metrics_*.csv, power.csv (with power_sims > 0), tables.txt, figures/*.png and the index
-        ``.morphlab-run.json``.
+        metrics_*.csv, power.csv (with power_sims > 0), exclusions.csv (when something was left out),
+        flagged_trials.csv (when showings were flagged), test_retest.csv (with repeated showings), tables.txt,
+        figures/*.png and the index ``.morphlab-run.json``.
 
     Examples
     --------
@@ -88,28 +95,28 @@ def analyze(
     if isinstance(power_sims, bool) or not isinstance(power_sims, int) or power_sims < 0:
         raise InputError("power_sims", None, f"expected a whole number >= 0, found {power_sims!r}")
     check_seed(seed)
+    include = check_include(include)
     simulated = isinstance(data, SimulatedStudy)
-    inputs = {"plan": plan_path, "--coding": coding, "--metrics": metrics, "--data": None if simulated else data}
-    check_out_folder(out_dir, {k: v for k, v in inputs.items() if v is not None})
+    given = [] if simulated else [data] if isinstance(data, (str, Path)) else list(data)
+    inputs = [("plan", plan_path), ("--coding", coding), ("--metrics", metrics), *(("--data", p) for p in given)]
+    check_out_folder(out_dir, [(k, v) for k, v in inputs if v is not None])
     plan = read_plan(plan_path)
     if simulated:  # our own data: the folder is claimed first, to hold them
         folder = RunFolder(out_dir, KIND, force=force)
         try:
             paths = write_study(data, folder)
-            data, coding, metrics = paths["responses"], coding or paths["coding"], metrics or paths["metrics"]
-            res = run_plan(plan, rsp.read_responses(data), data, coding=coding, metrics=metrics)
+            coding, metrics = coding or paths["coding"], metrics or paths["metrics"]
+            files = read_data([paths["responses"]])
+            res = run_plan(plan, files, files.source, coding=coding, metrics=metrics, include=include)
         except BaseException:
             folder.close()
             raise
     else:
-        res = run_plan(plan, rsp.read_responses(data), data, coding=coding, metrics=metrics)
-        note = rsp.protocol_note(data)  # sessions under two protocols are pooled: said on stderr and in the report
-        if note:
-            res = replace(res, notes=(note, *res.notes))
-            if log:
-                log(note)
+        files = read_data(given)
+        res = run_plan(plan, files, files.source, coding=coding, metrics=metrics, include=include)
         folder = RunFolder(out_dir, KIND, force=force)
-    for line in res.dropped_lines() if log else ():
+    # sessions under two protocols pooled, what was left out, flagged showings: on stderr and in the report
+    for line in [*files.notes, *res.selection.lines(), *res.dropped_lines()] if log else ():
         log(line)
     with folder:
         power = plan_power(plan, res.participants, n_sims=power_sims, seed=seed) if power_sims > 0 else None
@@ -122,9 +129,9 @@ def analyze(
         return folder.write_text("report.html", report.html_report(res, power, figs, run=folder))
 
 
-def check_out_folder(out_dir, inputs: dict[str, str | Path]) -> Path:
+def check_out_folder(out_dir, inputs: Iterable[tuple[str, str | Path]]) -> Path:
     """The output folder, checked before any work: a path given, not a file, in a writable place, and holding
-    none of the inputs (its files are replaced). InputError naming --out otherwise."""
+    none of the inputs ((option, path) pairs: its files are replaced). InputError naming --out otherwise."""
     if out_dir is None or str(out_dir).strip() == "":
         raise InputError("--out", None, "expected an output folder, found an empty path")
     out = Path(out_dir)
@@ -135,7 +142,7 @@ def check_out_folder(out_dir, inputs: dict[str, str | Path]) -> Path:
         raise InputError("--out", None, f"expected a folder for {str(out)!r}, found the file {str(existing)!r}")
     if not os.access(existing, os.W_OK) or not existing.stat().st_mode & 0o222:
         raise InputError("--out", None, f"expected a writable folder, {str(existing)!r} is read-only")
-    for name, given in inputs.items():
+    for name, given in inputs:
         if Path(given).exists() and Path(given).resolve().is_relative_to(out.resolve()):
             raise InputError(
                 name,
@@ -169,6 +176,12 @@ def _tables(res, power: pd.DataFrame | None) -> dict[str, pd.DataFrame]:
         tables["power"] = power
     if res.dropped:
         tables["left_out"] = pd.DataFrame([vars(d) for d in res.dropped])
+    if res.selection.excluded:
+        tables["exclusions"] = pd.DataFrame([e.row() for e in res.selection.excluded])
+    if not res.selection.flagged.empty:
+        tables["flagged_trials"] = res.selection.flagged.assign(file=lambda t: t["file"].map(report.shown))
+    if res.test_retest is not None:
+        tables["test_retest"] = res.test_retest
     return {
         name: table[["analysis", *table.columns.drop("analysis")]] if "analysis" in table.columns else table
         for name, table in tables.items()

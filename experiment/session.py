@@ -48,14 +48,14 @@ from pathlib import Path
 from morphlab import manifest
 from morphlab.analysis.responses import FREE_REPORT
 from morphlab.errors import InputError
-from morphlab.experiment import environment
+from morphlab.experiment import environment, geometry
 from morphlab.experiment import participant as pt
 from morphlab.experiment.database import SessionDB, TrialRow, now
 from morphlab.experiment.protocol import Protocol, load_protocol
 from morphlab.experiment.simulate import SimulatedObserver
 from morphlab.experiment.stimuli import SessionStimuli, open_stimuli
-from morphlab.experiment.timing import flips_per_frame, rate_warnings
-from morphlab.experiment.trials import assign_list, plan_trials
+from morphlab.experiment.timing import FrameStats, flips_per_frame, rate_warnings
+from morphlab.experiment.trials import PlannedTrial, assign_list, plan_trials
 from morphlab.output import Lock, os_errors
 
 NO_VSYNC = 1.5  # a measured rate above this many times the nominal one means flips do not wait for vsync
@@ -92,6 +92,13 @@ def check_display() -> None:
             "expected a display for the session window, found none (DISPLAY is not set); on a headless machine run "
             'it under xvfb-run -a -s "-screen 0 1280x1024x24"',
         )
+
+
+def check_window(protocol: Protocol, stimuli: SessionStimuli) -> None:
+    """A window can be shown (`check_display`) and the protocol's sizes in degrees fit it (`geometry`): checked
+    before a session is stored, so that a refused protocol uses up no participant id."""
+    check_display()
+    geometry.check_session(protocol, stimuli)
 
 
 def prepare(
@@ -145,7 +152,7 @@ def _open(
         sid = stored["session"]
         lock = _lock(db, sid, participant, "--resume" if resume else "--participant")
         try:
-            _check_resume(db, stored, protocol, stimuli, resume)
+            check_resume(db, stored, protocol, stimuli, resume)
             for flag, given, stored_as in (("--simulate", simulate, db.is_simulated(participant)),
                                            ("--test", test, bool(stored["test"]))):  # fmt: skip
                 if given != stored_as:
@@ -162,7 +169,7 @@ def _open(
                     f"the session of {participant!r} was begun with list {stored['order_index']}, not {order_list}; "
                     "resume it without --list (its stored order is kept)",
                 )
-            check_display()
+            check_window(protocol, stimuli)
             db.resume_session(sid)
             info = db.participant_info(participant)
         except BaseException:
@@ -171,7 +178,7 @@ def _open(
         return Prepared(protocol, stimuli, db, participant, info, sid, True, observer, simulate, test, lock)
     if resume:
         raise InputError("--resume", None, f"no session of participant {participant!r} in {str(db.path)!r}")
-    _check_study(db, protocol)
+    check_study(db, protocol)
     if observer is not None:
         values = observer.info(protocol, values)
     if participant is None or pt.missing(protocol, values):
@@ -189,7 +196,19 @@ def _open(
     checked = pt.check_info(protocol, values)
     index = assign_list(protocol, participant, order_list)  # by the participant, never by the sessions stored
     trials = plan_trials(protocol, stimuli, index)
-    session = {
+    session = session_record(protocol, stimuli, index, trials, test)
+    check_window(protocol, stimuli)
+    sid = db.create_session(participant, checked, simulate, session, trials)
+    lock = _lock(db, sid, participant, "--participant")
+    return Prepared(protocol, stimuli, db, participant, checked, sid, False, observer, simulate, test, lock)
+
+
+def session_record(
+    protocol: Protocol, stimuli: SessionStimuli, index: int, trials: list[PlannedTrial], test: bool, **software
+) -> dict:
+    """The sessions row of a new session (`SessionDB.create_session`): protocol, sets, list and trial order;
+    `software`: more of what ran it (the browser session's ``front_end``)."""
+    return {
         "protocol_name": protocol.name,
         "protocol_file": str(protocol.path.resolve()),
         "protocol_sha256": protocol.sha256,
@@ -203,12 +222,8 @@ def _open(
         "seed": protocol.seed,
         "order_index": index,
         "trial_order": json.dumps([t.stimulus.id for t in trials]),
-        "software": json.dumps({"python": platform.python_version(), "platform": platform.platform()}),
+        "software": json.dumps({"python": platform.python_version(), "platform": platform.platform(), **software}),
     }
-    check_display()
-    sid = db.create_session(participant, checked, simulate, session, trials)
-    lock = _lock(db, sid, participant, "--participant")
-    return Prepared(protocol, stimuli, db, participant, checked, sid, False, observer, simulate, test, lock)
 
 
 def check_rates(protocol: Protocol, stimuli: SessionStimuli, refresh_hz: float, found: str) -> None:
@@ -258,7 +273,7 @@ def _lock(db: SessionDB, session: int, who: str, where: str) -> Lock:
     return lock
 
 
-def _check_study(db: SessionDB, protocol: Protocol) -> None:
+def check_study(db: SessionDB, protocol: Protocol) -> None:
     """One database, one study: a new session's protocol has the name of the sessions stored."""
     other = [name for name in db.protocol_names() if name != protocol.name]
     if other:
@@ -270,7 +285,14 @@ def _check_study(db: SessionDB, protocol: Protocol) -> None:
         )
 
 
-def _check_resume(db: SessionDB, stored: dict, protocol: Protocol, stimuli: SessionStimuli, resume: bool) -> None:
+def check_resume(db: SessionDB, stored: dict, protocol: Protocol, stimuli: SessionStimuli, resume: bool) -> None:
+    """A stored session may go on: asked to (`resume`), not complete, of the same protocol and stimulus sets.
+
+    Raises
+    ------
+    InputError
+        Saying which of these does not hold (the changed movies named).
+    """
     who = stored["participant"]
     if not resume:
         raise InputError(
@@ -315,7 +337,7 @@ def run(prep: Prepared) -> str:
     from morphlab.experiment.screens.ui import Escaped, Screen
 
     protocol, db, sid = prep.protocol, prep.db, prep.session
-    screen = Screen(protocol.display, protocol.texts, prep.observer)
+    screen = Screen(protocol.display, protocol.texts, prep.observer, source=protocol.path)
 
     def show(name: str, text: str, seq: int | None = None) -> None:
         db.event(sid, "screen", name, seq)  # the audit trail says what was on screen when
@@ -338,27 +360,23 @@ def run(prep: Prepared) -> str:
         for i in range(first, len(rows)):
             row, before = rows[i], rows[i - 1] if i > first else None  # a resume begins as a fresh start
             after = rows[i + 1] if i + 1 < len(rows) else None
-            block = protocol.block(row.block)
-            within = before is not None and before.block == row.block and not (row.practice or before.practice)
-            if (before is not None and before.block != row.block) or (within and _break_due(protocol, since, rest)):
-                show("break", protocol.texts.block_break, row.seq)
-                since, rest = 0, time.monotonic()
-            if (before is None or before.block != row.block) and block.intro:
-                show("intro", block.intro, row.seq)
-            if row.practice and (before is None or not before.practice):
-                show("practice", protocol.texts.practice_intro, row.seq)
+            pre, post = screens(protocol, before, row, after, break_due(protocol, since, time.monotonic() - rest))
+            for name in pre:
+                show(name, screen_text(protocol, name, row.block), row.seq)
+                if name == "break":
+                    since, rest = 0, time.monotonic()
             _trial(prep, screen, row, refresh, paced, rated)
             since += not row.practice
-            if row.practice and (after is None or not after.practice or after.block != row.block):
-                show("practice_end", protocol.texts.practice_end, row.seq)
+            for name in post:
+                show(name, screen_text(protocol, name, row.block), row.seq)
         db.end_session(sid, "completed")
-        _timing_summary(db, sid)
+        timing_summary(db, sid)
         show("end", protocol.texts.end)
         return "completed"
     except Escaped:
         db.event(sid, "escape", "the participant ended the session")
         db.end_session(sid, "escaped")
-        _timing_summary(db, sid)
+        timing_summary(db, sid)
         return "escaped"
     except InputError as exc:
         with contextlib.suppress(InputError):  # the database itself may be what failed
@@ -389,14 +407,61 @@ def _refresh(screen, protocol: Protocol, db: SessionDB, sid: int) -> tuple[float
     return measured, False
 
 
-def _break_due(protocol: Protocol, since: int, rest: float) -> bool:
-    """Whether a break is due within a block: after every ``break_every_trials`` rated showings, or once
-    ``break_every_minutes`` passed since the last break."""
+def break_due(protocol: Protocol, since: int, elapsed_s: float) -> bool:
+    """Whether a break is due within a block: after every ``break_every_trials`` rated showings (`since` the last
+    break), or once ``break_every_minutes`` passed (`elapsed_s` seconds since the last break, or the start)."""
     every, minutes = protocol.break_every_trials, protocol.break_every_minutes
-    return bool(every and since >= every) or bool(minutes and time.monotonic() - rest >= 60 * minutes)
+    return bool(every and since >= every) or bool(minutes and elapsed_s >= 60 * minutes)
 
 
-def _timing_summary(db: SessionDB, sid: int) -> None:
+def screens(
+    protocol: Protocol, before: TrialRow | None, row: TrialRow, after: TrialRow | None, due: bool
+) -> tuple[list[str], list[str]]:
+    """The text screens around one showing: (before it, after it), as names for `screen_text`.
+
+    `before`: the showing shown just before in this run (None at the run's start: a resume begins as a fresh
+    start); `after`: the next one; `due`: whether a break is due within the block (`break_due`). Before: a
+    ``break`` between blocks or when due within a block (not next to practice), the block's ``intro`` where a
+    block begins, ``practice`` where its practice begins; after: ``practice_end`` where it ends.
+    """
+    pre, post = [], []
+    within = before is not None and before.block == row.block and not (row.practice or before.practice)
+    if (before is not None and before.block != row.block) or (within and due):
+        pre.append("break")
+    if (before is None or before.block != row.block) and protocol.block(row.block).intro:
+        pre.append("intro")
+    if row.practice and (before is None or not before.practice):
+        pre.append("practice")
+    if row.practice and (after is None or not after.practice or after.block != row.block):
+        post.append("practice_end")
+    return pre, post
+
+
+def screen_text(protocol: Protocol, name: str, block: str | None = None) -> str:
+    """The text of a screen by its name (`screens`; also ``resume``, ``instructions``, ``end``); `block`: the
+    block whose ``intro`` it is."""
+    texts = protocol.texts
+    if name == "intro":
+        return protocol.block(block).intro
+    return {
+        "break": texts.block_break,
+        "practice": texts.practice_intro,
+        "practice_end": texts.practice_end,
+        "resume": texts.resume,
+        "instructions": texts.instructions,
+        "end": texts.end,
+    }[name]
+
+
+def timing_flag(protocol: Protocol, stats: FrameStats) -> str | None:
+    """Why a showing's timing is off by the protocol's thresholds (``[display]`` max_duration_error_ms, default one
+    refresh period, and max_dropped_frames), or None."""
+    display = protocol.display
+    limit = None if display.max_duration_error_ms is None else display.max_duration_error_ms / 1000
+    return stats.flag(limit, display.max_dropped_frames)
+
+
+def timing_summary(db: SessionDB, sid: int) -> None:
     """The movie timing of the session's trials so far, on stderr and as a ``timing`` event."""
     rows = db.timing(sid)
     if not rows:
@@ -417,6 +482,27 @@ def _warn(db: SessionDB, sid: int, message: str) -> None:
     db.event(sid, "warning", message)
 
 
+def answer_base(
+    protocol: Protocol, participant: str, info: dict[str, str], session: int, row: TrialRow, simulated: bool, test: bool
+) -> dict:
+    """What every answer of one showing stores besides the answer (`SessionDB.answer`'s `base`): the participant
+    and their columns, the showing, the session, the marks."""
+    base = {f.column: info.get(f.name) or None for f in protocol.fields}
+    base.update(
+        participant=participant,
+        block=row.block,
+        trial=row.trial,
+        stimulus=row.stimulus,
+        repetition=row.repetition,
+        method=row.method,
+        simulated="yes" if simulated else "no",
+        test="yes" if test else "no",
+        session=session,
+        practice=row.practice,
+    )
+    return base
+
+
 def _trial(prep: Prepared, screen, row: TrialRow, refresh: float, paced: bool, rated: int) -> None:
     from morphlab.experiment.screens.movie import play
     from morphlab.experiment.screens.rating import RatingPage
@@ -429,25 +515,10 @@ def _trial(prep: Prepared, screen, row: TrialRow, refresh: float, paced: bool, r
         db.event(sid, "movie", row.stimulus, row.seq)
         stats = play(screen, prep.stimuli.set_of(stim.id), stim, refresh, paced, prep.protocol.display.movie_size)
         if stats is not None:
-            display = prep.protocol.display
-            limit = None if display.max_duration_error_ms is None else display.max_duration_error_ms / 1000
-            flag = stats.flag(limit, display.max_dropped_frames)
-            db.movie_done(sid, row.seq, {**stats.as_row(), "timing_flag": flag})
+            db.movie_done(sid, row.seq, {**stats.as_row(), "timing_flag": timing_flag(prep.protocol, stats)})
             break
         screen.confirm_escape()  # no: the interrupted movie is shown again
-    base = {f.column: prep.info[f.name] or None for f in prep.protocol.fields}
-    base.update(
-        participant=prep.participant,
-        block=row.block,
-        trial=row.trial,
-        stimulus=row.stimulus,
-        repetition=row.repetition,
-        method=row.method,
-        simulated="yes" if prep.simulated else "no",
-        test="yes" if prep.test else "no",
-        session=sid,
-        practice=row.practice,
-    )
+    base = answer_base(prep.protocol, prep.participant, prep.info, sid, row, prep.simulated, prep.test)
     stored = db.answers(sid, row)
     values = {i: stored[(s.scale, s.part)][0] for i, s in enumerate(block.scales) if (s.scale, s.part) in stored}
     text = (stored.get((FREE_REPORT, "whole")) or (None, ""))[1] or ""

@@ -4,6 +4,12 @@ One row per scale: the question, the low end's label, the five boxes, the high e
 column, so a label wraps (or shrinks) within its column and never reaches a neighbour or the next row. The
 columns fill the window's width up to a comfortable reading width; rows share the height above the free
 report, so six or more scales fit any window.
+
+With a letter height given (``display.text_height_deg``, `layout`'s `text`) every text of the page has that
+height and the page keeps the proportions it has at `QUESTION` letters: its widths scale with the letters (the
+content DESIGN_WIDTH to MAX_WIDTH wide at QUESTION letters, as the window allows), and so do its heights where
+the letters are smaller (the page made smaller about the window's centre); larger letters keep the page's
+rows, which share the window's height. `needed_px` is the window such a page needs.
 """
 
 from __future__ import annotations
@@ -17,6 +23,8 @@ DESIGN_WIDTH = 1.17  # content width the sizes are made for (1280x1024); a narro
 MAX_WIDTH = 1.5  # wider windows keep this reading width, centred
 MARGIN = 0.04
 ROWS_TOP, ROWS_BOTTOM = 0.42, -0.1  # the scales' band, between the page's header and the free report
+QUESTION = 0.024  # letter height of the questions at DESIGN_WIDTH: the letter height the proportions are made for
+TALLEST = 0.04  # letters at most this part of the window's height: the button and the header hold a line
 
 
 @dataclass(frozen=True)
@@ -38,6 +46,12 @@ class Layout:
     text_size: tuple[float, float]
     button_pos: tuple[float, float]  # the Continue button
     button_size: tuple[float, float]
+    missing_y: float  # the "please answer every scale" warning, above the button
+    text: float | None = None  # the letter height of every text, or None: each text its own size, times `scale`
+
+    def letter(self, design: float) -> float:
+        """The letter height of a text made `design` high at DESIGN_WIDTH."""
+        return design * self.scale if self.text is None else self.text
 
     def box(self, row: int, value: int) -> tuple[float, float]:
         """Centre of the box of `value` (1-based) on scale `row` (0-based)."""
@@ -52,12 +66,17 @@ class Layout:
         return None
 
 
-def layout(n_scales: int, aspect: float) -> Layout:
-    """The rating page for `n_scales` scales on a window of width/height `aspect`."""
-    width = min(aspect - 2 * MARGIN, MAX_WIDTH)
-    scale = min(1.0, width / DESIGN_WIDTH)
+def layout(n_scales: int, aspect: float, text: float | None = None) -> Layout:
+    """The rating page for `n_scales` scales on a window of width/height `aspect`; `text`: the letter height of
+    all its texts (height units), None for the page's own sizes."""
+    if text is None:
+        width = min(aspect - 2 * MARGIN, MAX_WIDTH)
+        scale, tall = min(1.0, width / DESIGN_WIDTH), 1.0
+    else:  # may leave the window: geometry.check_fits refuses such letters before a window opens (needed_px)
+        scale = text / QUESTION
+        width, tall = min(aspect - 2 * MARGIN, MAX_WIDTH * scale), min(scale, 1.0)
     left, gap, spacing = -width / 2, 0.02 * scale, 0.075 * scale
-    step = min(0.11, (ROWS_TOP - ROWS_BOTTOM) / max(n_scales, 1))
+    step = tall * min(0.11, (ROWS_TOP - ROWS_BOTTOM) / max(n_scales, 1))
     box = min(BOX * scale, 0.7 * step)
     span = (SCALE_POINTS - 1) * spacing + box
     rest = width - span - 4 * gap  # question | gap gap | low | gap | boxes | gap | high
@@ -65,7 +84,7 @@ def layout(n_scales: int, aspect: float) -> Layout:
     low_x = left + question + 2 * gap + label
     first = low_x + gap + box / 2
     return Layout(
-        rows=tuple(ROWS_TOP - (i + 0.5) * step for i in range(n_scales)),
+        rows=tuple(ROWS_TOP * tall - (i + 0.5) * step for i in range(n_scales)),
         row_height=0.85 * step,
         box_size=box,
         boxes_x=tuple(first + i * spacing for i in range(SCALE_POINTS)),
@@ -76,10 +95,23 @@ def layout(n_scales: int, aspect: float) -> Layout:
         label_width=label,
         right=-left,
         scale=scale,
-        header_y=0.465,
-        prompt_y=-0.15,
-        text_pos=(0.0, -0.27),
-        text_size=(width, 0.14),
-        button_pos=(0.0, -0.425),
-        button_size=(0.3 * scale, 0.06),
+        header_y=0.465 * tall,
+        prompt_y=-0.15 * tall,
+        text_pos=(0.0, -0.27 * tall),
+        text_size=(width, 0.14 * tall),
+        button_pos=(0.0, -0.425 * tall),
+        button_size=(0.3 * scale, 0.06 * tall),
+        missing_y=-0.37 * tall,
+        text=text,
     )
+
+
+def needed_px(letter_px: float, window_height_px: float) -> tuple[float, float]:
+    """The window (width, height in pixels) a rating page with letters `letter_px` high needs: its proportions
+    kept, the page's content (DESIGN_WIDTH at QUESTION) and margins fit its width, and letters of at most TALLEST
+    its height.
+
+    >>> [round(v) for v in needed_px(QUESTION * 1024, 1024)]  # the page made for 1280x1024
+    [1280, 614]
+    """
+    return DESIGN_WIDTH * letter_px / QUESTION + 2 * MARGIN * window_height_px, letter_px / TALLEST

@@ -92,7 +92,8 @@ def play(
     paced : bool
         Pace flips by the clock (no vsync).
     size_mode : str
-        ``native`` (movie pixels 1:1) or ``fullscreen`` (scaled to fit, aspect kept).
+        ``native`` (movie pixels 1:1) or ``fullscreen`` (scaled to fit, aspect kept); with ``movie_width_deg``
+        the movie is that wide (``screen.movie_width_px``), its height by its aspect ratio.
 
     Raises
     ------
@@ -129,13 +130,16 @@ def play(
     try:
         if decoder.size is not None and decoder.size != (w, h):
             raise refuse(f"decodes to {decoder.size[0]}x{decoder.size[1]} pixels, the manifest says {w}x{h}")
-        if size_mode == "fullscreen":
+        if screen.movie_width_px is not None:
+            size = (screen.movie_width_px, screen.movie_width_px * h / w)
+        elif size_mode == "fullscreen":
             scale = min(win.size[0] / w, win.size[1] / h)
             size = (w * scale, h * scale)
         else:
             size = (w, h)
+        native = size_mode == "native" and screen.movie_width_px is None
         image = visual.ImageStim(
-            win, image=np.zeros((h, w, 3)), size=size, units="pix", flipVert=True, interpolate=size_mode != "native"
+            win, image=np.zeros((h, w, 3)), size=size, units="pix", flipVert=True, interpolate=not native
         )
         period = 1.0 / refresh_hz
         refresh, current = 0, -1  # refresh number of the coming flip (0: frame 0's), frame in the texture

@@ -5,6 +5,10 @@ highlighted scale, Up/Down/Tab/Enter move the highlight, Tab leaves the text box
 line), Enter or Space on Continue goes on. Continue works only when every required scale (and a
 required report) is answered; otherwise the page says so and highlights the first gap. Every answer is
 handed to the callbacks the moment it is given, with its response time from the page's first frame.
+
+With ``display.text_height_deg`` every text of the page (questions, end labels, header, prompt, text box, button,
+warning) has that letter height and the layout keeps its proportions (`layout.layout`); a word longer than its
+column, or more lines than its row holds, is made smaller there as at any size.
 """
 
 from __future__ import annotations
@@ -51,12 +55,12 @@ class RatingPage:
         self.screen, self.block = screen, block
         self.values: dict[int, int] = dict(values or {})
         win, texts = screen.win, screen.texts
-        self.layout = lay = layout(len(block.scales), win.size[0] / win.size[1])
+        self.layout = lay = layout(len(block.scales), win.size[0] / win.size[1], screen.text_height)
         fg, bg = screen.display.foreground, screen.display.background
         box, size = lay.box_size, lay.row_height
 
         def fitted(text, pos, height, width, anchor, color=None):
-            return _fit(screen.text(text, pos, height * lay.scale, wrap=width, anchor=anchor, color=color), width, size)
+            return _fit(screen.text(text, pos, lay.letter(height), wrap=width, anchor=anchor, color=color), width, size)
 
         self.questions = [
             fitted(s.question, (lay.question_x, y), 0.024, lay.question_wrap, "left")
@@ -71,7 +75,7 @@ class RatingPage:
             )
         ]
         self.header = []  # the practice mark (top left) and the progress (top right)
-        header = {"height": 0.022 * lay.scale, "wrap": lay.right - 0.02}  # each in its half of the width
+        header = {"height": lay.letter(0.022), "wrap": lay.right - 0.02}  # each in its half of the width
         if practice:
             pos = (lay.question_x, lay.header_y)
             self.header.append(screen.text(texts.practice_label, pos, color=HIGHLIGHT, anchor="left", **header))
@@ -94,7 +98,7 @@ class RatingPage:
         self.frame = visual.Rect(win, lineColor=HIGHLIGHT, lineWidth=2, fillColor=None)
         prompt = block.free_report.prompt
         self.prompt = screen.text(
-            prompt, (lay.question_x, lay.prompt_y), 0.022 * lay.scale, lay.text_size[0], anchor="left"
+            prompt, (lay.question_x, lay.prompt_y), lay.letter(0.022), lay.text_size[0], anchor="left"
         )
         self.textbox = visual.TextBox2(
             win,
@@ -102,7 +106,7 @@ class RatingPage:
             font=screen.display.font,
             pos=lay.text_pos,
             size=lay.text_size,
-            letterHeight=0.022 * lay.scale,
+            letterHeight=lay.letter(0.022),
             color=fg,
             borderColor=fg,
             fillColor=None,
@@ -111,8 +115,8 @@ class RatingPage:
             alignment="top-left",
         )
         self.button = visual.Rect(win, width=lay.button_size[0], height=lay.button_size[1], pos=lay.button_pos)
-        self.button_label = screen.text(texts.continue_label, lay.button_pos, 0.026 * lay.scale)
-        self.missing = screen.text(texts.missing, (0, lay.button_pos[1] + 0.055), 0.02 * lay.scale, color="tomato")
+        self.button_label = screen.text(texts.continue_label, lay.button_pos, lay.letter(0.026))
+        self.missing = screen.text(texts.missing, (0, lay.missing_y), lay.letter(0.02), color="tomato")
         self.show_missing = False  # set by a Continue with gaps, cleared when the last gap is filled
         self.focus = 0  # 0..n-1 scales, n text box, n+1 Continue
         # the unchanging part drawn once into one texture: text rendering is slow (llvmpipe: ~150 ms a page)

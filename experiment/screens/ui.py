@@ -3,6 +3,10 @@
 Mouse presses are collected from the window's own events (position and time of the press), so a short
 click between two frames is never missed. A simulated observer (scripted mode) replaces the participant:
 screens then ask it instead of waiting for keys.
+
+The screen's geometry (`experiment.geometry`) is resolved before the window opens, and sizes in degrees the
+window cannot show are refused then: the movie's width (``movie_width_px``) and the letter height of every text
+(``text_height``, in height units) follow from it.
 """
 
 from __future__ import annotations
@@ -16,7 +20,12 @@ prefs.hardware["keyboard"] = "ptb"  # the event backend mangles key names (../sh
 from psychopy.hardware import keyboard  # noqa: E402  (after the backend is chosen)
 from pyglet.window import key as pyglet_key  # noqa: E402
 
+from morphlab.experiment import geometry  # noqa: E402
 from morphlab.experiment.protocol import Display, Texts  # noqa: E402
+from morphlab.experiment.screens.layout import MARGIN  # noqa: E402
+
+MESSAGE = 0.03  # letter height of the messages (height units) where the protocol gives none in degrees
+MESSAGE_WRAP = 40  # their line width, in letter heights (1.2 at MESSAGE)
 
 
 class Escaped(Exception):
@@ -34,10 +43,22 @@ class Screen:
         The protocol's texts (escape confirmation, keys).
     observer : object or None
         A simulated observer (scripted mode); None for a participant.
+    source : str or Path
+        The protocol file, named in errors.
+
+    Raises
+    ------
+    InputError
+        Before the window opens: an unknown or incomplete monitor profile, or a movie or text in degrees wider
+        than the window (`geometry.check_fits`; a session checks the movies' heights too, `geometry.check_session`).
     """
 
-    def __init__(self, display: Display, texts: Texts, observer=None):
+    def __init__(self, display: Display, texts: Texts, observer=None, source="protocol"):
         self.display, self.texts, self.observer = display, texts, observer
+        self.screen_px = geometry.screen_resolution()
+        self.geometry = geometry.resolve(display, source, self.screen_px)
+        geometry.check_fits(display, source, self.geometry, geometry.window_size(display, self.screen_px))
+        self.movie_width_px = None if display.movie_width_deg is None else self.geometry.pixels(display.movie_width_deg)
         self.win = visual.Window(
             size=display.size,
             fullscr=display.fullscreen,
@@ -54,6 +75,10 @@ class Screen:
         self.inputs: list[tuple[float, str, object]] = []
         self.on_key = None  # called at once with each key name; returns True when it consumed the key
         self.win.winHandle.push_handlers(on_mouse_press=self._on_press, on_key_press=self._on_key)
+        # every text's letter height in height units (the window's height in pixels), None: each its own
+        self.text_height = None
+        if display.text_height_deg is not None:
+            self.text_height = self.geometry.pixels(display.text_height_deg) / float(self.win.size[1])
 
     def _on_press(self, x, y, button, modifiers):
         if button == 1:  # left button
@@ -90,12 +115,19 @@ class Screen:
         """
         return self.keyboard.getKeys(waitRelease=True)
 
-    def text(self, text: str, pos=(0, 0), height=0.03, color=None, wrap=1.2, anchor="center", bold=False):
+    def text(self, text: str, pos=(0, 0), height=None, color=None, wrap=None, anchor="center", bold=False):
+        """A text stimulus; `height` and `wrap` default to the messages' (`MESSAGE`, or the protocol's letter
+        height in degrees, its lines at most the window's width)."""
+        letter = height or self.text_height or MESSAGE
+        if wrap is None:
+            wrap = MESSAGE_WRAP * MESSAGE
+            if self.text_height is not None:
+                wrap = min(MESSAGE_WRAP * letter, self.win.size[0] / self.win.size[1] - 2 * MARGIN)
         return visual.TextStim(
             self.win,
             text=text,
             pos=pos,
-            height=height,
+            height=letter,
             color=color or self.display.foreground,
             wrapWidth=wrap,
             font=self.display.font,

@@ -1,4 +1,4 @@
-"""morphlab.analysis: repeated-measures and mixed ANOVAs of tidy responses, analysis plans, reports.
+"""morphlab.analysis: repeated-measures and mixed ANOVAs, linear and ordinal mixed models, analysis plans, reports.
 
 The names below load lazily, so importing this package costs nothing until one is used.
 
@@ -34,6 +34,13 @@ _EXPORTS = {
     "cohen_kappa": ".free_reports",
     "simulate_study": ".simulate",
     "plan_power": ".power",
+    "lmm": ".mixed.lmm",
+    "LmmResult": ".mixed.lmm",
+    "MixedModelWarning": ".mixed.lmm",
+    "emmeans": ".mixed.emmeans",
+    "emm_contrasts": ".mixed.emmeans",
+    "clmm": ".mixed.clmm",
+    "ClmmResult": ".mixed.clmm",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_api(__name__, _EXPORTS)

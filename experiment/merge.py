@@ -113,7 +113,8 @@ def _open(path: Path, notes: list[str]) -> _Input:
             con.execute("BEGIN")  # one snapshot for the checks and the copy
             check = con.execute("PRAGMA quick_check(1)").fetchone()[0]
             if check != "ok":
-                raise InputError(path, None, f"not a readable SQLite database (corrupt): {check}")
+                found = " ".join(str(check).split())  # SQLite's report spans lines: one line here
+                raise InputError(path, None, f"not a readable SQLite database (corrupt): {found}")
             tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
             missing = [t for t in NEEDED if t not in tables]
             if missing:

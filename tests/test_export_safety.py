@@ -54,9 +54,13 @@ def make_db(path: Path, participants, report=lambda p, k: f"report {k} of {p}", 
             "software": "{}",
         }
         practice = _stimulus(*STIMULI[0])
-        trials = [SimpleNamespace(seq=1, trial=None, practice=True, block="locomotion", stimulus=practice)]
+        trials = [
+            SimpleNamespace(seq=1, trial=None, practice=True, block="locomotion", stimulus=practice, repetition=1)
+        ]
         trials += [
-            SimpleNamespace(seq=k + 2, trial=k + 1, practice=False, block="locomotion", stimulus=_stimulus(*s))
+            SimpleNamespace(
+                seq=k + 2, trial=k + 1, practice=False, block="locomotion", stimulus=_stimulus(*s), repetition=1
+            )
             for k, s in enumerate(STIMULI)
         ]
         sid = db.create_session(p, INFO, False, session, trials)

@@ -1,5 +1,5 @@
-"""`morphlab session run|orders|export`: run a lab session from a protocol and a built stimulus set, print the
-participants' planned orders, export the data."""
+"""`morphlab session run|orders|export|merge|status|serve`: run a lab session from a protocol and a built stimulus
+set, print the participants' planned orders, export, merge and list the data, serve the session to browsers."""
 
 from __future__ import annotations
 
@@ -16,11 +16,13 @@ def register(jobs) -> None:
     p = jobs.add_parser(
         "session",
         help="run a lab session (PsychoPy): ratings and free reports",
-        description="Run a lab session from a protocol and a built stimulus set; every answer goes to "
-        "SQLite the moment it is given. Export the database as tidy and wide CSV.",
+        description="Run a lab session from a protocol and a built stimulus set, or serve it to participants' "
+        "browsers; every answer goes to SQLite the moment it is given. Export the database as tidy and wide CSV.",
         epilog="example: morphlab session run protocols/session_paper.toml --stimuli stimset/ --participant P01\n"
         "example: morphlab session orders protocols/session_paper.toml --stimuli stimset/ --participants P01 P02\n"
-        "example: morphlab session export sessions.db --out export/",
+        "example: morphlab session export sessions.db --out export/\n"
+        "example (participants' browsers): morphlab session serve protocols/session_demo.toml --stimuli stimset/ "
+        "--db web.db",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sub = p.add_subparsers(dest="session_command", metavar="COMMAND", required=True)
@@ -117,6 +119,41 @@ def register(jobs) -> None:
     st.add_argument("db", nargs="+", help="session database(s) (read only)")
     st.add_argument("--csv", action="store_true", help="CSV, one row per session, instead of a table")
     st.set_defaults(run=_status)
+    w = sub.add_parser(
+        "serve",
+        help="serve the session to participants' browsers (jsPsych; online studies on the lab's own server)",
+        description="Serve the protocol's session as a web page: participants open http://HOST:PORT/?participant=ID "
+        "(or the protocol's [web] participant_param, e.g. PROLIFIC_PID). The same protocol, sets, trial orders and "
+        "database tables as 'session run'; every answer is committed before the next page shows, reopening the link "
+        "resumes, a completed participant cannot start again. jsPsych 8 comes from npm (scripts/setup.sh installs it "
+        "into .web/). Listens on loopback by default: on the internet put it behind a reverse proxy with TLS.\n\n"
+        "exit status: 0 stopped (Ctrl-C); 2 bad input (one line on stderr)",
+        epilog="example: morphlab session serve protocols/session_demo.toml --stimuli demo_out/stimuli --db web.db\n"
+        "example (behind a proxy on this host): morphlab session serve protocols/session_paper.toml --stimuli kata/ "
+        "--stimuli loco/ --db study.db --port 8000 --forwarded-allow-ips 127.0.0.1 --admin-token-file token.txt",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    w.add_argument("protocol", help="session protocol TOML")
+    w.add_argument("--stimuli", required=True, action="append", metavar="SET", help="stimulus set folder, once per set")
+    w.add_argument("--db", default="sessions.db", help="session database (SQLite; default: sessions.db)")
+    w.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this computer only)")
+    w.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    w.add_argument("--jspsych", metavar="DIR", help="npm folder holding jsPsych (default: the checkout's .web)")
+    w.add_argument(
+        "--admin-token-file",
+        metavar="FILE",
+        help="enables /admin/status and /admin/db for requests with 'Authorization: Bearer TOKEN' (the file's "
+        "first line, at least 16 characters)",
+    )
+    w.add_argument("--test", action="store_true", help="sessions begun are tests of the setup (marked test = yes)")
+    w.add_argument("--max-body", type=int, metavar="BYTES", help="largest request body (default 65536)")
+    w.add_argument("--rate", type=int, metavar="N", help="requests per client and minute (default 600)")
+    w.add_argument(
+        "--forwarded-allow-ips",
+        metavar="IPS",
+        help="the reverse proxy's addresses, comma-separated: its X-Forwarded-For names the client",
+    )
+    w.set_defaults(run=_serve)
 
 
 def _run(args) -> int:
@@ -224,4 +261,23 @@ def _status(args) -> int:
     from morphlab.experiment.status import status
 
     sys.stdout.write(status(args.db, csv=args.csv))
+    return 0
+
+
+def _serve(args) -> int:
+    from morphlab.experiment.web.serve import serve
+
+    serve(
+        args.protocol,
+        args.stimuli,
+        args.db,
+        host=args.host,
+        port=args.port,
+        npm=args.jspsych,
+        admin_token_file=args.admin_token_file,
+        test=args.test,
+        max_body=args.max_body,
+        rate=args.rate,
+        forwarded_allow_ips=args.forwarded_allow_ips,
+    )
     return 0

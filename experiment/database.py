@@ -15,6 +15,13 @@ before a column existed (`ADDED_COLUMNS`: timing, repetition, the session's test
 and origin) gains it when it is opened (NULL or the default for the rows it holds), and an answer key without
 ``repetition`` is rebuilt with it.
 
+The browser session (`experiment.web`) writes the same tables. Its reports carry the page's ids, so that a POST
+sent again changes nothing: an answer's ``answer_id`` (unique in `answer_history`; NULL for the lab's answers), a
+showing's ``trials.showing_id``, a page load's ``web-run`` event (`begin_run`). A browser showing (`movie_shown`)
+also stores the window (``window_px``), ``device_pixel_ratio`` and ``user_agent``; its ``frames_shown`` are the
+frames the browser presented, ``dropped`` the frames it dropped, and ``flip_intervals`` the times from each
+presented frame to the next.
+
 The file is opened by its path (`morphlab.output.connect_sqlite`), and every statement runs inside
 `output.sqlite_errors`: a folder, a text file, a truncated or corrupt database, a read-only file system or a
 full disk is one InputError naming the file; a transaction that fails is rolled back, so every answer
@@ -44,6 +51,9 @@ ADDED_COLUMNS = {
     "trials": {
         "intended_s": "REAL", "held": "INTEGER", "skipped": "INTEGER", "timing_flag": "TEXT",
         "repetition": "INTEGER NOT NULL DEFAULT 1",
+        # a browser session's showing (experiment.web): the window (CSS pixels "WxH"), its device pixel ratio, the
+        # browser, and the page's id of the showing (a retried report of it changes nothing)
+        "window_px": "TEXT", "device_pixel_ratio": "REAL", "user_agent": "TEXT", "showing_id": "TEXT",
     },
     "sessions": {
         "test": "INTEGER NOT NULL DEFAULT 0",  # 1: a --test session (its answers marked test = yes)
@@ -79,7 +89,7 @@ CREATE TABLE IF NOT EXISTS events (
 CREATE TABLE IF NOT EXISTS answer_history (
     id INTEGER PRIMARY KEY, session INTEGER NOT NULL, practice INTEGER NOT NULL, block TEXT NOT NULL,
     stimulus TEXT NOT NULL, repetition INTEGER NOT NULL, part TEXT NOT NULL, scale TEXT NOT NULL, value INTEGER,
-    text TEXT, rt_s REAL, answered_at TEXT NOT NULL);
+    text TEXT, rt_s REAL, answered_at TEXT NOT NULL, answer_id TEXT);
 """
 
 
@@ -114,7 +124,8 @@ def response_columns(participant_columns: tuple[str, ...] = ()) -> tuple[str, ..
 
 
 def create_schema(con: sqlite3.Connection, columns: tuple[str, ...]) -> None:
-    """Create the session database's tables on `con`, or bring an older database's up to date: added columns, an answer key with ``repetition``, the schema version."""
+    """Create the session database's tables on `con`, or bring an older database's up to date: added columns, an
+    answer key with ``repetition``, the schema version."""
     con.executescript(_TABLES)
     con.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (SCHEMA_VERSION,))
     for table, added in ADDED_COLUMNS.items():
@@ -133,6 +144,10 @@ def create_schema(con: sqlite3.Connection, columns: tuple[str, ...]) -> None:
             con.execute(f"DROP INDEX {table}_answer")
         key = ", ".join(f'"{c}"' for c in ANSWER_KEY)
         con.execute(f"CREATE UNIQUE INDEX IF NOT EXISTS {table}_answer ON {table} ({key})")
+    if "answer_id" not in {r[1] for r in con.execute(f"PRAGMA table_info({HISTORY_TABLE})")}:
+        con.execute(f"ALTER TABLE {HISTORY_TABLE} ADD COLUMN answer_id TEXT")  # a history older than the browser's
+    # the browser's id of an answer (NULL for the lab's): unique, so that a retried POST is stored once
+    con.execute(f"CREATE UNIQUE INDEX IF NOT EXISTS {HISTORY_TABLE}_id ON {HISTORY_TABLE} (answer_id)")
     con.execute("UPDATE meta SET value = ? WHERE key = 'schema'", (SCHEMA_VERSION,))
 
 
@@ -290,6 +305,56 @@ class SessionDB:
                 (now(), *stats.values(), session, seq),
             )
 
+    def movie_shown(self, session: int, seq: int, showing_id: str, started: str, stats: dict) -> bool:
+        """A browser session's showing of the trial's movie, reported after it ended, in one transaction: the
+        showing counted, its start and end, its frame statistics and ``timing_flag`` (`movie_done`'s columns and the
+        browser's), the rating page's start, a ``movie`` event. Whether it was stored: the showing id of the trial's
+        last showing sent again changes nothing."""
+        sets = ", ".join(f"{k} = ?" for k in stats)
+        with self._tx() as con:
+            last = con.execute("SELECT showing_id FROM trials WHERE session = ? AND seq = ?", (session, seq)).fetchone()
+            if last is not None and last[0] == showing_id:
+                return False
+            at = now()
+            con.execute(
+                f"UPDATE trials SET showings = showings + 1, movie_start = ?, movie_end = ?, showing_id = ?, "
+                f"rating_start = COALESCE(rating_start, ?), {sets} WHERE session = ? AND seq = ?",
+                (started, at, showing_id, at, *stats.values(), session, seq),
+            )
+            con.execute(
+                "INSERT INTO events (session, time, seq, kind, detail) "
+                "SELECT ?, ?, ?, 'movie', stimulus FROM trials WHERE session = ? AND seq = ?",
+                (session, at, seq, session, seq),
+            )
+        return True
+
+    def showing_of(self, session: int, seq: int) -> str | None:
+        """The browser's id of the trial's last showing (`movie_shown`), or None."""
+        rows = self._rows("SELECT showing_id FROM trials WHERE session = ? AND seq = ?", (session, seq))
+        return rows[0][0] if rows else None
+
+    def begin_run(self, session: int, run_id: str, environment: dict) -> bool:
+        """A browser session's page load (a run: ``web-run`` event with the page's run id), its environment stored
+        as `set_environment` does, the session running again; runs counted from the second page load on (the first
+        is the run `create_session` counted). Whether it was stored: a run id sent again changes nothing."""
+        text = json.dumps(environment, sort_keys=True)
+        with self._tx() as con:
+            runs = [r[0] for r in con.execute(
+                "SELECT detail FROM events WHERE session = ? AND kind = 'web-run'", (session,)
+            )]  # fmt: skip
+            if run_id in runs:
+                return False
+            at = now()
+            con.execute(
+                "UPDATE sessions SET runs = runs + ?, status = 'running', environment = ? WHERE session = ?",
+                (1 if runs else 0, text, session),
+            )
+            con.executemany(
+                "INSERT INTO events (session, time, kind, detail) VALUES (?, ?, ?, ?)",
+                [(session, at, "web-run", run_id), (session, at, "environment", text)],
+            )
+        return True
+
     def timing(self, session: int) -> list[tuple]:
         """The movie timing of the session's shown trials: (seq, stimulus, intended_s, duration_s, timing_flag)."""
         return self._rows(
@@ -310,9 +375,20 @@ class SessionDB:
             con.execute("UPDATE trials SET done = ? WHERE session = ? AND seq = ?", (now(), session, seq))
 
     # --- answers -------------------------------------------------------------------------------------------
-    def answer(self, base: dict, part: str, scale: str, value: int | None, rt_s: float | None, text: str | None):
+    def answer(
+        self,
+        base: dict,
+        part: str,
+        scale: str,
+        value: int | None,
+        rt_s: float | None,
+        text: str | None,
+        answer_id: str | None = None,
+    ) -> bool:
         """Insert or update one answer (a rating, or the free report typed so far) and append it to the answer
-        history, in one transaction: the responses table holds the last answer, the history every one.
+        history, in one transaction: the responses table holds the last answer, the history every one. Whether it
+        was stored: an `answer_id` (the browser's) already in the history is the same answer sent again, and
+        nothing changes.
 
         base: the row's participant, participant columns, block, trial, stimulus, repetition, method, session and
         ``practice`` (True sends it to the practice table).
@@ -325,16 +401,24 @@ class SessionDB:
         updates = ", ".join(f'"{c}" = excluded."{c}"' for c in ("trial", "value", "rt_s", "text", "answered_at"))
         history = ("session", "block", "stimulus", "repetition", "part", "scale", "value", "text", "rt_s")
         with self._tx() as con:
+            if answer_id is not None and self.answer_session(answer_id) is not None:
+                return False
             con.execute(
                 f"INSERT INTO {table} ({cols}) VALUES ({', '.join('?' * len(row))}) "
                 f"ON CONFLICT ({key}) DO UPDATE SET {updates}",
                 tuple(row.values()),
             )
             con.execute(
-                f"INSERT INTO {HISTORY_TABLE} (practice, answered_at, {', '.join(history)}) "
-                f"VALUES (?, ?, {', '.join('?' * len(history))})",
-                (int(bool(base["practice"])), row["answered_at"], *(row[c] for c in history)),
+                f"INSERT INTO {HISTORY_TABLE} (practice, answered_at, answer_id, {', '.join(history)}) "
+                f"VALUES (?, ?, ?, {', '.join('?' * len(history))})",
+                (int(bool(base["practice"])), row["answered_at"], answer_id, *(row[c] for c in history)),
             )
+        return True
+
+    def answer_session(self, answer_id: str) -> int | None:
+        """The session of the answer the browser sent with this id, or None when none was stored."""
+        rows = self._rows(f"SELECT session FROM {HISTORY_TABLE} WHERE answer_id = ?", (answer_id,))
+        return rows[0][0] if rows else None
 
     def answers(self, session: int, trial: TrialRow) -> dict[tuple[str, str], tuple]:
         """The stored answers of one showing: (scale, part) -> (value, text)."""

@@ -4,6 +4,12 @@ The protocol holds everything a participant sees or is asked: display, participa
 allowed values, every text, the blocks with their movies, scales (labelled ends) and free-report prompt,
 and the order of presentation. Every bad field is an InputError naming the file and the field
 (``blocks[1].scales[0].low``) before any window opens.
+
+One protocol serves both front ends: the lab session (PsychoPy) and the browser session (`experiment.web`). Fields
+one front end alone uses are named as such: ``[display]`` size, fullscreen, refresh_hz, movie_size, timing, the
+geometry and the sizes in degrees, and the texts' keys (advance, confirm) and ``escape_confirm`` are the lab's (the
+browser uses ``advance_key`` too); the optional ``[web]`` table is the browser's alone and the lab session ignores
+it. Both flag a movie's timing by ``[display]`` max_duration_error_ms and max_dropped_frames.
 """
 
 from __future__ import annotations
@@ -28,6 +34,8 @@ GEOMETRY = {"screen_width_cm": (1.0, 2000.0), "viewing_distance_cm": (5.0, 5000.
 DEGREES = {"movie_width_deg": (0.1, 170.0), "text_height_deg": (0.05, 20.0)}
 WINDOW_SIDE = (100, 16384)  # pixels: a window side outside these is no lab display (nor a texture a GPU takes)
 # tidy columns a participant field may fill; others become extra participant columns
+QUERY_PARAM = r"[A-Za-z_][A-Za-z0-9_]{0,63}"  # a link's query parameter name ([web] *_param)
+COMPLETION_CODE = r"[A-Za-z0-9_-]{1,64}"
 RESERVED_COLUMNS = ("participant", "block", "trial", "stimulus", "method", "part", "scale", "value", "rt_s", "text")
 
 
@@ -127,6 +135,37 @@ class Texts:
 
 
 @dataclass(frozen=True)
+class Web:
+    """The browser session's settings (``[web]``; the lab session ignores them)."""
+
+    participant_param: str = "participant"  # the link's query parameter holding the id (Prolific: PROLIFIC_PID)
+    study_param: str = ""  # query parameters recorded with the session (Prolific: STUDY_ID, SESSION_ID)
+    session_param: str = ""
+    completion_code: str = ""  # shown on the completion page
+    completion_url: str = ""  # https:// address the completion page sends the browser to ({code}: the code)
+    min_window: tuple[int, int] = (800, 600)  # CSS pixels: a smaller window is asked to grow, else refused
+    fullscreen: bool = False  # ask for full screen before the session
+    connection_lost: str = (
+        "The connection to the server is lost. Your answers so far are saved; the page keeps trying. Please do not "
+        "close it."
+    )
+    window_too_small: str = (
+        "Your browser window is too small for this study. Please enlarge it (or use a larger screen)."
+    )
+    browser_refused: str = (
+        "This browser cannot play the study's movies. Please open the link in a current Chrome, Edge, Firefox or "
+        "Safari."
+    )
+    already_completed: str = "You have already completed this study. Thank you!"
+    completion: str = "Your completion code is {code}."  # the completion page's line with the code
+    fullscreen_text: str = "The study runs in full screen. Press the button to switch to it."
+
+    def completion_line(self) -> str:
+        """The completion page's line with the code, "" without a code."""
+        return self.completion.replace("{code}", self.completion_code) if self.completion_code else ""
+
+
+@dataclass(frozen=True)
 class Protocol:
     path: Path
     sha256: str  # of the file as read: a resumed session must run the same protocol
@@ -143,6 +182,7 @@ class Protocol:
     repeats: int = 1  # showings of every rated movie, each with its own answers (repetition 1..repeats)
     break_every_trials: int = 0  # a break after every N rated showings within a block (0: between blocks only)
     break_every_minutes: float = 0  # a break when N minutes passed since the last one (0: none)
+    web: Web = Web()  # the browser session's settings ([web]); the lab session ignores them
 
     def block(self, block_id: str) -> Block:
         return next(b for b in self.blocks if b.id == block_id)
@@ -228,7 +268,7 @@ def load_protocol(path: str | Path) -> Protocol:
     """
     path = Path(path)
     top = _Table(path, load_toml(path), "")
-    top.only("session", "display", "participant", "texts", "blocks")
+    top.only("session", "display", "participant", "texts", "blocks", "web")
     session = top.sub("session")
     session.only("name", "order", "block_order", "seed", "repeats", "break_every_trials", "break_every_minutes")
     participant = top.sub("participant")
@@ -261,6 +301,54 @@ def load_protocol(path: str | Path) -> Protocol:
         repeats=_bounded(session, "repeats", int, 1, (1, MAX_REPEATS), "showings of each movie"),
         break_every_trials=_bounded(session, "break_every_trials", int, 0, (0, 10**6), "rated showings"),
         break_every_minutes=float(_bounded(session, "break_every_minutes", (int, float), 0, (0, 24 * 60), "minutes")),
+        web=_web(top.sub("web")),
+    )
+
+
+def _web(t: _Table) -> Web:
+    """The ``[web]`` table: link parameters, completion, window minimum, full screen, the browser's own texts."""
+    texts = ("connection_lost", "window_too_small", "browser_refused", "already_completed", "completion",
+             "fullscreen_text")  # fmt: skip
+    t.only("participant_param", "study_param", "session_param", "completion_code", "completion_url", "min_window",
+           "fullscreen", *texts)  # fmt: skip
+    params = {}
+    for key, default in (("participant_param", "participant"), ("study_param", ""), ("session_param", "")):
+        value = t.get(key, str, default)
+        if value and not re.fullmatch(QUERY_PARAM, value):
+            t.fail(key, f"expected a query parameter name (letters, digits, _; e.g. PROLIFIC_PID), found {value!r}")
+        params[key] = value
+    if not params["participant_param"]:
+        t.fail("participant_param", "expected a query parameter name (e.g. participant or PROLIFIC_PID), found ''")
+    named = list(params.values())
+    for i, (key, value) in enumerate(params.items()):
+        if value and value in named[:i]:
+            t.fail(key, f"the parameter {value!r} is named twice in [web]: each one names one thing")
+    code = t.get("completion_code", str, "")
+    if code and not re.fullmatch(COMPLETION_CODE, code):
+        t.fail("completion_code", f"expected 1..64 letters, digits, _ or -, found {code!r}")
+    url = t.get("completion_url", str, "")
+    if url and not re.fullmatch(r"https://[^\s\"'<>\\]{1,2000}", url):
+        t.fail("completion_url", f"expected an https:// address without spaces or quotes, found {url!r}")
+    if "{code}" in url and not code:
+        t.fail("completion_url", "the address has {code} but [web] has no completion_code")
+    size = t.get("min_window", list, [800, 600])
+    lo, hi = WINDOW_SIDE
+    if len(size) != 2 or not all(type(v) is int and lo <= v <= hi for v in size):
+        t.fail("min_window", f"expected [width, height] in CSS pixels, each {lo}..{hi}, found {size!r}")
+    defaults = Web()
+    said = {k: t.text(k, getattr(defaults, k)) for k in texts}
+    for key, value in said.items():
+        if not value.strip():
+            t.fail(key, "expected a non-empty text")
+    if code and "{code}" not in said["completion"]:
+        t.fail("completion", f"expected a text with {{code}} (where the code goes), found {said['completion']!r}")
+    return Web(
+        **params,
+        completion_code=code,
+        completion_url=url.replace("{code}", code),
+        min_window=(size[0], size[1]),
+        fullscreen=t.get("fullscreen", bool, False),
+        **said,
     )
 
 

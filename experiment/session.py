@@ -153,6 +153,13 @@ def _open(
         lock = _lock(db, sid, participant, "--resume" if resume else "--participant")
         try:
             check_resume(db, stored, protocol, stimuli, resume)
+            if json.loads(stored["software"] or "{}").get("front_end") == "web":
+                raise InputError(
+                    "--resume",
+                    None,
+                    f"the session of {participant!r} was begun in the browser (session serve); it continues there "
+                    "when the participant opens the link again",
+                )
             for flag, given, stored_as in (("--simulate", simulate, db.is_simulated(participant)),
                                            ("--test", test, bool(stored["test"]))):  # fmt: skip
                 if given != stored_as:

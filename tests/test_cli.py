@@ -27,6 +27,7 @@ from morphlab.stimuli.morph.methods import METHODS
         ["session", "merge"],
         ["session", "status"],
         ["session", "orders"],
+        ["session", "serve"],
         ["data"],
         ["data", "list"],
         ["data", "fetch"],

@@ -1,20 +1,26 @@
 """Rendering speed: frames per second of render, encode and the whole pipeline, as ratios to the movie's rate.
 
     python benchmarks/bench_render.py [--frames 120] [--sizes 640x480,1280x720] [--platform egl] [--set]
-                                      [--protocol protocols/stimuli_kata.toml ...] [--repeat 5]
+                                      [--protocol protocols/stimuli_kata.toml ...] [--repeat 5] [--aa-cost]
 
 The motion is the built-in walk at the movie rate (60 fps). Side by side in the same run: the way many labs
 make such movies in Python today, a matplotlib 3-D stick figure of the same joints written with matplotlib's
 FFMpegWriter (imageio-ffmpeg's ffmpeg). Rows:
-- render: frames drawn and read back (one renderer, one scene; after a first frame that compiles shaders);
+- render: frames drawn and read back (one renderer, one scene; after a first frame that compiles shaders), with
+  the default anti-aliasing (4 samples: MSAA where offered), without (samples = 0) and supersampled 2x2;
 - encode: H.264 encoding of already rendered frames (imageio-ffmpeg, crf 18);
 - pipeline: render_movie end to end (figure, context, render, encode, rename);
 - --set: the built-in locomotion set (7 movies) built with --jobs 2, aggregate movie frames per second, from the
   call to the finished manifest (worker start-up included);
 - --protocol: the same for a study's set protocol at its own settings (e.g. the kata and locomotion sets);
-  --repeat N builds each N times and prints the median and the range (a shared machine's speed varies).
+  --repeat N builds each N times and prints the median and the range (a shared machine's speed varies);
+- --aa-cost: the study's sets (protocols/stimuli_locomotion.toml and stimuli_kata.toml, or those given with
+  --protocol; their motion capture in MORPHLAB_MOCAP_DIR) built at 640x480 60 fps with --jobs 2, anti-aliased
+  (their default) and with samples = 0, as movie seconds per wall second, and the anti-aliasing's cost (wall
+  time with over without); with --sizes "" nothing else is timed.
 A ratio of 1.0 is real time; the host's speed (a fixed pure-Python loop) is printed before and after, since a
-shared machine's speed varies. The same script runs unchanged on a GPU machine (NVIDIA EGL).
+shared machine's speed varies. The same script runs unchanged on a GPU machine (pyrender's EGL platform on the
+NVIDIA EGL device; EGL_DEVICE_ID picks another GPU): the OpenGL renderer line says which device drew.
 """
 
 from __future__ import annotations
@@ -113,11 +119,38 @@ def matplotlib_peer(motion, width: int, height: int, tmp: Path) -> tuple[float, 
 
 def bench_set(protocol: Path, out: Path, overrides: dict | None = None) -> tuple[int, float]:
     """(movie frames, seconds) of building a set protocol with --jobs 2 into a new folder."""
+    n, _, seconds = bench_set_movies(protocol, out, overrides)
+    return n, seconds
+
+
+def bench_set_movies(protocol: Path, out: Path, overrides: dict | None = None) -> tuple[int, float, float]:
+    """(movie frames, movie seconds, wall seconds) of building a set protocol with --jobs 2 into a new folder."""
     from morphlab.stimuli.render.build import build_set
 
     t = time.perf_counter()
     doc = build_set(protocol, out, jobs=2, progress=False, overrides=overrides)
-    return sum(e["frames"] for e in doc["stimuli"]), time.perf_counter() - t
+    seconds = time.perf_counter() - t
+    return sum(e["frames"] for e in doc["stimuli"]), sum(e["duration_s"] for e in doc["stimuli"]), seconds
+
+
+STUDY_SETS = ("stimuli_locomotion.toml", "stimuli_kata.toml")
+AA_SIZE = {"width": 640, "height": 480, "fps": FPS}
+
+
+def aa_cost(protocols: list[Path], tmp: Path, repeat: int) -> None:
+    """Print each set's build speed anti-aliased and not (median of ``repeat`` builds each) and the cost."""
+    print(f"\nanti-aliasing cost: sets at 640x480 {FPS:g} fps, --jobs 2; ratio = movie seconds per wall second")
+    for protocol in protocols:
+        walls = {}
+        for label, extra in (("anti-aliased (default)", {}), ("samples = 0", {"samples": 0})):
+            runs = [bench_set_movies(protocol, tmp / f"{protocol.stem}-{len(walls)}-{k}", {**AA_SIZE, **extra})
+                    for k in range(repeat)]  # fmt: skip
+            frames, movie = runs[0][:2]
+            walls[label] = float(np.median([r[2] for r in runs]))
+            print(f"  {protocol.name:26s} {label:24s} {movie / walls[label]:5.2f}x real time  ({frames} frames, "
+                  f"{movie:.1f} s of movie in {walls[label]:.1f} s)")  # fmt: skip
+        cost = walls["anti-aliased (default)"] / walls["samples = 0"]
+        print(f"  {protocol.name:26s} anti-aliasing cost: {cost:.2f}x the wall time of samples = 0")
 
 
 def builtin_set(tmp: Path) -> Path:
@@ -143,6 +176,8 @@ def main() -> None:
     ap.add_argument("--set", action="store_true", help="also build the built-in locomotion set with --jobs 2")
     ap.add_argument("--protocol", action="append", default=[], help="also build this set protocol with --jobs 2")
     ap.add_argument("--repeat", type=int, default=1, help="builds of each --protocol set (median and range)")
+    ap.add_argument("--aa-cost", action="store_true", help="build the study's sets (or --protocol's) at 640x480 "
+                    "60 fps with --jobs 2, anti-aliased and with samples = 0, and print the cost")  # fmt: skip
     args = ap.parse_args()
     motion = trim(resample_fps(builtin_prototypes()["walk"], FPS), 0, args.frames)
     load = os.getloadavg()[0]
@@ -155,12 +190,13 @@ def main() -> None:
         print(f"OpenGL renderer: {r.renderer_name} (a GPU run must name the GPU here)")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for size in args.sizes.split(","):
+        for size in filter(None, args.sizes.split(",")):  # --sizes "": only the set builds
             w, h = (int(v) for v in size.split("x"))
             base = {"width": w, "height": h, "fps": FPS, "platform": args.platform}
             rows = {
-                "avatar + shadow (default)": ("avatar", {}),
-                "avatar + shadow, 4x MSAA": ("avatar", {"samples": 4}),
+                "avatar + shadow (default AA)": ("avatar", {}),
+                "avatar + shadow, samples 0": ("avatar", {"samples": 0}),
+                "avatar + shadow, 2x2 super": ("avatar", {"antialias": "supersample"}),
                 "avatar, no shadow": ("avatar", {"light": {"shadows": False}}),
                 "point lights": ("points", {"style": "points"}),
             }
@@ -182,16 +218,19 @@ def main() -> None:
             if args.set:
                 n, seconds = bench_set(builtin_set(tmp / f"set{w}"), tmp / f"set{w}" / "out", {"width": w, "height": h})
                 print(f"  set       {'built-in locomotion, --jobs 2':28s} {_rate(n, seconds)}  ({n} frames)")
-        if args.protocol:
+        if args.aa_cost:
+            root = Path(__file__).resolve().parents[1] / "protocols"
+            aa_cost([Path(p) for p in args.protocol] or [root / n for n in STUDY_SETS], tmp, args.repeat)
+        elif args.protocol:
             print("\nset protocols at their own settings, --jobs 2")
-        for protocol in map(Path, args.protocol):
-            runs = [bench_set(protocol, tmp / f"{protocol.stem}{k}") for k in range(args.repeat)]
-            n, times = runs[0][0], sorted(seconds for _, seconds in runs)
-            spread = ""
-            if len(times) > 1:
-                spread = f", {n / times[-1] / FPS:.2f}x .. {n / times[0] / FPS:.2f}x over {len(times)} builds"
-            print(f"  set       {protocol.name:28s} {_rate(n, float(np.median(times)))}  ({n} frames in "
-                  f"{np.median(times):.1f} s{spread})")  # fmt: skip
+            for protocol in map(Path, args.protocol):
+                runs = [bench_set(protocol, tmp / f"{protocol.stem}{k}") for k in range(args.repeat)]
+                n, times = runs[0][0], sorted(seconds for _, seconds in runs)
+                spread = ""
+                if len(times) > 1:
+                    spread = f", {n / times[-1] / FPS:.2f}x .. {n / times[0] / FPS:.2f}x over {len(times)} builds"
+                print(f"  set       {protocol.name:28s} {_rate(n, float(np.median(times)))}  ({n} frames in "
+                      f"{np.median(times):.1f} s{spread})")  # fmt: skip
     print(f"\nload average after the run: {os.getloadavg()[0]:.1f} (other processes share the CPU); "
           f"host speed {host_speed():.0f} loop rounds/s")  # fmt: skip
 

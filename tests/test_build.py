@@ -80,6 +80,9 @@ def test_manifest_is_complete_and_verifiable(built):
         for src in e["sources"]:
             assert _sha(Path(src["path"])) == src["sha256"]
         assert e["render"]["width"] == 64 and e["metrics"]["zmp_distance_mean"] is not None
+        # anti-aliased by default, the settings and the path taken recorded (llvmpipe, NVIDIA: 4 samples offered)
+        assert (e["render"]["samples"], e["render"]["antialias"]) == (4, "auto")
+        assert e["renderer"].rsplit("; ", 1)[1] in ("MSAA 4x", "supersampling 2x2")
         reader = imageio_ffmpeg.read_frames(str(out / e["file"]))
         meta = next(reader)
         assert meta["size"] == (e["width"], e["height"]) and meta["fps"] == e["fps"]

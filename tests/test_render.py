@@ -153,7 +153,8 @@ def test_distant_floor_is_filtered_not_aliased(pose):
 
 def test_point_lights_show_one_dot_per_point(pose):
     img = _frame(pose, {"style": "points", "dot_size": 0.05}, point_lights)
-    _, n = ndimage.label(img.max(-1) > 128)
+    # dots 2-3 px across: anti-aliased, a dot's brightest pixel may be half covered, so lit is a quarter on
+    _, n = ndimage.label(img.max(-1) > 64)
     assert n == 13
 
 
@@ -319,12 +320,37 @@ def test_the_fitted_shadow_square_holds_the_whole_figure_in_every_frame(mocap_di
         ({"light": {"shadow_extent": 0}}, "render.light.shadow_extent"),
         ({"floor": {"colors": [[1, 1, 1]]}}, "render.floor.colors"),
         ({"colour": [1, 1, 1]}, "render.colour"),
+        ({"samples": 3}, "render.samples"),
+        ({"samples": True}, "render.samples"),  # True == 1 and False == 0: no bools for counts
+        ({"samples": 4.0}, "render.samples"),
+        ({"samples": 9}, "render.samples"),  # a square grid: only to supersample
+        ({"samples": 8, "antialias": "supersample"}, "render.samples"),
+        ({"antialias": "supersample", "samples": 2}, "render.samples"),
+        ({"antialias": "fxaa"}, "render.antialias"),
+        ({"camera": {"fill": 0}}, "render.camera.fill"),
+        ({"camera": {"fill": 0.96}}, "render.camera.fill"),
+        ({"camera": {"fill": "tall"}}, "render.camera.fill"),
+        ({"camera": {"fill": 0.7, "distance": 4}}, "render.camera.fill"),
+        ({"camera": {"fill": 0.7, "target_height": 1}}, "render.camera.fill"),
     ],
 )
 def test_bad_render_settings_name_the_field(table, field):
     with pytest.raises(InputError) as err:
         render_settings(table, "study.toml")
     assert f"study.toml, {field}" in str(err.value)
+
+
+def test_supersampling_named_by_a_table_over_a_grid_count_names_antialias():
+    base = render_settings({"antialias": "supersample", "samples": 9}, "set.toml")
+    with pytest.raises(InputError, match=r"set.toml, stimulus\[1\].render.antialias: .* found samples = 9"):
+        render_settings({"antialias": "auto"}, "set.toml", "stimulus[1].render", base=base)
+
+
+def test_a_table_that_places_the_camera_turns_the_framing_off():
+    framed = render_settings({"camera": {"fill": 0.7}}, "set.toml")
+    assert framed.camera.fill == 0.7 and render_settings({"width": 64}, "x", base=framed).camera.fill == 0.7
+    placed = render_settings({"camera": {"distance": 3.0}}, "x", base=framed).camera
+    assert placed.fill is None and placed.distance == 3.0
 
 
 def test_render_command_quick_look(tmp_path, mocap_dir):

@@ -12,9 +12,10 @@ every finished stimulus, complete once all are: one entry per stimulus in protoc
 file, sha256 (of the mp4; of the PNG names and hashes for a PNG folder), content_hash (of every input: the
 protocol's fields for it, the source and segmentation files' SHA-256, the morph options, the render
 parameters, the software versions and morphlab's own stimulus code), fps, frames, duration_s, width, height,
-schedule, sources [{path, sha256}], segmentations [{path, sha256}], render, renderer (the OpenGL renderer
-that drew it: frames of different renderers may differ, so it is recorded though it is no input), metrics,
-motion {frames, fps, duration_s, name}.
+schedule, sources [{path, sha256}], segmentations [{path, sha256}], render (the render parameters, anti-aliasing
+included; a camera with fill at the distance and target height its framing chose), renderer (the OpenGL renderer
+that drew it and the anti-aliasing it took: frames of different renderers may differ, so it is recorded though it
+is no input), metrics, motion {frames, fps, duration_s, name}.
 
 The set folder is a run folder of kind "stimuli-build" (morphlab.output.RunFolder): new, empty or an earlier
 build's (a folder with other files, a web app's manifest.json among them, is refused without ``force``); one
@@ -274,7 +275,7 @@ def run_task(task: Task, out: str | None, position: int | None = None) -> Done:
         "schedule": s.schedule_table,
         "sources": task.inputs["sources"],
         "segmentations": task.inputs["segmentations"],
-        "render": s.render.as_dict(),
+        "render": {**s.render.as_dict(), "camera": info.camera},
         "renderer": info.renderer,
         "metrics": _plain(metrics),
         "motion": {"name": motion.name, "frames": motion.n_frames, "fps": motion.fps, "duration_s": motion.duration},

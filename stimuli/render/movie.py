@@ -14,7 +14,7 @@ import os
 import subprocess
 import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from fractions import Fraction
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -37,8 +37,9 @@ if TYPE_CHECKING:  # the renderer (pyrender, OpenGL) loads only when a movie is 
 @dataclass(frozen=True)
 class MovieInfo:
     """What was written: frame count, rate, duration (frames / fps), size, the SHA-256 of the output (None for
-    frames written into a run folder, which holds its index too) and the OpenGL renderer that drew it
-    (RenderContext.renderer_name: frames of different renderers may differ)."""
+    frames written into a run folder, which holds its index too), the OpenGL renderer that drew it
+    (RenderContext.renderer_name: frames of different renderers may differ) and the camera as placed (the
+    settings' camera table, with fill the distance and target height of the framing)."""
 
     frames: int
     fps: float
@@ -47,6 +48,7 @@ class MovieInfo:
     height: int
     sha256: str | None
     renderer: str
+    camera: dict
 
 
 def _resample_markers(markers: MarkerMotion, fps: float) -> MarkerMotion:
@@ -190,7 +192,7 @@ def render_movie(
         remove(part)
     try:
         with os_errors(out), MovieRenderer(figure, settings, context) as renderer:
-            drawn_by = renderer.renderer_name
+            drawn_by, camera = renderer.renderer_name, asdict(renderer.camera)
             if settings.format == "mp4":
                 writer = _Mp4Writer(part, settings, out)
                 try:
@@ -223,4 +225,4 @@ def render_movie(
         if run is None:
             remove(part)
         raise
-    return MovieInfo(n, settings.fps, n / settings.fps, settings.width, settings.height, digest, drawn_by)
+    return MovieInfo(n, settings.fps, n / settings.fps, settings.width, settings.height, digest, drawn_by, camera)

@@ -15,7 +15,20 @@ bench_render.py), and pyrender 0.1.45's offscreen path is changed where it spend
   ``shadow_size`` 16-bit texels (512: texels of about 4 mm for a walk);
 - it looks up each primitive's shader program and sorts the nodes on every draw; here once per movie;
 - it always multisamples 4x and reads back depth too (and converts it to metres in numpy); here the
-  sample count is a setting (0 renders straight to the target size) and only colour is read.
+  anti-aliasing is a setting (antialiasing below) and only colour is read.
+
+Anti-aliasing (settings ``samples``, ``antialias``): multisampling (MSAA: each pixel's coverage and depth tested
+at ``samples`` points, shaded once, averaged when the frame is read) where the OpenGL renderer offers that sample
+count for colour and depth renderbuffers; else, or when asked, supersampling: the frame drawn at k times the
+width and height and box-filtered down in numpy (k x k samples, every one shaded). Mesa's llvmpipe (EGL and
+OSMesa alike) offers 4 samples only: samples = 4 multisamples there, 2, 8 and 16 supersample on 2x2, 3x3 and
+4x4 grids; NVIDIA's drivers commonly offer 2 to 16 or more, so there every count would multisample (not
+checked here: no GPU at hand; the manifest's renderer says which path was taken). On llvmpipe at 640x480 (the
+shared 2-core machine, benchmarks/bench_render.py), a 4x MSAA frame took 1.6-2.5x the time of one without (23
+against 9-16 ms in one thread), a 2x2 supersampled one about 3.5x (48 ms, 10 of them filtering).
+The floor's pattern is box-filtered in the shader and shadows by their filtered lookup whatever the setting;
+anti-aliasing is for the edges of the geometry (the figure's outline and parts, the horizon). Both paths average
+the shader's gamma-encoded output, as a display's pixels would be averaged.
 
 A movie's GL objects are released when its MovieRenderer closes, also after an error; a context, when its
 owner closes it (a MovieRenderer closes the one it opened).
@@ -23,13 +36,14 @@ owner closes it (a MovieRenderer closes the one it opened).
 
 from __future__ import annotations
 
+import math
 from functools import cache
 from pathlib import Path
 
 import numpy as np
 
-from morphlab.errors import ArgumentError
-from morphlab.stimuli.render.camera import camera_poses, direction, look_at, reference_direction
+from morphlab.errors import ArgumentError, InputError
+from morphlab.stimuli.render.camera import camera_poses, direction, look_at, placed, reference_direction
 from morphlab.stimuli.render.figure import UP, Figure
 from morphlab.stimuli.render.platform import load_pyrender, open_platform
 from morphlab.stimuli.render.settings import RenderSettings
@@ -85,10 +99,11 @@ def _renderer_class(platform: str):
             return program
 
     class Renderer(pyrender.Renderer):
-        def __init__(self, width: int, height: int, samples: int, shadow_size: int, defines: dict):
-            super().__init__(width, height)
+        def __init__(self, width: int, height: int, samples: int, grid: int, shadow_size: int, defines: dict):
+            # drawn at grid times the frame size (supersampling), read back at the frame size
+            super().__init__(grid * width, grid * height)
             self._program_cache = Programs(defines)
-            self.samples, self.shadow_size = samples, shadow_size
+            self.samples, self.grid, self.shadow_size = samples, grid, shadow_size
             self.shadow_view: np.ndarray | None = None  # (V, P) of the shadow square, set per frame
             self._buffers: list[int] = []
             self._programs: dict = {}  # (primitive id, flags, program flags) -> its program
@@ -175,8 +190,11 @@ def _renderer_class(platform: str):
             GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
             GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
             data = GL.glReadPixels(0, 0, w, h, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
+            image = np.frombuffer(data, np.uint8).reshape(h, w, 3)
+            if self.grid > 1:
+                image = box_downsample(image, self.grid)
             # GL's rows run bottom-up; reversing whole rows is a plain copy (dropping alpha in numpy was 4 ms)
-            return np.frombuffer(data, np.uint8).reshape(h, w, 3)[::-1].copy(), None
+            return image[::-1].copy(), None
 
         def _get_primitive_program(self, primitive, flags, program_flags):
             # once per primitive and pass: pyrender rebuilds the defines and the cache key on every draw
@@ -212,17 +230,82 @@ def _renderer_class(platform: str):
     return Renderer
 
 
+def box_downsample(image: np.ndarray, k: int) -> np.ndarray:
+    """(k h, k w, c) uint8 -> (h, w, c) uint8: the mean of each k x k block, rounded half up (the supersampled
+    frame's filter; slices added in uint16, 10 ms for 1280x960 -> 640x480, a fifth of a reshaped sum's time)."""
+    big_h, big_w, c = image.shape
+    h, w = big_h // k, big_w // k
+    rows = image.reshape(h, k, big_w, c)
+    acc = rows[:, 0].astype(np.uint16)
+    for i in range(1, k):
+        acc += rows[:, i]
+    cols = acc.reshape(h, w, k, c)
+    out = cols[:, :, 0].copy()
+    for j in range(1, k):
+        out += cols[:, :, j]
+    out += k * k // 2
+    out //= k * k
+    return out.astype(np.uint8)
+
+
+def antialiasing(settings: RenderSettings, offered: tuple[int, ...]) -> tuple[int, int]:
+    """(MSAA samples, supersampling grid k) for the settings on a renderer that multisamples ``offered`` counts:
+    (0, 1) is neither. See the module docstring.
+
+    Raises
+    ------
+    InputError
+        antialias = "msaa" with a sample count the renderer does not offer.
+    """
+    n, method = settings.samples, settings.antialias
+    if n == 0:
+        return 0, 1
+    if method == "supersample":
+        return 0, math.isqrt(n)
+    if n in offered:
+        return n, 1
+    if method == "msaa":
+        counts = ", ".join(map(str, offered)) or "none"
+        raise InputError("render.samples", None, f"this OpenGL renderer multisamples with {counts} samples, not "
+                         f"{n}; choose one of those, or antialias = \"auto\" or \"supersample\"")  # fmt: skip
+    return 0, math.ceil(math.sqrt(n))
+
+
+def describe_antialiasing(samples: int, grid: int) -> str:
+    """How a frame was anti-aliased, in words (the last part of RenderContext.renderer_name)."""
+    if samples:
+        return f"MSAA {samples}x"
+    return f"supersampling {grid}x{grid}" if grid > 1 else "no anti-aliasing"
+
+
+def offered_samples() -> tuple[int, ...]:
+    """The MSAA sample counts the current context offers for both an RGBA8 and a 24-bit depth renderbuffer."""
+    from OpenGL import GL
+
+    counts = []
+    for fmt in (GL.GL_RGBA8, GL.GL_DEPTH_COMPONENT24):
+        n = int(GL.glGetInternalformativ(GL.GL_RENDERBUFFER, fmt, GL.GL_NUM_SAMPLE_COUNTS, 1))
+        found = np.zeros(max(n, 1), np.int32)
+        if n:
+            GL.glGetInternalformativ(GL.GL_RENDERBUFFER, fmt, GL.GL_SAMPLES, n, found)
+        counts.append({int(v) for v in found[:n]})
+    return tuple(sorted(counts[0] & counts[1]))
+
+
 def context_key(settings: RenderSettings) -> tuple:
-    """What a RenderContext is made for: platform, frame size, samples, shadow map size, the floor's shader code."""
+    """What a RenderContext is made for: platform, frame size, anti-aliasing, shadow map size, the floor's shader
+    code."""
     s = settings
-    return (s.platform, s.width, s.height, s.samples, s.light.shadow_size, *sorted(floor_defines(s).items()))
+    return (s.platform, s.width, s.height, s.samples, s.antialias, s.light.shadow_size,
+            *sorted(floor_defines(s).items()))  # fmt: skip
 
 
 class RenderContext:
     """An OpenGL context and a renderer with its compiled shaders, for the settings of context_key: the movies of a
     build reuse one (opening EGL and compiling the shaders took about 0.1 s per movie). Its owner closes it.
-    renderer_name: the OpenGL renderer and version (e.g. "llvmpipe (LLVM 15.0.6, 256 bits); 4.5 (Core Profile)
-    Mesa 22.3.6"), which a manifest records, since frames drawn by different renderers may differ."""
+    renderer_name: the OpenGL renderer, its version and the anti-aliasing taken (e.g. "llvmpipe (LLVM 15.0.6, 256
+    bits); 4.5 (Core Profile) Mesa 22.3.6; MSAA 4x"), which a manifest records, since frames drawn by different
+    renderers may differ; ``samples`` and ``grid``: the anti-aliasing (antialiasing)."""
 
     def __init__(self, settings: RenderSettings):
         self.key = context_key(settings)
@@ -230,12 +313,20 @@ class RenderContext:
         self.renderer = None
         try:
             self.pyrender = load_pyrender(settings.platform)
-            self.renderer = _renderer_class(settings.platform)(
-                settings.width, settings.height, settings.samples, settings.light.shadow_size, floor_defines(settings)
-            )
             from OpenGL import GL
 
-            self.renderer_name = "; ".join(GL.glGetString(n).decode() for n in (GL.GL_RENDERER, GL.GL_VERSION))
+            self.samples, self.grid = antialiasing(settings, offered_samples())
+            big = self.grid * max(settings.width, settings.height)
+            limit = int(GL.glGetIntegerv(GL.GL_MAX_RENDERBUFFER_SIZE))
+            if big > limit:
+                raise InputError("render.samples", None, f"supersampling {self.grid}x{self.grid} draws {big} pixels "
+                                 f"across, more than this OpenGL renderer's {limit}; choose fewer samples or a "
+                                 f"smaller frame")  # fmt: skip
+            self.renderer = _renderer_class(settings.platform)(settings.width, settings.height, self.samples,
+                                                               self.grid, settings.light.shadow_size,
+                                                               floor_defines(settings))  # fmt: skip
+            gl = [GL.glGetString(n).decode() for n in (GL.GL_RENDERER, GL.GL_VERSION)]
+            self.renderer_name = "; ".join([*gl, describe_antialiasing(self.samples, self.grid)])
         except BaseException:
             self.close()
             raise
@@ -258,6 +349,8 @@ class MovieRenderer:
 
     context: a RenderContext for these settings to draw with, kept open at the end (this movie's meshes and
     shadow map are released); by default the MovieRenderer opens its own and closes it.
+    ``camera``: the settings' camera as placed (render/camera.py placed): with ``fill``, at the distance and
+    target height that the framing chose.
 
     Examples
     --------
@@ -273,7 +366,8 @@ class MovieRenderer:
         self.figure, self.settings = figure, settings
         if context is not None and context.key != context_key(settings):
             raise ArgumentError("MovieRenderer", "context", "expected a RenderContext made for these settings "
-                                "(platform, size, samples, shadow map, floor), found one made for others")  # fmt: skip
+                                "(platform, size, anti-aliasing, shadow map, floor), found one made for "
+                                "others")  # fmt: skip
         self._own = context is None
         ctx = self._context = RenderContext(settings) if context is None else context
         self._platform, self._pyrender, self._renderer = ctx.platform, ctx.pyrender, ctx.renderer
@@ -305,7 +399,8 @@ class MovieRenderer:
             self._skins.append((prim, skin))
         if st.floor.pattern != "none":
             self.scene.add(self._floor(), name=FLOOR)
-        self._cameras = camera_poses(fig, st.camera)
+        self.camera = placed(fig, st.camera, st.width / st.height)  # fill: the framing's distance, height
+        self._cameras = camera_poses(fig, self.camera)
         yfov = np.radians(st.camera.fov)
         self._camera = self.scene.add(
             pr.PerspectiveCamera(yfov=yfov, aspectRatio=st.width / st.height, znear=0.05, zfar=200.0),

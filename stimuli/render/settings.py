@@ -11,7 +11,13 @@
                                # smaller files). 640x480: 6 ms of CPU per frame against veryfast's 8, PSNR to the
                                # rendered frames 39.8 against 38.5 dB, files 1.6x larger
     platform = "egl"           # "egl" or "osmesa" (render/platform.py)
-    samples = 0                # multisample anti-aliasing: 0 (off: 2-3x faster on a CPU), 2, 4 or 8
+    samples = 4                # anti-aliasing samples per pixel: 0 (off), 2, 4, 8 or 16 (MSAA, "auto"); 4, 9 or
+                               # 16 (supersampling: a 2x2, 3x3 or 4x4 grid)
+    antialias = "auto"         # "auto": multisampling (MSAA) where the OpenGL renderer offers that sample count,
+                               # else supersampling on the smallest square grid with at least that many samples;
+                               # "msaa" (an error where it is not offered); "supersample": drawn at k times the
+                               # size and box-filtered to it in numpy (render/renderer.py says which path a
+                               # renderer takes, the manifest's renderer names the one taken)
     background = [0.62, 0.72, 0.82]        # sRGB 0..1 (points: black)
     colors = { shirt = [...], trousers = [...], skin = [...], shoes = [...], dots = [...] }
     points = "body"            # points style: "body" (13 joints: head, shoulders, elbows, wrists, hips,
@@ -25,6 +31,10 @@
     elevation = 8              # degrees above the horizontal
     distance = 4.5             # m from the target
     target_height = 0.9        # m above the floor
+    fill = 0.7                 # not set by default; 0 < fill <= 0.95: instead of distance and target_height, frame the
+                               # figure: its tallest frame fills this share of the frame height, nothing of it is
+                               # cut in any frame, centred vertically over the movie (render/camera.py framing);
+                               # a table that sets distance or target_height without fill turns it off
     fov = 35                   # vertical field of view, degrees
     smoothing = 0.5            # follow: standard deviation of the Gaussian smoothing of the path, s
     [render.floor]
@@ -59,6 +69,10 @@ CAMERA_MODES = ("follow", "fixed")
 REFERENCES = ("facing", "travel", "world")
 PATTERNS = ("checker", "grid", "none")
 POINT_SETS = ("body", "joints")
+ANTIALIAS = ("auto", "msaa", "supersample")
+MSAA_SAMPLES = (2, 4, 8, 16)  # what GL drivers offer (llvmpipe: 4 only, NVIDIA: up to 32)
+GRID_SAMPLES = (4, 9, 16)  # supersampling: k x k samples per pixel
+MAX_FILL = 0.95  # a fuller frame leaves no room for the framing margin (render/camera.py)
 PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
 
 Color = tuple[float, float, float]
@@ -74,6 +88,7 @@ class Camera:
     target_height: float = 0.9
     fov: float = 35.0
     smoothing: float = 0.5
+    fill: float | None = None
 
 
 @dataclass(frozen=True)
@@ -116,7 +131,8 @@ class RenderSettings:
     crf: int = 18
     preset: str = "superfast"
     platform: str = "egl"
-    samples: int = 0
+    samples: int = 4
+    antialias: str = "auto"
     background: Color = (0.62, 0.72, 0.82)
     colors: Colors = field(default_factory=Colors)
     points: str = "body"
@@ -147,6 +163,13 @@ def _number(lo: float, hi: float = math.inf, integer: bool = False, open_lo: boo
 
 def _choice(options):
     return (lambda v: v if v in options else None), f"one of {', '.join(map(repr, options))}"
+
+
+def _count(options):
+    """An integer among ``options`` (not a bool or a float, which ``in`` would let through: False == 0)."""
+    return (
+        lambda v: v if isinstance(v, int) and not isinstance(v, bool) and v in options else None
+    ), f"one of {', '.join(map(str, options))}"
 
 
 def _color():
@@ -206,7 +229,8 @@ CHECKS = {
         "crf": _number(0, 51, integer=True),
         "preset": _choice(PRESETS),
         "platform": _choice(("egl", "osmesa")),
-        "samples": _choice((0, 2, 4, 8)),
+        "samples": _count((0, *sorted({*MSAA_SAMPLES, *GRID_SAMPLES}))),
+        "antialias": _choice(ANTIALIAS),
         "background": _color(),
         "points": _choice(POINT_SETS),
         "dot_size": _number(0, 1, open_lo=True),
@@ -220,6 +244,7 @@ CHECKS = {
         "target_height": _number(-100, 100),
         "fov": _number(1, 170),
         "smoothing": _number(0, 60),
+        "fill": _number(0, MAX_FILL, open_lo=True),
     },
     "floor": {
         "pattern": _choice(PATTERNS),
@@ -294,8 +319,31 @@ def render_settings(table: dict | None, source, prefix: str = "render", base: Re
                 if value is None:
                     raise InputError(source, f"{where}.{key}", f"expected {what}, found {values[key]!r}")
                 changes[key] = value
+        if group == "camera":
+            _framing(values, changes, source, where)
         if group is None:
             out = replace(out, **changes)
         elif changes:
             out = replace(out, **{group: replace(getattr(out, group), **changes)})
+    _check_samples(out, table, source, prefix)
     return out
+
+
+def _framing(values: dict, changes: dict, source, where: str) -> None:
+    """fill decides the distance and the aim's height: not both in one table; either without fill turns it off."""
+    placed = sorted({"distance", "target_height"} & set(values))
+    if "fill" in values and placed:
+        raise InputError(source, f"{where}.fill", f"expected either fill or {' and '.join(placed)} (fill chooses "
+                         f"the distance and the target height), found both")  # fmt: skip
+    if placed:
+        changes["fill"] = None
+
+
+def _check_samples(settings: RenderSettings, table: dict, source, prefix: str) -> None:
+    """The sample count must suit the anti-aliasing method: a square grid to supersample, a power of two else."""
+    n, method = settings.samples, settings.antialias
+    allowed = GRID_SAMPLES if method == "supersample" else MSAA_SAMPLES
+    if n and n not in allowed:
+        field = "samples" if "samples" in table else "antialias"
+        raise InputError(source, f"{prefix}.{field}", f"expected samples = 0 or one of {', '.join(map(str, allowed))} "
+                         f"with antialias = {method!r}, found samples = {n}")  # fmt: skip

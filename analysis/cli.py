@@ -73,7 +73,11 @@ def register(jobs) -> None:
     p.add_argument("--out", required=True, help="output folder (new, empty, or of an earlier analyze run)")
     p.add_argument("--force", action="store_true", help="replace whatever the output folder holds")
     p.add_argument("--coding", help="manual coding CSV of the free reports (compared with the keyword coding)")
-    p.add_argument("--metrics", help="per-stimulus metrics CSV (stimulus column + numeric metric columns)")
+    p.add_argument(
+        "--metrics",
+        help="per-stimulus metrics: a CSV (stimulus column + numeric metric columns), or a built stimulus set "
+        "(folder or manifest.json) whose stored metrics are read",
+    )
     p.add_argument(
         "--power",
         type=_count,

@@ -2,7 +2,9 @@
 
 Metrics table (as `morphlab stimuli validate` writes it): a CSV with a `stimulus` column (the ids of
 the tidy responses) and numeric metric columns in their own units; columns that are entirely
-non-numeric (e.g. a method or file name) are carried but not correlated. For each scale, ratings are
+non-numeric (e.g. a method or file name) are carried but not correlated. Or a built stimulus set (its folder
+or its manifest.json): the metrics the build stored with each movie (``metrics`` of each entry), read through
+the set contract `morphlab.manifest`. For each scale, ratings are
 averaged per stimulus over participants (and parts), then Pearson's r and Spearman's rho with each
 metric are computed across the stimuli of each block that both tables share.
 """
@@ -15,6 +17,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from morphlab import manifest
 from morphlab.analysis import responses as rsp
 from morphlab.analysis.csvfile import numbers, read_cells, stripped
 from morphlab.errors import InputError
@@ -23,8 +26,11 @@ MIN_STIMULI = 3  # fewer shared stimuli give no correlation (NaN)
 
 
 def read_metrics(path: str | Path) -> pd.DataFrame:
-    """Read a per-stimulus metrics CSV; InputError names the line and column of a bad cell."""
+    """Read a per-stimulus metrics CSV, or the metrics of a built set (its folder or manifest.json); InputError
+    names the line and column (the manifest entry and metric) of a bad cell."""
     path = Path(path)
+    if path.is_dir() or path.name == manifest.MANIFEST:
+        return set_metrics(path if path.is_dir() else path.parent)
     sheet = read_cells(path, "metrics file", ("stimulus",))
     raw = stripped(sheet.frame)
     if "stimulus" not in raw.columns:
@@ -52,6 +58,30 @@ def read_metrics(path: str | Path) -> pd.DataFrame:
         out[col] = num
     if not metric_columns(out):
         raise InputError(path, "header", "expected at least one numeric metric column besides 'stimulus'")
+    return out
+
+
+def set_metrics(folder: Path) -> pd.DataFrame:
+    """The metrics table of a built set: one row per movie (stimulus, method, then each stored metric)."""
+    sset = manifest.read_set(folder, verify=False)
+    source = folder / manifest.MANIFEST
+    rows = []
+    for entry in sset.stimuli.values():
+        stored = entry.data.get("metrics") or {}
+        if not isinstance(stored, dict):
+            raise InputError(source, f"stimulus {entry.id}.metrics", f"expected a table of metrics, found {stored!r}")
+        row = {"stimulus": entry.id, "method": entry.method}
+        for name, value in stored.items():
+            where = f"stimulus {entry.id}.metrics.{name}"
+            if name in row:
+                raise InputError(source, where, f"expected a metric name other than {name!r}")
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise InputError(source, where, f"expected a number (or null), found {value!r}")
+            row[name] = np.nan if value is None else float(value)
+        rows.append(row)
+    out = pd.DataFrame(rows)
+    if not metric_columns(out):
+        raise InputError(source, None, "expected stored metrics in the entries (a set built by morphlab stimuli build)")
     return out
 
 

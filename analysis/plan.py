@@ -3,16 +3,14 @@
 A plan holds ANOVAs (a block and a scale of the tidy responses, within and between factors), post-hoc
 comparisons of one level against the others, free-report keyword rules, the scales held against
 stimulus metrics and what to leave out ([exclude]: participants, rows or participants by rule, movie showings
-whose timing was flagged; applied by analysis/exclusions.py). Every bad field is an InputError naming the plan
-file and the field; every column the plan names but the data lack is an InputError naming the data file, the
-column and the plan field.
+whose timing was flagged; applied by analysis/exclusions.py). The file's schema is morphlab.schema.plan: every
+bad field is an InputError naming the plan file and the field; every column the plan names but the data lack is
+an InputError naming the data file, the column and the plan field.
 """
 
 from __future__ import annotations
 
-import difflib
 import itertools
-import math
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -28,8 +26,17 @@ from morphlab.analysis import responses as rsp
 from morphlab.analysis.engine import AnovaResult, anova
 from morphlab.analysis.exclusions import Data, Selection, as_data, leave_out
 from morphlab.analysis.free_reports import Category, FreeReportSpec
-from morphlab.analysis.posthoc import PADJUST, adjust_p, pairwise_tests
+from morphlab.analysis.posthoc import adjust_p, pairwise_tests
 from morphlab.errors import InputError, load_toml
+from morphlab.schema.core import field_path, validate
+from morphlab.schema.plan import (
+    FIGURE_METRICS,
+    AnovaTable,
+    ExcludeTable,
+    FreeReportsTable,
+    PlanDocument,
+    PosthocTable,
+)
 
 
 @dataclass(frozen=True)
@@ -56,20 +63,6 @@ class PosthocSpec:
     padjust: str = "holm"
     paper: str = ""
     where: str = ""
-
-
-# the validation metrics (morphlab stimuli validate) that stand for the paper's free-report categories: foot
-# sliding, self-collision, joint limits, jerk, posture, balance (ZMP outside the support polygon)
-FIGURE_METRICS = {
-    "sliding_speed_mean": "foot sliding",
-    "collision_share": "self-collision",
-    "joint_limit_share": "joint limits",
-    "ldlj_mean": "jerk",
-    "posture_distance_mean": "posture",
-    "zmp_distance_mean": "balance (ZMP)",
-}
-UNKNOWN_LEVELS = ("error", "drop", "keep")  # [plan].unknown_levels: what a level the plan does not know does
-RULE_LEVELS = ("row", "participant")  # exclude.rules[i].level: a matching row leaves out itself, or its participant
 
 
 @dataclass(frozen=True)
@@ -139,58 +132,6 @@ class Plan:
 
 # --- reading -------------------------------------------------------------------------------
 
-_REQUIRED = object()
-
-
-class _Fields:
-    """Typed access to one TOML table, naming the table and field in every error."""
-
-    def __init__(self, source: Path, where: str, table, allowed: tuple[str, ...] | None):
-        """allowed: the field names this table may have (None: any)."""
-        self.source, self.where = source, where
-        if not isinstance(table, dict):
-            raise InputError(source, where, f"expected a table, found {type(table).__name__}")
-        unknown = sorted(set(table) - set(allowed)) if allowed is not None else []
-        if unknown:
-            near = difflib.get_close_matches(unknown[0], allowed, n=1)
-            raise InputError(
-                source,
-                f"{where}.{unknown[0]}",
-                "unknown field"
-                + (f" (did you mean '{near[0]}'?)" if near else "")
-                + f"; expected one of {', '.join(allowed)}",
-            )
-        self.table = table
-
-    def get(self, key: str, kind: type, default=_REQUIRED):
-        if key not in self.table:
-            if default is _REQUIRED:
-                raise InputError(self.source, f"{self.where}.{key}", f"missing required field ({kind.__name__})")
-            return default
-        value = self.table[key]
-        if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if not isinstance(value, kind) or isinstance(value, bool) is not (kind is bool):
-            raise InputError(
-                self.source, f"{self.where}.{key}", f"expected {kind.__name__}, found {type(value).__name__} {value!r}"
-            )
-        if kind is str and not value.strip():
-            raise InputError(self.source, f"{self.where}.{key}", "expected a non-empty string, found ''")
-        return value
-
-    def strings(self, key: str, default=_REQUIRED) -> tuple[str, ...]:
-        value = self.get(key, list, default)
-        if value is default:
-            return value
-        bad = [v for v in value if not isinstance(v, str) or not v.strip()]
-        if bad:
-            raise InputError(
-                self.source, f"{self.where}.{key}", f"expected a list of non-empty strings, found {bad[0]!r}"
-            )
-        if len(set(value)) != len(value):
-            raise InputError(self.source, f"{self.where}.{key}", f"expected distinct entries, found {value}")
-        return tuple(value)
-
 
 def read_plan(path: str | Path) -> Plan:
     """Read and check an analysis plan TOML file.
@@ -198,7 +139,8 @@ def read_plan(path: str | Path) -> Plan:
     Parameters
     ----------
     path : str or Path
-        The plan (format: the comments of protocols/paper_analysis.toml and analysis/README.md).
+        The plan (format: the comments of protocols/paper_analysis.toml and analysis/README.md; schema:
+        morphlab.schema.plan).
 
     Returns
     -------
@@ -213,205 +155,72 @@ def read_plan(path: str | Path) -> Plan:
     ('kata_naturalness', ('method',), 'error')
     """
     path = Path(path)
-    doc = _Fields(
-        path, "top level", load_toml(path), ("plan", "levels", "anova", "posthoc", "free_reports", "metrics", "exclude")
-    )
-    for key in ("anova", "posthoc"):
-        if isinstance(doc.table.get(key), dict):
-            raise InputError(
-                path,
-                f"[{key}]",
-                f"expected [[{key}]] tables (double brackets, one per analysis), found a single [{key}] table",
-            )
-    head = _Fields(path, "[plan]", doc.get("plan", dict), ("name", "subject", "ss_type", "unknown_levels"))
-    ss_type = head.get("ss_type", int, 3)
-    if ss_type not in (2, 3):
-        raise InputError(path, "[plan].ss_type", f"expected 2 or 3, found {ss_type}")
-    unknown_levels = head.get("unknown_levels", str, "error")
-    if unknown_levels not in UNKNOWN_LEVELS:
-        raise InputError(
-            path, "[plan].unknown_levels", f"expected one of {', '.join(UNKNOWN_LEVELS)}, found {unknown_levels!r}"
-        )
-    levels_table = _Fields(path, "[levels]", doc.get("levels", dict, {}), None)
-    levels = {k: levels_table.strings(k) for k in levels_table.table}
-    anovas = tuple(_anova(path, i, t) for i, t in enumerate(doc.get("anova", list)))
-    if not anovas:
-        raise InputError(path, "[[anova]]", "expected at least one analysis, found none")
-    _unique_ids(path, "[[anova]]", [a.id for a in anovas])
-    posthocs = tuple(_posthoc(path, i, t, anovas) for i, t in enumerate(doc.get("posthoc", list, [])))
-    _unique_ids(path, "[[posthoc]]", [p.id for p in posthocs])
-    free = doc.get("free_reports", dict, None)
-    metrics = doc.get("metrics", dict, None)
-    exclude = doc.get("exclude", dict, None)
+    doc = load_toml(path)
+    spec = validate(PlanDocument, doc, path)
+    head, exclude = spec.plan, spec.exclude
     return Plan(
-        name=head.get("name", str),
+        name=head.name,
         source=str(path),
-        anovas=anovas,
-        posthocs=posthocs,
-        free_reports=None if free is None else _free_reports(path, free),
-        metrics=None if metrics is None else _metrics_spec(path, metrics),
-        levels=levels,
-        subject=head.get("subject", str, "participant"),
-        ss_type=ss_type,
-        unknown_levels=unknown_levels,
-        exclude=ExcludeSpec() if exclude is None else _exclude(path, exclude),
+        anovas=tuple(_anova(a, field_path(("anova", i), doc)) for i, a in enumerate(spec.anova)),
+        posthocs=tuple(_posthoc(p, field_path(("posthoc", i), doc)) for i, p in enumerate(spec.posthoc)),
+        free_reports=None if spec.free_reports is None else _free_reports(spec.free_reports),
+        metrics=None if spec.metrics is None else MetricsSpec(tuple(spec.metrics.scales), tuple(spec.metrics.figure)),
+        levels={k: tuple(v) for k, v in spec.levels.items()},
+        subject=head.subject,
+        ss_type=head.ss_type,
+        unknown_levels=head.unknown_levels,
+        exclude=ExcludeSpec() if exclude is None else _exclude(exclude, doc),
     )
 
 
-def _exclude(path: Path, table) -> ExcludeSpec:
-    f = _Fields(path, "[exclude]", table, ("participants", "flagged_trials", "rules"))
-    if isinstance(table.get("rules"), dict):
-        raise InputError(
-            path,
-            "[exclude.rules]",
-            "expected [[exclude.rules]] tables (double brackets, one per rule), found a single [exclude.rules] table",
-        )
-    return ExcludeSpec(
-        participants=f.strings("participants", ()),
-        flagged_trials=f.get("flagged_trials", bool, False),
-        rules=tuple(_rule(path, i, t) for i, t in enumerate(f.get("rules", list, []))),
-    )
-
-
-def _rule(path: Path, i: int, table) -> ExcludeRule:
-    where = f"exclude.rules[{i}]"
-    f = _Fields(path, where, table, ("column", "below", "above", "equals", "level", "reason"))
-    column = f.get("column", str)
-    bounds = {}
-    for key in ("below", "above"):
-        value = f.get(key, float, None)
-        if value is not None and not math.isfinite(value):
-            raise InputError(path, f"{where}.{key}", f"expected a finite number, found {value}")
-        bounds[key] = value
-    equals = f.get("equals", list, None)
-    if equals is not None:
-        bad = [v for v in equals if isinstance(v, bool) or not isinstance(v, (str, int, float))]
-        bad += [v for v in equals if isinstance(v, str) and not v.strip()]
-        bad += [v for v in equals if isinstance(v, float) and not math.isfinite(v)]
-        if bad or not equals:
-            found = repr(bad[0]) if bad else "an empty list"
-            raise InputError(path, f"{where}.equals", f"expected a list of values (text or numbers), found {found}")
-        if len({str(v) for v in equals}) != len(equals):
-            raise InputError(path, f"{where}.equals", f"expected distinct entries, found {equals}")
-        if any(v is not None for v in bounds.values()):
-            raise InputError(
-                path, f"{where}.equals", "expected either equals or below / above, found both (write two rules)"
-            )
-    elif all(v is None for v in bounds.values()):
-        raise InputError(path, where, "expected a condition: below, above or equals, found none")
-    below, above = bounds["below"], bounds["above"]
-    if below is not None and above is not None and above < below:
-        raise InputError(
-            path,
-            f"{where}.above",
-            f"expected above >= below ({below:g}), found {above:g}: the rule would leave out every row",
-        )
-    level = f.get("level", str, "row")
-    if level not in RULE_LEVELS:
-        raise InputError(path, f"{where}.level", f"expected one of {', '.join(RULE_LEVELS)}, found {level!r}")
-    return ExcludeRule(
-        column=column,
-        below=below,
-        above=above,
-        equals=tuple(equals or ()),
-        level=level,
-        reason=f.get("reason", str, ""),
-        where=where,
-    )
-
-
-def _metrics_spec(path: Path, table) -> MetricsSpec:
-    f = _Fields(path, "[metrics]", table, ("scales", "figure"))
-    return MetricsSpec(f.strings("scales"), f.strings("figure", tuple(FIGURE_METRICS)))
-
-
-def _unique_ids(path, where, ids) -> None:
-    dup = sorted({i for i in ids if ids.count(i) > 1})
-    if dup:
-        raise InputError(path, where, f"expected unique ids, found {dup[0]!r} more than once")
-
-
-def _anova(path: Path, i: int, table) -> AnovaSpec:
-    where = f"[[anova]] #{i + 1}"
-    f = _Fields(path, where, table, ("id", "title", "block", "scale", "within", "between", "paper"))
-    where = f"[[anova]] #{i + 1} ({f.get('id', str)})"
-    f.where = where
-    within, between = f.strings("within", ()), f.strings("between", ())
-    if not within and not between:
-        raise InputError(path, f"{where}.within", "expected at least one within or between factor, found none")
-    if len(within) > 2 or len(between) > 2:
-        raise InputError(
-            path, where, f"expected at most two within and two between factors, found {len(within)} and {len(between)}"
-        )
-    both = set(within) & set(between)
-    if both:
-        raise InputError(path, f"{where}.between", f"factor {sorted(both)[0]!r} is also within-subject")
+def _anova(a: AnovaTable, where: str) -> AnovaSpec:
     return AnovaSpec(
-        id=f.get("id", str),
-        title=f.get("title", str, f.get("id", str)),
-        block=f.get("block", str),
-        scale=f.get("scale", str),
-        within=within,
-        between=between,
-        paper=f.get("paper", str, ""),
+        id=a.id,
+        title=a.title or a.id,
+        block=a.block,
+        scale=a.scale,
+        within=tuple(a.within),
+        between=tuple(a.between),
+        paper=a.paper,
         where=where,
     )
 
 
-def _posthoc(path: Path, i: int, table, anovas) -> PosthocSpec:
-    f = _Fields(
-        path, f"[[posthoc]] #{i + 1}", table, ("id", "title", "anova", "factor", "reference", "padjust", "paper")
-    )
-    f.where = where = f"[[posthoc]] #{i + 1} ({f.get('id', str)})"
-    anova_id = f.get("anova", str)
-    match = [a for a in anovas if a.id == anova_id]
-    if not match:
-        raise InputError(
-            path,
-            f"{where}.anova",
-            f"expected the id of an [[anova]] ({', '.join(a.id for a in anovas)}), found {anova_id!r}",
-        )
-    factor = f.get("factor", str)
-    if factor not in match[0].within:
-        raise InputError(
-            path,
-            f"{where}.factor",
-            f"expected a within factor of {anova_id} ({', '.join(match[0].within)}), found {factor!r}",
-        )
-    padjust = f.get("padjust", str, "holm")  # the engine's names: holm, bonf, none
-    if padjust not in PADJUST:
-        raise InputError(path, f"{where}.padjust", f"expected one of {', '.join(PADJUST)}, found {padjust!r}")
+def _posthoc(p: PosthocTable, where: str) -> PosthocSpec:
     return PosthocSpec(
-        id=f.get("id", str),
-        title=f.get("title", str, f.get("id", str)),
-        anova=anova_id,
-        factor=factor,
-        reference=f.get("reference", str),
-        padjust=padjust,
-        paper=f.get("paper", str, ""),
+        id=p.id,
+        title=p.title or p.id,
+        anova=p.anova,
+        factor=p.factor,
+        reference=p.reference,
+        padjust=p.padjust,
+        paper=p.paper,
         where=where,
     )
 
 
-def _free_reports(path: Path, table) -> FreeReportSpec:
-    f = _Fields(path, "[free_reports]", table, ("group", "by", "negations", "categories"))
-    cats = _Fields(path, "[free_reports.categories]", f.get("categories", dict), None)
+def _free_reports(f: FreeReportsTable) -> FreeReportSpec:
     categories = []
-    for cid, ctable in cats.table.items():
-        where = f"[free_reports.categories.{cid}]"
-        c = _Fields(path, where, ctable, ("label", "paper", "en", "de"))
-        words = {lang: c.strings(lang, ()) for lang in ("en", "de") if lang in ctable}
-        if not any(words.values()):
-            raise InputError(path, where, "expected keyword lists en and/or de, found none")
-        categories.append(Category(cid, c.get("label", str, cid), words, c.get("paper", str, "")))
-    if not categories:
-        raise InputError(path, "[free_reports.categories]", "expected at least one category, found none")
-    return FreeReportSpec(
-        tuple(categories),
-        group=f.get("group", str, "group"),
-        by=f.get("by", str, "method"),
-        negations=f.strings("negations", ()),
+    for cid, c in f.categories.items():
+        words = {lang: tuple(getattr(c, lang)) for lang in ("en", "de") if lang in c.model_fields_set}  # as written
+        categories.append(Category(cid, c.label or cid, words, c.paper))
+    return FreeReportSpec(tuple(categories), group=f.group, by=f.by, negations=tuple(f.negations))
+
+
+def _exclude(e: ExcludeTable, doc: dict) -> ExcludeSpec:
+    rules = tuple(
+        ExcludeRule(
+            column=r.column,
+            below=r.below,
+            above=r.above,
+            equals=tuple(r.equals or ()),
+            level=r.level,
+            reason=r.reason,
+            where=field_path(("exclude", "rules", i), doc),
+        )
+        for i, r in enumerate(e.rules)
     )
+    return ExcludeSpec(participants=tuple(e.participants), flagged_trials=e.flagged_trials, rules=rules)
 
 
 # --- checking a plan against data ----------------------------------------------------------
@@ -432,6 +241,35 @@ def check_columns(plan: Plan, data: pd.DataFrame, source: str | Path) -> None:
                 f"the plan {plan.source} ({where}) names column '{column}', which the data lack; "
                 f"columns found: {', '.join(map(str, data.columns))}",
             )
+
+
+def check_data(plan: Plan, data: pd.DataFrame, source: str | Path) -> None:
+    """That the data have what the plan names, without running it: the columns, the levels (as unknown_levels
+    says), rating rows of every analysed block and scale with a level on every factor cell (`select`), the post
+    hoc references, and the factor levels listed under [levels] (InputError naming the data or the plan field).
+    """
+    check_columns(plan, data, source)
+    unknown_levels(plan, data, source)
+    for spec in plan.anovas:
+        cells = select(spec, plan, data, source)
+        for column in (*spec.within, *spec.between):
+            absent = [v for v in plan.levels.get(column, ()) if v not in set(cells[column].astype(str))]
+            if absent:
+                raise InputError(
+                    plan.source,
+                    f"levels.{column}",
+                    f"expected levels the data {source} have in {spec.id} ({spec.block}/{spec.scale}), found "
+                    f"{', '.join(map(repr, absent))}, which no row has",
+                )
+        for post in (p for p in plan.posthocs if p.anova == spec.id):
+            levels = sorted(set(cells[post.factor].astype(str)), key=_natural_key)
+            if post.reference not in levels:
+                raise InputError(
+                    plan.source,
+                    f"{post.where}.reference",
+                    f"expected a level of {post.factor} in the data {source} ({', '.join(levels)}), found "
+                    f"{post.reference!r}",
+                )
 
 
 def unknown_levels(plan: Plan, data: pd.DataFrame, source: str | Path) -> tuple[pd.DataFrame, list[str], dict]:
@@ -844,7 +682,7 @@ def _metrics(plan: Plan, data: pd.DataFrame, path) -> MetricsOutcome:
     if absent:
         raise InputError(
             plan.source,
-            "[metrics].scales",
+            "metrics.scales",
             f"expected scales the data rate ({', '.join(sorted(rated))}), "
             f"found {', '.join(map(repr, absent))}, which has no rating rows",
         )

@@ -1,4 +1,4 @@
-"""The `morphlab` console command: one subcommand per job (stimuli, session, analyze), data and demo.
+"""The `morphlab` console command: one subcommand per job (stimuli, session, analyze), data, protocol and demo.
 
 Only argument parsers live at this level; each command imports the numeric stack when it runs, so that
 `morphlab --help` answers at once.
@@ -13,6 +13,7 @@ from morphlab.analysis import cli as analysis_cli
 from morphlab.data import cli as data_cli
 from morphlab.errors import InputError
 from morphlab.experiment import cli as experiment_cli
+from morphlab.schema import cli as schema_cli
 from morphlab.stimuli import cli as stimuli_cli
 
 
@@ -67,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     experiment_cli.register(jobs)
     analysis_cli.register(jobs)
     data_cli.register(jobs)
+    schema_cli.register(jobs)
     _register_demo(jobs)
     return parser
 

@@ -80,46 +80,46 @@ def _plan_file(tmp_path, text: str) -> Path:
 @pytest.mark.parametrize(
     "old, new, where, message",
     [
-        ('within = ["method"]', 'within = "method"', "[[anova]] #1 (a).within", "expected list, found str 'method'"),
-        ('scale = "naturalness"\n', "", "[[anova]] #1 (a).scale", "missing required field (str)"),
+        ('within = ["method"]', 'within = "method"', "anova[0] (a).within", "expected a list, found text 'method'"),
+        ('scale = "naturalness"\n', "", "anova[0] (a).scale", "missing required field (a non-empty text)"),
         (
             'block = "kata"',
             'block = "kata"\nblok = 1',
-            "[[anova]] #1.blok",
+            "anova[0] (a).blok",
             "unknown field (did you mean 'block'?); expected one of id, title",
         ),
-        ('between = ["group"]', 'betwen = ["group"]', "[[anova]] #1.betwen", "unknown field (did you mean 'between'?)"),
-        ('name = "t"', 'name = "t"\nsubjetc = "participant"', "[plan].subjetc", "did you mean 'subject'?"),
-        ('name = "t"', 'name = "t"\nss_type = "3"', "[plan].ss_type", "expected int, found str '3'"),
-        ('id = "a"', "id = 1", "[[anova]] #1.id", "expected str, found int 1"),
-        ('anova = "a"', 'anova = "b"', "[[posthoc]] #1 (p).anova", "expected the id of an [[anova]] (a), found 'b'"),
+        ('between = ["group"]', 'betwen = ["group"]', "anova[0] (a).betwen", "unknown field (did you mean 'between'?)"),
+        ('name = "t"', 'name = "t"\nsubjetc = "participant"', "plan.subjetc", "did you mean 'subject'?"),
+        ('name = "t"', 'name = "t"\nss_type = "3"', "plan.ss_type", "expected one of 2, 3, found text '3'"),
+        ('id = "a"', "id = 1", "anova[0].id", "expected a non-empty text, found 1"),
+        ('anova = "a"', 'anova = "b"', "posthoc[0] (p).anova", "expected the id of an [[anova]] (a), found 'b'"),
         (
             'factor = "method"',
             'factor = "group"',
-            "[[posthoc]] #1 (p).factor",
+            "posthoc[0] (p).factor",
             "expected a within factor of a (method), found 'group'",
         ),
         (
             'reference = "pca"',
             'reference = "pca"\npadjust = "fdr"',
-            "[[posthoc]] #1 (p).padjust",
+            "posthoc[0] (p).padjust",
             "expected one of holm, bonf, none, found 'fdr'",
         ),
         (
             'within = ["method"]',
             'within = ["method", "part", "stimulus"]',
-            "[[anova]] #1 (a)",
+            "anova[0] (a)",
             "at most two within and two between factors, found 3 and 1",
         ),
-        ('between = ["group"]', 'between = ["method"]', "[[anova]] #1 (a).between", "'method' is also within-subject"),
-        ('name = "t"', 'name = "t"\nss_type = 4', "[plan].ss_type", "expected 2 or 3, found 4"),
+        ('between = ["group"]', 'between = ["method"]', "anova[0] (a).between", "'method' is also within-subject"),
+        ('name = "t"', 'name = "t"\nss_type = 4', "plan.ss_type", "expected one of 2, 3, found 4"),
         (
             'within = ["method"]',
             'within = ["method", "method"]',
-            "[[anova]] #1 (a).within",
-            "expected distinct entries",
+            "anova[0] (a).within[1]",
+            "expected distinct entries, found 'method' twice",
         ),
-        ("[[posthoc]]", "[posthoc]", "[posthoc]", "expected [[posthoc]] tables (double brackets, one per analysis)"),
+        ("[[posthoc]]", "[posthoc]", "posthoc", "expected [[posthoc]] tables (double brackets, one per analysis)"),
     ],
 )
 def test_bad_plan_field_is_named(tmp_path, old, new, where, message):
@@ -132,7 +132,7 @@ def test_bad_plan_field_is_named(tmp_path, old, new, where, message):
 
 def test_duplicate_ids_and_toml_syntax_errors(tmp_path):
     twice = MINIMAL.replace("[[posthoc]]", MINIMAL.split("[[anova]]")[1].join(["[[anova]]", "[[posthoc]]"]))
-    with pytest.raises(InputError, match=r"\[\[anova\]\]: expected unique ids, found 'a' more than once"):
+    with pytest.raises(InputError, match=r"anova\[1\] \(a\)\.id: expected unique ids, found 'a' more than once"):
         read_plan(_plan_file(tmp_path, twice))
     with pytest.raises(InputError, match=r"plan.toml, line 8: not valid TOML"):
         read_plan(_plan_file(tmp_path, MINIMAL.replace('id = "a"', 'id = "a')))
@@ -142,7 +142,7 @@ def test_column_the_plan_names_but_the_data_lack(plan, data):
     with pytest.raises(InputError) as err:
         run_plan(plan, data.drop(columns="martial_arts"), "resp.csv")
     assert err.value.source == "resp.csv" and err.value.where == "column 'martial_arts'"
-    assert "[[anova]] #3 (kata_skill_martial_arts).between" in err.value.detail
+    assert "anova[2] (kata_skill_martial_arts).between" in err.value.detail
     assert "names column 'martial_arts', which the data lack" in err.value.detail
 
 
@@ -245,7 +245,7 @@ def test_metrics_scale_without_ratings_is_named(tmp_path, data):
     text = MINIMAL.split("[[posthoc]]")[0] + '[metrics]\nscales = ["naturalness", "natural"]\n'
     with pytest.raises(InputError) as err:
         run_plan(read_plan(_plan_file(tmp_path, text)), data, "resp.csv", metrics=metrics)
-    assert err.value.where == "[metrics].scales" and "found 'natural', which has no rating rows" in err.value.detail
+    assert err.value.where == "metrics.scales" and "found 'natural', which has no rating rows" in err.value.detail
 
 
 def test_numeric_level_names_display_in_numeric_order(tmp_path, data):

@@ -20,11 +20,13 @@ line as well:
     # optional: steps = 200 (correspondence samples per primitive), fps = 100 (output, Hz; default the first
     # prototype's), lambda = 1.0 (time-shift penalty, [x]² per primitive duration²), reference = "average" or
     # a prototype index, pca_components = 10 (default: 99 % of the variance), extrapolate = false
+
+The table's schema (every field's type, range and rules): morphlab.schema.morph.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -33,33 +35,27 @@ import numpy as np
 from morphlab.errors import ArgumentError, InputError, load_toml
 from morphlab.output import check_output_file, inside
 from morphlab.resources import resolve_input as resolve_path  # a job's path: mocap:<path> or relative to base
-from morphlab.stimuli.core.motion import MAX_FPS, Motion, rate_problem
-from morphlab.stimuli.morph.defaults import (
-    DEFAULT_LAMBDA,
-    DEFAULT_METHOD,
-    DEFAULT_REFERENCE,
-    DEFAULT_STEPS,
-    METHOD_NAMES,
+from morphlab.schema.core import accepts, describe, validate
+from morphlab.schema.morph import (
+    BYTES_PER_VALUE,
+    DP_BYTES_PER_STEP2,
+    SCHEDULES,
+    Components,
+    Lambda,
+    MorphTable,
+    Rate,
+    ScheduleFields,
+    Steps,
+    gb,
+    memory_note,  # noqa: F401 (the command line's checks of --steps and --fps say it too)
 )
+from morphlab.stimuli.core.motion import Motion
+from morphlab.stimuli.morph.defaults import DEFAULT_LAMBDA, DEFAULT_METHOD, DEFAULT_REFERENCE, DEFAULT_STEPS
 from morphlab.stimuli.morph.schedule import Schedule, constant, per_primitive, piecewise, ramp
 
 if TYPE_CHECKING:  # a heavy module: prepare_job imports it when it runs
     from morphlab.stimuli.morph.model import MorphModel
 
-SCHEDULES = ("weights", "per_primitive", "ramp", "piecewise")
-FIELDS = {
-    "prototypes",
-    "segmentation",
-    "method",
-    "out",
-    "steps",
-    "fps",
-    "lambda",
-    "reference",
-    "pca_components",
-    "extrapolate",
-    *SCHEDULES,
-}
 # the command-line option that sets a protocol field, for errors in jobs made from arguments
 OPTIONS = {
     "prototypes": "--prototype",
@@ -75,22 +71,17 @@ OPTIONS = {
     "out": "--out",
     "extrapolate": "--extrapolate",
 }
-
-
-# numeric protocol fields: (field, MorphJob attribute, what is expected, check)
-# Upper bounds keep a job within a workstation's memory: the correspondence DP holds about DP_BYTES_PER_STEP2 *
-# steps² bytes per prototype (0.8 GB at MAX_STEPS; the paper uses 200), and each output frame about
-# BYTES_PER_VALUE per channel until the BVH is written (measured). MAX_JOB_BYTES bounds the whole job.
-MAX_STEPS = 5000
-DP_BYTES_PER_STEP2 = 32
-BYTES_PER_VALUE = 100  # measured: 92 bytes per value (kata pair, 100 vs 2000 Hz)
-MAX_JOB_BYTES = 4 * 2**30
-NUMBERS = (
-    ("steps", "steps", f"an integer >= 3 and <= {MAX_STEPS}", lambda v: isinstance(v, int) and 3 <= v <= MAX_STEPS),
-    ("fps", "fps", "a frame rate of 1 to 10000 Hz", lambda v: rate_problem(v) is None),
-    ("lambda", "lam", "a finite number >= 0", lambda v: isinstance(v, (int, float)) and 0 <= v < float("inf")),
-    ("pca_components", "pca_components", "an integer >= 1", lambda v: isinstance(v, int) and v >= 1),
+# numeric fields that options set too: (field, MorphJob attribute, what is expected, check), from the schema
+NUMBERS = tuple(
+    (key, attr, describe(kind), accepts(kind))
+    for key, attr, kind in (
+        ("steps", "steps", Steps),
+        ("fps", "fps", Rate),
+        ("lambda", "lam", Lambda),
+        ("pca_components", "pca_components", Components),
+    )
 )
+MAX_JOB_BYTES = 4 * 2**30  # the whole job's memory (check_job_size)
 
 
 @dataclass(frozen=True)
@@ -112,19 +103,6 @@ class MorphJob:
         return OPTIONS.get(key, key) if self.source == "command line" else f"morph.{key}"
 
 
-def memory_note(key: str, value) -> str:
-    """What a refused steps or fps value would cost (said in its error message); "" for other fields."""
-    if key == "steps" and isinstance(value, int) and value > MAX_STEPS:
-        return f" (steps {value} would need about {_gb(DP_BYTES_PER_STEP2 * value**2)} per correspondence)"
-    if key == "fps" and isinstance(value, (int, float)) and MAX_FPS < value < float("inf"):
-        return f" ({value:g} Hz would need about {_gb(BYTES_PER_VALUE * 60 * value)} per second of a 20-joint motion)"
-    return ""
-
-
-def _gb(n: float) -> str:
-    return f"{n / 1e9:.3g} GB"
-
-
 def check_job_size(job: MorphJob, protos: list[Motion]) -> None:
     """InputError naming --fps / --steps (or the protocol field) when the job would need more than
     MAX_JOB_BYTES of memory, with the estimate; called once the prototypes are loaded, before the work."""
@@ -138,9 +116,9 @@ def check_job_size(job: MorphJob, protos: list[Motion]) -> None:
         raise InputError(
             job.source,
             job.where(key),
-            f"expected a job that fits in {_gb(MAX_JOB_BYTES)} of memory, found one that needs about "
-            f"{_gb(output + dp)}: {frames:.0f} output frames of {channels} channels at {fps:g} Hz "
-            f"({_gb(output)}) and {job.steps} correspondence steps ({_gb(dp)}); lower the {key}",
+            f"expected a job that fits in {gb(MAX_JOB_BYTES)} of memory, found one that needs about "
+            f"{gb(output + dp)}: {frames:.0f} output frames of {channels} channels at {fps:g} Hz "
+            f"({gb(output)}) and {job.steps} correspondence steps ({gb(dp)}); lower the {key}",
         )
 
 
@@ -157,53 +135,31 @@ def _detail(exc: ValueError) -> str:
 
 
 def schedule_from_table(table: dict, source, prefix: str = "morph") -> Schedule | None:
-    """The one schedule field of a table (see module docstring); None when there is none."""
-    given = [k for k in SCHEDULES if k in table]
-    if len(given) > 1:
-        raise InputError(source, f"{prefix}.{given[1]}", f"expected one weight schedule, found {', '.join(given)}")
-    extrapolate = table.get("extrapolate", False)
-    if not isinstance(extrapolate, bool):
-        raise InputError(source, f"{prefix}.extrapolate", f"expected true or false, found {extrapolate!r}")
-    if not given:
-        return None
-    key, value = given[0], table[given[0]]
-    if key in _TABLE_KEYS and isinstance(value, dict):
-        unknown = sorted(set(value) - _TABLE_KEYS[key])
-        if unknown:
-            raise InputError(
-                source,
-                f"{prefix}.{key}.{unknown[0]}",
-                f"unknown field; expected {_FORMS[key]} (fields: {', '.join(sorted(_TABLE_KEYS[key]))})",
-            )
+    """The one schedule field of a table (see module docstring); None when there is none.
+
+    Only the schedule's fields of ``table`` are read (weights, per_primitive, ramp, piecewise, extrapolate), so
+    that a set protocol's [[stimulus]] tables, which hold more, use it too; ``prefix`` names the table in errors.
+    """
+    fields = {k: table[k] for k in (*SCHEDULES, "extrapolate") if k in table}
+    return schedule_of(validate(ScheduleFields, fields, source, prefix), source, prefix)
+
+
+def schedule_of(fields: ScheduleFields, source, prefix: str = "morph") -> Schedule | None:
+    """The engine's schedule of a checked table; the engine's check of the weights names the field."""
+    key = next((k for k in SCHEDULES if getattr(fields, k) is not None), None)
+    extrapolate = fields.extrapolate
     try:
         if key == "weights":
-            return constant(_numbers(value), extrapolate)
+            return constant(fields.weights, extrapolate)
         if key == "per_primitive":
-            return per_primitive(np.array([_numbers(v) for v in value]), extrapolate)
+            return per_primitive(np.array(fields.per_primitive), extrapolate)
         if key == "ramp":
-            return ramp(_numbers(value["start"]), _numbers(value["end"]), extrapolate)
-        return piecewise(_numbers(value["knots"]), np.array([_numbers(v) for v in value["values"]]), extrapolate)
-    except ArgumentError as exc:  # the engine's check of the weights (an ArgumentError is also a TypeError)
+            return ramp(fields.ramp.start, fields.ramp.end, extrapolate)
+        if key == "piecewise":
+            return piecewise(fields.piecewise.knots, np.array(fields.piecewise.values), extrapolate)
+    except ArgumentError as exc:  # an ArgumentError is also a TypeError
         raise InputError(source, f"{prefix}.{key}", extrapolate_hint(exc.detail, False)) from None
-    except (KeyError, TypeError) as exc:
-        raise InputError(source, f"{prefix}.{key}", f"expected {_FORMS[key]}, found {value!r} ({exc})") from None
-
-
-_TABLE_KEYS = {"ramp": {"start", "end"}, "piecewise": {"knots", "values"}}
-_FORMS = {
-    "weights": "a list of weights, one per prototype",
-    "per_primitive": "a list of weight lists",
-    "ramp": "a table {start = [...], end = [...]}",
-    "piecewise": "a table {knots = [...], values = [[...], ...]}",
-}
-
-
-def _numbers(value) -> list[float]:
-    if not isinstance(value, (list, tuple)) or not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
-    ):
-        raise TypeError("not a list of numbers")
-    return [float(v) for v in value]
+    return None
 
 
 def parse_weights(text: str, source: str = "--weights") -> list[float]:
@@ -218,58 +174,27 @@ def parse_weights(text: str, source: str = "--weights") -> list[float]:
 
 
 def read_morph_protocol(path: str | Path) -> MorphJob:
-    """Read and validate a morph protocol (see module docstring)."""
+    """Read and validate a morph protocol (see module docstring; schema: morphlab.schema.morph).
+
+    Only its [morph] table is read (a set protocol has more); paths are resolved (mocap:<path> in the
+    motion-capture folder), ``out`` is confined to the protocol's folder.
+    """
     path = Path(path)
-    table = load_toml(path).get("morph")
-    if not isinstance(table, dict):
-        raise InputError(path, "morph", "expected a [morph] table")
-    unknown = sorted(set(table) - FIELDS)
-    if unknown:
-        raise InputError(path, f"morph.{unknown[0]}", f"unknown field; expected one of {', '.join(sorted(FIELDS))}")
-    protos = table.get("prototypes")
-    if not isinstance(protos, list) or not protos or not all(isinstance(p, str) for p in protos):
-        raise InputError(path, "morph.prototypes", f"expected a list of motion file names, found {protos!r}")
-    segs = table.get("segmentation", [])
-    segs = [segs] if isinstance(segs, str) else segs
-    if not isinstance(segs, list) or not all(isinstance(s, str) for s in segs) or len(segs) not in (0, 1, len(protos)):
-        raise InputError(
-            path,
-            "morph.segmentation",
-            f"expected one segmentation file or one per prototype ({len(protos)}), found {table.get('segmentation')!r}",
-        )
-    method = table.get("method", DEFAULT_METHOD)
-    if method not in METHOD_NAMES:
-        raise InputError(path, "morph.method", f"expected one of {', '.join(METHOD_NAMES)}, found {method!r}")
-    out = table.get("out")
+    spec = validate(MorphTable, load_toml(path).get("morph"), path, "morph")
     base = path.parent
-    if out is not None:  # confined: a protocol must not write anywhere on the disk
-        if not isinstance(out, str) or out.startswith("mocap:") or not out.lower().endswith(".bvh"):
-            raise InputError(path, "morph.out", f"expected a .bvh file name in the protocol's folder, found {out!r}")
-        out = inside(base, out, "morph.out", path)
-    job = MorphJob(
-        tuple(resolve_path(p, base, str(path)) for p in protos),
-        tuple(resolve_path(s, base, str(path)) for s in segs),
-        method,
-        schedule_from_table(table, path),
-        out,
+    return MorphJob(
+        prototypes=tuple(resolve_path(p, base, str(path)) for p in spec.prototypes),
+        segmentations=tuple(resolve_path(s, base, str(path)) for s in spec.segmentations),
+        method=spec.method,
+        schedule=schedule_of(spec, path),
+        out=None if spec.out is None else inside(base, spec.out, "morph.out", path),  # never anywhere on the disk
+        steps=spec.steps,
+        fps=spec.fps,
+        lam=spec.lam,
+        reference=spec.reference,
+        pca_components=spec.pca_components,
         source=str(path),
     )
-    for key, attr, what, ok in NUMBERS:
-        if key in table:
-            value = table[key]
-            if isinstance(value, bool) or not ok(value):
-                raise InputError(path, f"morph.{key}", f"expected {what}, found {value!r}{memory_note(key, value)}")
-            job = replace(job, **{attr: value})
-    if "reference" in table:
-        ref = table["reference"]
-        if ref != "average" and not (isinstance(ref, int) and not isinstance(ref, bool) and 0 <= ref < len(protos)):
-            raise InputError(
-                path,
-                "morph.reference",
-                f'expected "average" or a prototype index 0 .. {len(protos) - 1}, found {ref!r}',
-            )
-        job = replace(job, reference=ref)
-    return job
 
 
 @dataclass(frozen=True, eq=False)

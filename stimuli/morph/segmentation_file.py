@@ -13,7 +13,7 @@ Format (all fields in one [segmentation] table):
     joints = ["LeftHand", ...]   # optional: joints whose key events carry the boundaries to other performances
                                  # (morphlab.stimuli.morph.segmentation.segment_like; default its KATA_JOINTS)
 
-Only frame numbers and names live in these files, never motion data.
+Only frame numbers and names live in these files, never motion data. Schema: morphlab.schema.segmentation.
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from morphlab.errors import InputError, load_toml
+from morphlab.schema.core import validate
+from morphlab.schema.segmentation import SegmentationDocument
 from morphlab.stimuli.core.motion import Motion
 from morphlab.stimuli.morph.segmentation import Segmentation
 
@@ -55,72 +57,17 @@ class SegmentationFile:
 
 
 def read_segmentation(path: str | Path) -> SegmentationFile:
-    """Read and validate a segmentation file (see module docstring); errors name the file and field."""
+    """Read and validate a segmentation file (see module docstring; schema: morphlab.schema.segmentation); errors
+    name the file and field."""
     path = Path(path)
-    data = load_toml(path)
-    table = data.get("segmentation")
-    if not isinstance(table, dict):
-        raise InputError(path, "segmentation", "expected a [segmentation] table")
-    known = ("motion", "fps", "frames", "method", "boundaries", "names", "notes", "joints")
-    unknown = set(table) - set(known)
-    if unknown:
-        raise InputError(path, f"segmentation.{sorted(unknown)[0]}", f"unknown field (expected {', '.join(known)})")
-
-    def field(name, kind, what):
-        if name not in table:
-            raise InputError(path, f"segmentation.{name}", f"missing; expected {what}")
-        value = table[name]
-        if not isinstance(value, kind) or isinstance(value, bool):
-            raise InputError(path, f"segmentation.{name}", f"expected {what}, found {value!r}")
-        return value
-
-    motion = field("motion", str, "the motion file name (text)")
-    fps = float(field("fps", (int, float), "the frame rate in Hz (a number)"))
-    frames = field("frames", int, "the motion's frame count (an integer)")
-    if not fps > 0:
-        raise InputError(path, "segmentation.fps", f"expected a positive frame rate, found {fps:g}")
-    if frames < 2:
-        raise InputError(path, "segmentation.frames", f"expected at least 2 frames, found {frames}")
-    bounds = field("boundaries", list, "a list of frame indices")
-    if len(bounds) < 2 or not all(isinstance(b, int) and not isinstance(b, bool) for b in bounds):
-        raise InputError(
-            path, "segmentation.boundaries", f"expected at least 2 integer frame indices, found {bounds!r}"
-        )
-    for k in range(len(bounds)):
-        if not 0 <= bounds[k] < frames or (k and bounds[k] <= bounds[k - 1]):
-            raise InputError(
-                path,
-                f"segmentation.boundaries[{k}]",
-                f"expected increasing frames in 0 .. {frames - 1}, "
-                f"found {bounds[k]} after {bounds[k - 1] if k else '-'}",
-            )
-    names = field("names", list, f"a list of {len(bounds) - 1} primitive names")
-    if len(names) != len(bounds) - 1 or not all(isinstance(n, str) for n in names):
-        raise InputError(
-            path, "segmentation.names", f"expected {len(bounds) - 1} names (one per primitive), found {len(names)}"
-        )
-    notes = table.get("notes", [])
-    if (
-        not isinstance(notes, list)
-        or (notes and len(notes) != len(bounds))
-        or not all(isinstance(n, str) for n in notes)
-    ):
-        raise InputError(
-            path, "segmentation.notes", f"expected {len(bounds)} notes (one per boundary), found {notes!r}"
-        )
-    method = table.get("method", "")
-    if not isinstance(method, str):
-        raise InputError(path, "segmentation.method", f"expected text, found {method!r}")
-    joints = table.get("joints", [])
-    if not isinstance(joints, list) or not all(isinstance(j, str) for j in joints):
-        raise InputError(path, "segmentation.joints", f"expected a list of joint names, found {joints!r}")
+    spec = validate(SegmentationDocument, load_toml(path), path).segmentation
     return SegmentationFile(
-        Segmentation(np.array(bounds), tuple(names)),
-        motion,
-        fps,
-        frames,
-        method,
-        tuple(notes),
-        tuple(joints),
+        Segmentation(np.array(spec.boundaries), tuple(spec.names)),
+        spec.motion,
+        spec.fps,
+        spec.frames,
+        spec.method,
+        tuple(spec.notes),
+        tuple(spec.joints),
         str(path),
     )

@@ -160,6 +160,9 @@ def _run(args) -> int:
     import shlex
 
     from morphlab.experiment.session import prepare, run
+    from morphlab.extras import require
+
+    require("session", "a lab session")
 
     prep = prepare(
         args.protocol,
@@ -265,6 +268,9 @@ def _status(args) -> int:
 
 
 def _serve(args) -> int:
+    from morphlab.extras import require
+
+    require("web", "the browser session")
     from morphlab.experiment.web.serve import serve
 
     serve(

@@ -3,7 +3,8 @@
 prototypes -> BVH (checked by reading back) -> the five morphing methods at equal weights -> physical and
 artifact validation of prototypes and morphs -> the paper's analysis plan on simulated observers, with the
 validation metrics as the per-stimulus metrics table -> the locomotion stimulus set (movies, manifest, contact
-sheet) from the built-in locomotion protocol.
+sheet) from the built-in locomotion protocol. Without morphlab's render extra the demo stops before the movies,
+having written the rest, and says which extra renders them (exit code 0).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import pandas as pd
 
 from morphlab.analysis.run import analyze
 from morphlab.analysis.simulate import simulate_study
+from morphlab.extras import MissingExtra, require
 from morphlab.output import RunFolder
 from morphlab.resources import protocol_file
 from morphlab.stimuli.core.motion import Motion, forward_kinematics
@@ -112,6 +114,11 @@ def _chain(folder: RunFolder) -> int:
         f"ratings held against the metrics above: {report}"
     )
 
+    try:
+        require("render", "the stimulus set (movies)")
+    except MissingExtra as exc:
+        print(f"6. not built: {exc}")
+        return 0
     from morphlab.stimuli.render.demo_set import build_demo_set  # OpenGL only for this step
 
     manifest, sheet = build_demo_set(folder)

@@ -79,7 +79,12 @@ def probe(path: Path) -> Probe:
     headers). InputError naming the file when it is not a movie ffmpeg can read."""
     if path.is_dir():
         return _probe_png(path)
-    import imageio_ffmpeg
+    try:
+        import imageio_ffmpeg
+    except ModuleNotFoundError:  # a base install has no ffmpeg
+        raise InputError(path, None, "checking a movie needs ffmpeg from imageio-ffmpeg, not installed here; "
+                         "morphlab's render, session and web extras bring it: pip install 'morphlab[session]'"
+                         ) from None  # fmt: skip
 
     cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-i", str(path)]
     cmd += ["-map", "0:v:0", "-c", "copy", "-f", "null", "-"]

@@ -4,13 +4,57 @@ from __future__ import annotations
 
 import argparse
 import re
+import sys
 
 HELP = argparse.RawDescriptionHelpFormatter
-# argparse takes a value such as "-0.5,1.5" for an option name (only "-0.5" passes as a negative number), so
-# "--weights -0.5,1.5" failed; these parsers have no options that start with a digit, so anything that does is
-# a value. (argparse reads this attribute of each parser; Python 3.13 uses the same pattern.)
-NEGATIVE_VALUE = re.compile(r"^-\.?\d")
+NEGATIVE_VALUE = re.compile(r"^-\.?\d")  # "-0.5,1.5", "-.5": no option of these parsers starts with a digit
 # The commands import the numeric modules when they run, so that `morphlab --help` stays fast.
+
+
+class SignedValues(argparse.ArgumentParser):
+    """An argument parser that reads a value starting with "-" and a digit as the value of the option before it:
+    argparse itself takes "--weights -0.5,1.5" for an option without its value, since only a plain number such as
+    "-0.5" passes for a negative number. No option of these parsers starts with a digit, so such a word is a value:
+    it is joined to its option with "=" ("--weights=-0.5,1.5", argparse's own way to give any value) before
+    argparse reads the words. Options taking one value are joined, also when abbreviated; words after "--" are
+    left alone. Options are known from add_argument (so not those added through argument groups)."""
+
+    def __init__(self, *args, **kwargs):
+        self.valued: set[str] = set()  # the option strings that take one value
+        self.named: set[str] = set()  # every option string
+        super().__init__(*args, **kwargs)  # adds --help through add_argument
+
+    def add_argument(self, *args, **kwargs):
+        action = super().add_argument(*args, **kwargs)
+        self.named.update(action.option_strings)
+        if action.nargs is None and action.option_strings:
+            self.valued.update(action.option_strings)
+        return action
+
+    def _option_named(self, word: str) -> str | None:
+        """The option string a word names: itself, or the one long option it abbreviates."""
+        if word in self.named:
+            return word
+        if self.allow_abbrev and word.startswith("--") and "=" not in word:
+            found = [o for o in self.named if o.startswith(word)]
+            return found[0] if len(found) == 1 else None
+        return None
+
+    def parse_known_args(self, args=None, namespace=None):
+        words = list(sys.argv[1:] if args is None else args)
+        joined, k = [], 0
+        while k < len(words):
+            word = words[k]
+            if word == "--":
+                joined += words[k:]
+                break
+            if self._option_named(word) in self.valued and k + 1 < len(words) and NEGATIVE_VALUE.match(words[k + 1]):
+                joined.append(f"{word}={words[k + 1]}")
+                k += 2
+                continue
+            joined.append(word)
+            k += 1
+        return super().parse_known_args(joined, namespace)
 
 
 def register(jobs) -> None:
@@ -21,7 +65,11 @@ def register(jobs) -> None:
         epilog="example: morphlab stimuli morph --help",
         formatter_class=HELP,
     )
-    sub = p.add_subparsers(dest="stimuli_cmd", metavar="CMD", required=True)
+
+    class Parser(SignedValues, type(p)):  # the command parser's own behaviour (its one-line errors) kept
+        pass
+
+    sub = p.add_subparsers(dest="stimuli_cmd", metavar="CMD", required=True, parser_class=Parser)
     _add_morph(sub)
     _add_validate(sub)
     _add_build(sub)
@@ -53,7 +101,6 @@ def _add_morph(sub) -> None:
         "--out kata.bvh",
         formatter_class=HELP,
     )
-    p._negative_number_matcher = NEGATIVE_VALUE
     p.add_argument("protocol", nargs="?", help="morph protocol (.toml)")
     p.add_argument(
         "--prototype",
@@ -348,6 +395,9 @@ def _render(args) -> int:
     """Render one motion; exit code 2 on bad input. The output is checked before the motion is loaded."""
     from pathlib import Path
 
+    from morphlab.extras import require
+
+    require("render", "rendering a movie")
     from morphlab.errors import InputError, load_toml
     from morphlab.output import RunFolder, check_output_file
     from morphlab.resources import resolve_input

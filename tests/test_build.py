@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -143,44 +144,128 @@ def test_jobs_and_local_cluster_give_the_same_manifest(inputs, tmp_path, built):
     assert _without_created(parallel) == _without_created(built[1])
 
 
-def test_a_failed_movie_releases_the_kept_context(inputs, tmp_path, monkeypatch):
-    """A worker keeps its render context for the next movie, but not after a movie failed in it."""
+def test_a_worker_keeps_its_context_for_the_next_movie_but_not_after_a_failed_one(inputs, tmp_path, monkeypatch):
+    """A Worker keeps its render context for the next movie at the same settings, closes it for other settings,
+    after a movie that failed in it, and when it is closed."""
     from morphlab.stimuli.render import build, renderer
 
     sset = read_set_protocol(_protocol(inputs), tmp_path / "set")
-    task = build.Task(sset.stimuli[0], sset.morph, "x", build._inputs(sset))
+    a, b = (build.Task(s, sset.morph, "x", build._inputs(sset)) for s in sset.stimuli[:2])
     (tmp_path / "set").mkdir()
-    build.run_task(task, str(tmp_path / "set" / "a.mp4"))
-    assert build._held.context is not None  # kept
+    with build.Worker() as worker:
+        build.run_task(a, str(tmp_path / "set" / "a.mp4"), worker)
+        kept = worker.context
+        assert kept is not None and kept.renderer is not None
+        build.run_task(b, str(tmp_path / "set" / "b.mp4"), worker)
+        assert worker.context is kept  # the same settings: reused
+        wider = replace(b, stimulus=replace(b.stimulus, render=replace(b.stimulus.render, width=80)))
+        build.run_task(wider, str(tmp_path / "set" / "c.mp4"), worker)
+        assert worker.context is not kept and kept.renderer is None  # another size: the old one closed
+        again = worker.context
 
-    def broken(self, k):
-        raise RuntimeError("interrupted")
+        def broken(self, k):
+            raise RuntimeError("interrupted")
 
-    monkeypatch.setattr(renderer.MovieRenderer, "frame", broken)
-    with pytest.raises(RuntimeError):
-        build.run_task(task, str(tmp_path / "set" / "b.mp4"))
-    assert build._held.context is None
+        monkeypatch.setattr(renderer.MovieRenderer, "frame", broken)
+        with pytest.raises(RuntimeError):
+            build.run_task(a, str(tmp_path / "set" / "d.mp4"), worker)
+        assert worker.context is None and again.renderer is None
+        monkeypatch.undo()
+        build.run_task(a, str(tmp_path / "set" / "a.mp4"), worker)
+        last = worker.context
+    assert worker.context is None and worker.preparation is None and last.renderer is None
 
 
 def test_a_worker_shares_one_morph_preparation_among_the_stimuli_of_a_set(inputs, tmp_path):
     """Loaded prototypes and the morph model are kept for the next stimulus with the same inputs: a changed input
-    file (its SHA-256) or morph option gets its own; a local build lets it go at the end."""
-    from dataclasses import replace
-
+    file (its SHA-256) or morph option gets its own; closing the Worker lets it go."""
     from morphlab.stimuli.render import build
 
     proto = _protocol(inputs)
     sset = read_set_protocol(proto, tmp_path / "set")
     given = build._inputs(sset)
     a, b = (build.Task(s, sset.morph, "x", given) for s in sset.stimuli[:2])
-    first = build._prepared(a)
-    assert build._prepared(b) is first
-    changed = {**given, "sources": [{**given["sources"][0], "sha256": "0" * 64}, *given["sources"][1:]]}
-    second = build._prepared(replace(a, inputs=changed))
-    assert second is not first
-    assert build._prepared(replace(a, inputs=changed, morph=replace(sset.morph, steps=50))) is not second
-    build_set(proto, tmp_path / "local", progress=False)
-    assert build._held.prepared is None
+    with build.Worker() as worker:
+        first = worker.prepared_for(a)
+        assert worker.prepared_for(b) is first
+        changed = {**given, "sources": [{**given["sources"][0], "sha256": "0" * 64}, *given["sources"][1:]]}
+        second = worker.prepared_for(replace(a, inputs=changed))
+        assert second is not first
+        assert worker.prepared_for(replace(a, inputs=changed, morph=replace(sset.morph, steps=50))) is not second
+        assert build.Worker().prepared_for(a) is not first  # nothing is shared between workers
+    assert worker.preparation is None
+
+
+def _worker_with_exit_note(conn, note: str) -> None:
+    """A build's worker process (build._worker_main) that writes ``note`` from an atexit handler: it runs only
+    when the interpreter exits normally (os._exit skips it)."""
+    import atexit
+
+    from morphlab.stimuli.render import build
+
+    atexit.register(Path(note).write_text, "exited normally")
+    build._worker_main(conn, 0, os.getppid())
+
+
+def test_a_worker_process_runs_its_tasks_then_exits_normally(inputs, tmp_path):
+    import multiprocessing
+
+    from morphlab.stimuli.render import build
+
+    sset = read_set_protocol(_protocol(inputs), tmp_path / "set")
+    task = build.Task(sset.stimuli[0], sset.morph, "x", build._inputs(sset))
+    (tmp_path / "set").mkdir()
+    spawn = multiprocessing.get_context("spawn")
+    ours, theirs = spawn.Pipe()
+    worker = spawn.Process(target=_worker_with_exit_note, args=(theirs, str(tmp_path / "note")))
+    worker.start()
+    theirs.close()
+    ours.send((task, str(tmp_path / "set" / "walk.mp4"), None))
+    done = ours.recv()
+    assert done.error is None and done.exception is None
+    assert _sha(tmp_path / "set" / "walk.mp4") == done.entry["sha256"]  # complete before the answer
+    ours.send(None)
+    worker.join(120)
+    assert worker.exitcode == 0 and (tmp_path / "note").read_text() == "exited normally"
+
+
+def test_an_exception_in_a_worker_process_reaches_the_build_with_its_traceback(inputs, tmp_path):
+    import multiprocessing
+
+    from morphlab.stimuli.render import build
+
+    sset = read_set_protocol(_protocol(inputs), tmp_path / "set")
+    good = build.Task(sset.stimuli[0], sset.morph, "x", build._inputs(sset))
+    bad = replace(good, stimulus=replace(good.stimulus, id="broken", file="broken.mp4"), morph=None)
+    (tmp_path / "set").mkdir()
+    with pytest.raises(AttributeError) as err:
+        list(build._in_processes([bad, good], tmp_path / "set", 2, False))
+    (note,) = err.value.__notes__
+    assert note.startswith("in the build's worker process") and "for broken:" in note and "prepared_for" in note
+    assert multiprocessing.active_children() == []  # both workers ended with the build
+
+
+def test_a_worker_process_killed_mid_task_fails_the_build_naming_the_stimulus(inputs, tmp_path):
+    import multiprocessing
+    import threading
+
+    from morphlab.stimuli.render import build
+
+    sset = read_set_protocol(_protocol(inputs), tmp_path / "set")
+    task = build.Task(sset.stimuli[0], sset.morph, "x", build._inputs(sset))
+    (tmp_path / "set").mkdir()
+
+    def kill():  # as soon as the worker exists: it cannot have finished (its imports alone take seconds)
+        while not (children := multiprocessing.active_children()):
+            time.sleep(0.005)
+        os.kill(children[0].pid, signal.SIGKILL)
+
+    killer = threading.Thread(target=kill)
+    killer.start()
+    with pytest.raises(RuntimeError, match=r"'loco_walk' ended without finishing it \(exit code -9\)"):
+        list(build._in_processes([task], tmp_path / "set", 2, False))
+    killer.join()
+    assert multiprocessing.active_children() == [] and not list((tmp_path / "set").glob("*.mp4"))
 
 
 @pytest.mark.parametrize(

@@ -23,6 +23,10 @@ build at a time holds it, and no movie may replace an input. A rebuild keeps a s
 movie are unchanged, and removes the earlier build's movies that the protocol no longer lists; ``force``
 rebuilds all. Movies are renamed into place only when complete and verified, so a build killed at any point
 and run again ends complete and correct; a killed build takes its worker processes with it.
+
+Nothing is kept in module or thread state: what a worker keeps from one task to the next (its open render context
+and morph preparation) is a Worker object that the task runner creates, passes to each task and closes; the
+software versions and the code hash are read once per build and passed to the content hashes.
 """
 
 from __future__ import annotations
@@ -33,17 +37,16 @@ import math
 import os
 import sys
 import tempfile
-import threading
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import traceback
 from contextlib import closing
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
-from functools import cache
 from importlib import metadata
 from pathlib import Path
 
 from morphlab import manifest
 from morphlab.errors import InputError
+from morphlab.extras import require
 from morphlab.manifest import FORMAT, MANIFEST, SHEET, movie_digest, sha256_file
 from morphlab.output import RunFolder, os_errors, write_bytes
 from morphlab.stimuli.render.files import part_path, remove
@@ -53,9 +56,9 @@ KIND = "stimuli-build"  # the set folder's run kind
 _PACKAGES = ("numpy", "scipy", "pyrender", "PyOpenGL", "trimesh", "imageio", "imageio-ffmpeg")
 
 
-@cache
 def software() -> dict:
-    """Versions of morphlab, Python, the packages that shape a movie, and ffmpeg."""
+    """Versions of morphlab, Python, the packages that shape a movie, and ffmpeg (read anew on each call: a build
+    reads them once)."""
     import platform
 
     import imageio_ffmpeg
@@ -70,10 +73,9 @@ def software() -> dict:
     return out
 
 
-@cache
 def code_hash() -> str:
-    """SHA-256 over morphlab.stimuli's source files and shaders: a code change is an input change (read once
-    per process, so that one build sees one version of the code)."""
+    """SHA-256 over morphlab.stimuli's source files and shaders: a code change is an input change (read anew on
+    each call: a build reads it once, so that its stimuli all see one version of the code)."""
     root = Path(__file__).parents[1]
     h = hashlib.sha256()
     for p in sorted(root.rglob("*")):
@@ -145,14 +147,14 @@ def _plain(x):
     return x
 
 
-def _motion(task: Task):
+def _motion(task: Task, worker: Worker):
     """The stimulus' motion (its duration applied) and its validation metrics."""
     from morphlab.stimuli.core.ops import trim
     from morphlab.stimuli.morph.protocol import run_job
     from morphlab.stimuli.physics.validate import validate
 
     s = task.stimulus
-    prepared = _prepared(task)
+    prepared = worker.prepared_for(task)
     motion = run_job(s.job(task.morph), prepared)
     if s.duration is not None:
         frames = int(round(s.duration * motion.fps))
@@ -166,61 +168,83 @@ def _motion(task: Task):
     return motion, validate(motion, prepared.prototypes).metrics
 
 
-# this thread's .context: RenderContext and .prepared: (key, morph.protocol.Prepared), kept for its next movie
-_held = threading.local()
+class Worker:
+    """What one worker keeps from one task to the next, for the next task to reuse: the open RenderContext of the
+    last movie's render settings (``context``; opening EGL and compiling the shaders again for each movie is
+    avoidable work) and the last morph preparation with its key (``preparation``: the stimuli of a set share the
+    prototypes and the morph model). One of each is kept, so a worker holds at most one context and one model.
 
+    The task runner that creates a Worker passes it to each of its tasks and closes it (a context manager): a
+    local build for the tasks it runs itself, each worker process of a ``jobs`` build for its tasks, and each
+    task on a dask worker for itself alone (dask runs a worker's tasks on any of its threads, and an OpenGL
+    context is current in one thread). One thread uses a Worker.
+    """
 
-def _prepared(task: Task):
-    """This thread's prepare_job result for the task's morph inputs: the stimuli of a set share the prototypes and
-    the morph model, which took 0.1 s of each locomotion task to load and build again. One is kept, for the same
-    files (by SHA-256) and the same morph options."""
-    from morphlab.stimuli.morph.protocol import prepare_job
+    def __init__(self) -> None:
+        self.context = None  # RenderContext | None
+        self.preparation: tuple | None = None  # (key, morph.protocol.PreparedJob)
 
-    m = task.morph
-    key = (m.source, m.prototypes, m.segmentations, m.steps, m.fps, m.lam, m.reference, _canonical(task.inputs))
-    held = getattr(_held, "prepared", None)
-    if held is None or held[0] != key:
-        _held.prepared = None  # the old one is freed before the next is built
-        _held.prepared = (key, prepare_job(m))
-    return _held.prepared[1]
+    def prepared_for(self, task: Task):
+        """prepare_job's result for the task's morph inputs: the kept one when the task has the same files (by
+        SHA-256) and morph options, else a new one (kept instead)."""
+        from morphlab.stimuli.morph.protocol import prepare_job
 
+        m = task.morph
+        key = (m.source, m.prototypes, m.segmentations, m.steps, m.fps, m.lam, m.reference, _canonical(task.inputs))
+        if self.preparation is None or self.preparation[0] != key:
+            self.preparation = None  # the old one is freed before the next is built
+            self.preparation = (key, prepare_job(m))
+        return self.preparation[1]
 
-def _render_context(settings):
-    """This thread's open RenderContext for these render settings: a worker renders movie after movie at one size,
-    and opening EGL and compiling the shaders took 0.1 s of each. One is kept (a worker process releases it when
-    it ends, a local build at its end, a dask worker thread when it next needs another one)."""
-    from morphlab.stimuli.render.renderer import RenderContext, context_key
+    def context_for(self, settings):
+        """An open RenderContext for these render settings: the kept one when it was made for them
+        (renderer.context_key), else a new one (kept instead; the old one is closed first)."""
+        from morphlab.stimuli.render.renderer import RenderContext, context_key
 
-    held = getattr(_held, "context", None)
-    if held is None or held.key != context_key(settings):
-        _release_context()
-        _held.context = RenderContext(settings)
-    return _held.context
+        if self.context is None or self.context.key != context_key(settings):
+            self.release_context()
+            self.context = RenderContext(settings)
+        return self.context
 
+    def release_context(self) -> None:
+        """Close the kept RenderContext, if any (its GL objects and the OpenGL context)."""
+        context, self.context = self.context, None
+        if context is not None:
+            context.close()
 
-def _release_context() -> None:
-    """Close this thread's kept RenderContext, if any."""
-    held, _held.context = getattr(_held, "context", None), None
-    if held is not None:
-        held.close()
+    def close(self) -> None:
+        """Release the context and the preparation (safe to call twice)."""
+        self.preparation = None
+        self.release_context()
+
+    def __enter__(self) -> Worker:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 @dataclass(frozen=True)
 class Done:
     """A finished task as it comes back from a worker: its manifest entry, or the InputError that stopped it as
     (source, where, message) (an InputError does not survive pickling); ``data``: the movie itself (mp4 bytes, or
-    {frame name: bytes}) from a worker that cannot see the set folder."""
+    {frame name: bytes}) from a worker that cannot see the set folder; ``exception``: any other exception a
+    worker process's task raised (an interrupt, a bug), with the worker's traceback as a note, for the build to
+    raise."""
 
     entry: dict | None = None
     data: bytes | dict | None = None
     error: tuple | None = None
+    exception: BaseException | None = None
 
 
-def run_task(task: Task, out: str | None, position: int | None = None) -> Done:
+def run_task(task: Task, out: str | None, worker: Worker, position: int | None = None) -> Done:
     """Morph, validate, render one stimulus: its manifest entry (and the movie, for a distributed worker).
 
     out: the movie's path (written there, renamed when complete); None: rendered into a temporary folder and
-    returned as ``data`` (distributed workers)."""
+    returned as ``data`` (distributed workers). worker: what the task may reuse from the worker's earlier tasks,
+    and keeps for its later ones (Worker); a movie that failed releases its render context, which it may have left
+    in any state."""
     from threadpoolctl import threadpool_limits
 
     from morphlab.stimuli.render.movie import render_movie
@@ -229,7 +253,7 @@ def run_task(task: Task, out: str | None, position: int | None = None) -> Done:
     # one BLAS thread: sums in the same order in every process (dask workers default to one thread, a local
     # process to one per core), so that a set is byte-identical however it is built
     with threadpool_limits(1):
-        motion, metrics = _motion(task)
+        motion, metrics = _motion(task, worker)
     bar = None
     if position is not None:
         from tqdm import tqdm
@@ -243,9 +267,9 @@ def run_task(task: Task, out: str | None, position: int | None = None) -> Done:
 
     def render(target):
         try:
-            return render_movie(motion, s.render, target, progress, _render_context(s.render))
+            return render_movie(motion, s.render, target, progress, worker.context_for(s.render))
         except BaseException:
-            _release_context()  # a movie that failed may leave its context in any state
+            worker.release_context()
             raise
 
     try:
@@ -283,12 +307,18 @@ def run_task(task: Task, out: str | None, position: int | None = None) -> Done:
     return Done(entry, data)
 
 
-def task_entry(task: Task, out: str | None, position: int | None = None) -> Done:
+def task_entry(task: Task, out: str | None, worker: Worker, position: int | None = None) -> Done:
     """run_task for another process: bad input comes back as Done.error."""
     try:
-        return run_task(task, out, position)
+        return run_task(task, out, worker, position)
     except InputError as exc:
         return Done(error=(exc.source, exc.where, exc.detail))
+
+
+def dask_task(task: Task) -> Done:
+    """task_entry on a dask worker, with a Worker of its own, closed at its end (see Worker)."""
+    with Worker() as worker:
+        return task_entry(task, None, worker)
 
 
 def _old_entries(folder: Path) -> dict:
@@ -349,8 +379,12 @@ def build_set(
     ------
     InputError
         Bad protocol input or an output folder that cannot be used, before anything is morphed or rendered
-        (another build writing into it included); a failed stimulus (the movies under way end, no other starts).
+        (another build writing into it included); a failed stimulus (the movies under way end, no other starts);
+        morphlab's render extra not installed (morphlab.extras.MissingExtra, naming it).
+    RuntimeError
+        A worker process that ended without finishing its stimulus (killed, or crashed in a driver).
     """
+    require("render", "building a stimulus set")
     from tqdm import tqdm
 
     from morphlab.stimuli.render.settings import render_settings
@@ -373,7 +407,7 @@ def build_set(
         for s in sset.stimuli:  # no movie may replace an input (a prototype in the protocol's folder)
             run.target(s.file)
         folder = run.folder
-        sw, code, given = dict(software()), code_hash(), _inputs(sset)
+        sw, code, given = software(), code_hash(), _inputs(sset)  # once: every stimulus sees the same
         old = {} if force else _old_entries(folder)
         entries: dict[str, dict] = {}
         tasks = []
@@ -419,36 +453,58 @@ def build_set(
         return saved
 
 
-def _die_with(parent: int) -> None:
+def _die_with(parent: int) -> bool:
     """Have the kernel kill this process when ``parent`` (the build) dies, SIGKILL included, which the build
-    cannot catch to stop its workers (Linux; elsewhere nothing); exit at once if it died already."""
+    cannot catch to stop its workers (Linux; elsewhere nothing). False when it died already."""
     if sys.platform.startswith("linux"):
         import ctypes
         import signal
 
         PR_SET_PDEATHSIG = 1
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-    if os.getppid() != parent:
-        os._exit(1)
+    return os.getppid() == parent
 
 
-def _worker_start(raster_threads: int, parent: int) -> None:
-    """In a worker, before it renders: dies with the build, the software renderer's threads, and no interpreter
-    teardown."""
-    import atexit
+def _attempt(job: tuple, worker: Worker) -> Done:
+    """task_entry for a worker process: any exception comes back as Done.exception (picklable, with the worker's
+    traceback as a note)."""
+    import pickle
 
-    _die_with(parent)
+    task, out, position = job
+    try:
+        return task_entry(task, out, worker, position)
+    except BaseException as exc:
+        note = f"in the build's worker process {os.getpid()}, for {task.stimulus.id}:\n{traceback.format_exc()}"
+        try:
+            pickle.dumps(exc)
+        except Exception:  # an exception that cannot travel: its type and message do
+            exc = RuntimeError(f"{type(exc).__name__}: {exc}")
+        exc.add_note(note)
+        return Done(exception=exc)
+
+
+def _worker_main(conn, raster_threads: int, parent: int) -> None:
+    """A worker process of a ``jobs`` build: runs the tasks the build sends over ``conn`` ((task, movie path, bar
+    position); None: no more) with one Worker, sends each Done back, and ends normally."""
+    import gc
+
+    if not _die_with(parent):
+        return
     # Mesa's llvmpipe draws with one thread per core by default; with a worker per core those threads only
     # contend: drawing in the worker's own thread ("0") took 12 instead of 16 ms of CPU per 640x480 frame
     # (1.5-2 s of the 10 s locomotion set). GPU drivers ignore it; a value set by the user is kept.
     os.environ.setdefault("LP_NUM_THREADS", str(raster_threads))
-
-    def leave():  # teardown takes 0.5 s with the numeric stack and Mesa loaded, and the build would wait for it
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(0)
-
-    atexit.register(leave)  # a task's movie is closed and renamed before the task returns
+    try:
+        with Worker() as worker:
+            while (job := conn.recv()) is not None:
+                conn.send(_attempt(job, worker))
+    except (EOFError, OSError, KeyboardInterrupt):  # the build is gone, or was interrupted with it (Ctrl-C): end
+        pass
+    # The interpreter's exit collects garbage over every object the numeric stack, numba and pyrender made, which
+    # was most of a worker's half-second exit, and the build waits for it: the objects alive now are exempt
+    # (gc.freeze) and go with the process. The exit is otherwise normal (atexit handlers, flushed streams); movies
+    # are closed and renamed, and the context released, before this.
+    gc.freeze()
 
 
 def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, progress: bool):
@@ -456,41 +512,92 @@ def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, prog
     if not tasks:
         return
     if scheduler is not None:
-        from distributed import Client
-        from distributed import as_completed as dask_completed
-
-        try:
-            client = Client(scheduler, timeout="20s")
-        except OSError as exc:
-            raise InputError("--scheduler", None, f"cannot reach the dask scheduler {scheduler!r}: {exc}") from None
-        with client:
-            futures = [client.submit(task_entry, t, None, pure=False, key=f"stimulus-{t.stimulus.id}") for t in tasks]
-            for fut in dask_completed(futures):
-                yield fut.result()
-        return
-    if jobs == 1:
-        try:
+        yield from _on_dask(tasks, scheduler)
+    elif jobs == 1:
+        with Worker() as worker:
             for t in tasks:
-                yield task_entry(t, str(folder / t.stimulus.file), 1 if progress else None)
-        finally:
-            _release_context()
-            _held.prepared = None
-        return
+                yield task_entry(t, str(folder / t.stimulus.file), worker, 1 if progress else None)
+    else:
+        yield from _in_processes(tasks, folder, jobs, progress)
+
+
+def _on_dask(tasks: list[Task], scheduler: str):
+    from distributed import Client
+    from distributed import as_completed as dask_completed
+
+    try:
+        client = Client(scheduler, timeout="20s")
+    except OSError as exc:
+        raise InputError("--scheduler", None, f"cannot reach the dask scheduler {scheduler!r}: {exc}") from None
+    with client:
+        futures = [client.submit(dask_task, t, pure=False, key=f"stimulus-{t.stimulus.id}") for t in tasks]
+        for fut in dask_completed(futures):
+            yield fut.result()
+
+
+def _in_processes(tasks: list[Task], folder: Path, jobs: int, progress: bool):
+    """The tasks on ``jobs`` worker processes (_worker_main), each given its next task as it returns one; a worker
+    with none left is told to end at once, so that it ends while the others finish theirs."""
     import multiprocessing
+    from multiprocessing.connection import wait
 
     # spawn: a fresh interpreter per worker (no forked GL or numba state)
     spawn = multiprocessing.get_context("spawn")
     jobs = min(jobs, len(tasks))
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     threads = cores // jobs if cores >= 2 * jobs else 0  # "0": draw in the worker's thread
-    start = {"initializer": _worker_start, "initargs": (threads, os.getpid())}
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=spawn, **start) as pool:
-        futures = [
-            pool.submit(task_entry, t, str(folder / t.stimulus.file), (1 + k % jobs) if progress else None)
-            for k, t in enumerate(tasks)
-        ]
+    waiting = list(reversed(tasks))  # the next one last
+    workers: dict = {}  # the build's end of each worker's pipe -> (its process, its progress bar's position)
+    busy: dict = {}  # the pipes of the workers with a task -> its stimulus id
+    told: set = set()  # the pipes of the workers told to end
+
+    def give(conn) -> None:
+        """Send the worker its next task, or tell it to end."""
+        if waiting:
+            t = waiting.pop()
+            conn.send((t, str(folder / t.stimulus.file), workers[conn][1] if progress else None))
+            busy[conn] = t.stimulus.id
+        else:
+            told.add(conn)
+            conn.send(None)
+
+    def receive(conn) -> Done:
+        stimulus = busy.pop(conn)
         try:
-            for fut in as_completed(futures):
-                yield fut.result()
-        finally:  # a build that failed or was closed ends here: the movies under way end, the others never start
-            pool.shutdown(cancel_futures=True)
+            return conn.recv()
+        except (EOFError, OSError):  # the worker's end of the pipe closed (or reset) without an answer
+            proc = workers[conn][0]
+            proc.join()
+            raise RuntimeError(f"the worker process building {stimulus!r} ended without finishing it (exit code "
+                               f"{proc.exitcode})") from None  # fmt: skip
+
+    try:
+        for k in range(jobs):
+            ours, theirs = spawn.Pipe()
+            proc = spawn.Process(target=_worker_main, args=(theirs, threads, os.getpid()), daemon=True)
+            proc.start()
+            theirs.close()  # the worker's end is the worker's alone: its exit reads as EOF here
+            workers[ours] = (proc, 1 + k)
+            give(ours)
+        while busy:
+            for conn in wait(list(busy)):
+                done = receive(conn)
+                if done.exception is not None:
+                    raise done.exception
+                give(conn)
+                yield done
+    finally:  # a build that failed or was closed ends here: the movies under way end, the others never start
+        waiting.clear()
+        for conn in list(busy):
+            try:
+                receive(conn)
+            except RuntimeError:  # it ended without an answer: nothing to wait for
+                pass
+        for conn, (proc, _) in workers.items():
+            try:
+                if conn not in told:
+                    conn.send(None)
+            except OSError:  # it has ended already
+                pass
+            proc.join()
+            conn.close()

@@ -16,7 +16,6 @@ C3D file; a marker not seen in a frame is hidden there).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import cache
 
 import numpy as np
 import trimesh
@@ -121,21 +120,20 @@ def _scaled(mesh: trimesh.Trimesh, sx: float, sy: float, sz: float = 1.0) -> tri
     return out
 
 
-@cache
-def _sphere() -> trimesh.Trimesh:
-    """The unit sphere the ellipsoids are scaled from (each a copy: trimesh builds one in 1 ms)."""
+def _unit_sphere() -> trimesh.Trimesh:
+    """The unit sphere the ellipsoids are scaled from: built once per figure, each ellipsoid a scaled copy."""
     return trimesh.creation.uv_sphere(radius=1.0, count=[14, 18])
 
 
-def _ellipsoid(a: float, b: float, c: float, centre=(0.0, 0.0, 0.0)) -> trimesh.Trimesh:
-    m = _scaled(_sphere(), a, b, c)
+def _ellipsoid(sphere: trimesh.Trimesh, a: float, b: float, c: float, centre=(0.0, 0.0, 0.0)) -> trimesh.Trimesh:
+    m = _scaled(sphere, a, b, c)
     m.apply_translation(centre)
     return m
 
 
-def _shoe(length: float, width: float, height: float) -> trimesh.Trimesh:
+def _shoe(sphere: trimesh.Trimesh, length: float, width: float, height: float) -> trimesh.Trimesh:
     """Heel at z = 0, toe tip at z = length, sole on y = 0, higher at the heel than at the toe."""
-    m = _ellipsoid(width / 2, height, length / 2 + 0.01, (0.0, 0.0, length / 2))
+    m = _ellipsoid(sphere, width / 2, height, length / 2 + 0.01, (0.0, 0.0, length / 2))
     v = m.vertices.copy()
     v[:, 1] = np.where(v[:, 1] < 0, 0.08 * v[:, 1], v[:, 1]) * (1.0 - 0.45 * np.clip(v[:, 2] / length, 0, 1))
     return trimesh.Trimesh(v + [0.0, 0.08 * height, 0.0], m.faces, process=True)
@@ -196,6 +194,7 @@ def avatar(motion: Motion) -> Figure:
     head_fwd = np.where(np.sum(head_fwd * fwd["upper_trunk"], -1, keepdims=True) < -0.5, fwd["upper_trunk"], head_fwd)
 
     meshes, colors, poses = [], [], []
+    sphere = _unit_sphere()
 
     def part(mesh, color, origin, axis, hint, length):
         meshes.append(mesh)
@@ -227,13 +226,13 @@ def avatar(motion: Motion) -> Figure:
             part(capsule(length, r0, r1), color, o[:, i], e[:, i] - o[:, i], trunk_fwd, length)
         i = seg[f"hand_{side}"]
         length = 2.0 * length_of(i)  # wrist -> third metacarpal is about half the hand
-        mitt = _ellipsoid(0.042 * s, 0.03 * s, length / 2, (0.0, 0.0, length / 2 - 0.01 * s))
+        mitt = _ellipsoid(sphere, 0.042 * s, 0.03 * s, length / 2, (0.0, 0.0, length / 2 - 0.01 * s))
         part(mitt, "skin", o[:, i], e[:, i] - o[:, i], trunk_fwd, length_of(i))
         k = 0 if side == "l" else 1
         heel, toe = state.feet[:, k, 0], state.feet[:, k, 2]
         ankle = e[:, seg[f"shank_{side}"]]
         length = float(np.median(np.linalg.norm(toe - heel, axis=-1)))
-        shoe = _shoe(length + 0.02 * s, 0.1 * s, 0.085 * s)
+        shoe = _shoe(sphere, length + 0.02 * s, 0.1 * s, 0.085 * s)
         shoe.apply_translation([0.0, 0.0, -0.01 * s])
         part(shoe, "shoes", heel, toe - heel, ankle - heel, length)
     i = seg["head"]
@@ -241,8 +240,8 @@ def avatar(motion: Motion) -> Figure:
     length = length_of(i)
     head = trimesh.util.concatenate(
         [
-            _ellipsoid(0.078 * s, 0.095 * s, 0.6 * length, (0.0, 0.0, 0.45 * length)),
-            _ellipsoid(0.018 * s, 0.03 * s, 0.03 * s, (0.0, 0.09 * s, 0.42 * length)),  # nose
+            _ellipsoid(sphere, 0.078 * s, 0.095 * s, 0.6 * length, (0.0, 0.0, 0.45 * length)),
+            _ellipsoid(sphere, 0.018 * s, 0.03 * s, 0.03 * s, (0.0, 0.09 * s, 0.42 * length)),  # nose
         ]
     )
     part(head, "skin", chin, top - chin, head_fwd, length)

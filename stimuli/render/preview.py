@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from morphlab.errors import ArgumentError, InputError
+from morphlab.extras import require
 from morphlab.manifest import MANIFEST, SHEET, read_set
 from morphlab.output import check_output_file, os_errors, write_bytes
 
@@ -47,8 +48,10 @@ def contact_sheet(folder: str | Path, out: str | Path | None = None, per_stimulu
     Raises
     ------
     InputError
-        A set that does not check, or an output that cannot be written.
+        A set that does not check, or an output that cannot be written; morphlab's render extra not installed
+        (morphlab.extras.MissingExtra, naming it).
     """
+    require("render", "a contact sheet")
     from PIL import Image, ImageDraw
 
     if isinstance(per_stimulus, bool) or not isinstance(per_stimulus, int) or not 1 <= per_stimulus <= MAX_PER_STIMULUS:

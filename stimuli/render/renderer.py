@@ -37,7 +37,6 @@ owner closes it (a MovieRenderer closes the one it opened).
 from __future__ import annotations
 
 import math
-from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -62,9 +61,9 @@ def linear(srgb) -> np.ndarray:
     return np.asarray(srgb, float) ** 2
 
 
-@cache
 def _renderer_class(platform: str):
-    """pyrender.Renderer with the changes listed in the module docstring (pyrender imported for ``platform``)."""
+    """pyrender.Renderer with the changes listed in the module docstring (pyrender imported for ``platform``): a
+    class made for each RenderContext (a few class statements; a context serves many movies)."""
     pyrender = load_pyrender(platform)
     from OpenGL import GL
     from pyrender.shader_program import ShaderProgram, ShaderProgramCache

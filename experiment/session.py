@@ -136,6 +136,9 @@ def prepare(
         if participant is None:
             raise InputError("--participant", None, "expected a participant id for a simulated session")
         observer = SimulatedObserver(participant, seed)
+    if resume and not Path(db_path).exists():  # nothing to resume: refused before a database file is made
+        detail = f"no session of participant {participant!r} in {str(db_path)!r} (no such file)"
+        raise InputError("--resume", None, detail)
     db = SessionDB(db_path, tuple(f.column for f in protocol.fields))
     try:
         return _open(protocol, stimuli, db, participant, values, resume, simulate, observer, order_list, test)

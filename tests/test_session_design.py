@@ -311,3 +311,12 @@ def _list(path: Path) -> int:
     from morphlab.experiment.trials import assign_list
 
     return assign_list(load_protocol(path), "P01")
+
+
+def test_resume_without_a_database_makes_none(two_sets, tmp_path):
+    """--resume of a database that does not exist: refused, and no database file is left (found by the writers'
+    property suite: an exit 2 changes nothing)."""
+    kata, loco = two_sets
+    with pytest.raises(InputError, match="no session of participant 'P01' in .*no such file"):
+        prepare(PAPER, [kata, loco], tmp_path / "none.db", "P01", INFO, resume=True)
+    assert list(tmp_path.iterdir()) == []

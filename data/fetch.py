@@ -23,7 +23,7 @@ from pathlib import Path
 
 from morphlab.data.registry import DataFile, Dataset, cache_dir, load_registry
 from morphlab.errors import InputError
-from morphlab.output import Lock, _writable, os_errors
+from morphlab.output import Lock, os_errors, writable
 
 STAGING = ".morphlab-download"  # pooch's working folder inside the destination: ours alone
 LOCK = ".morphlab-fetch.lock"
@@ -99,7 +99,7 @@ def _check_dest(dest: Path) -> None:
     existing = next(p for p in (dest, *dest.parents) if p.exists() or p == Path(p.anchor))
     if not existing.is_dir():
         raise InputError("--dest", None, f"expected a folder, found the file {str(existing)!r}")
-    if not _writable(existing):
+    if not writable(existing):
         raise InputError("--dest", None, f"expected a writable folder, {str(existing)!r} is read-only")
 
 
@@ -126,7 +126,7 @@ def _plan(dest: Path, datasets: list[Dataset]) -> tuple[list[tuple[Dataset, Data
                 cached += 1
             else:
                 todo.append((ds, entry))
-        if any(d is ds for d, _ in todo) and folder.is_dir() and not _writable(folder):
+        if any(d is ds for d, _ in todo) and folder.is_dir() and not writable(folder):
             raise InputError("--dest", None, f"expected a writable folder, {str(folder)!r} is read-only")
     return todo, cached
 

@@ -104,7 +104,7 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
-def _writable(path: Path) -> bool:
+def writable(path: Path) -> bool:
     """Writable by this process and not marked read-only: root may write anywhere, but a file or folder whose
     owner took every write bit away is one the lab means to keep (an atomic rename would replace it)."""
     return os.access(path, os.W_OK) and bool(path.stat().st_mode & 0o222)
@@ -129,7 +129,7 @@ def check_output_file(
     if not parent.is_dir():
         found = "a file" if parent.exists() else "nothing"
         raise InputError(where, None, f"expected an existing folder for {str(out)!r}, found {found} at {str(parent)!r}")
-    if not _writable(parent) or (out.exists() and not _writable(out)):
+    if not writable(parent) or (out.exists() and not writable(out)):
         raise InputError(where, None, f"expected a writable location, {str(out)!r} cannot be written (read-only)")
     for given in inputs:
         if _same_file(out, Path(given)) or out.resolve() == Path(given).resolve():
@@ -329,7 +329,7 @@ class RunFolder:
             raise InputError(
                 self.where, None, f"cannot create the folder {str(self.folder)!r}: {exc.strerror}"
             ) from None
-        if not _writable(self.folder):
+        if not writable(self.folder):
             raise InputError(self.where, None, f"expected a writable folder, {str(self.folder)!r} is not")
         with os_errors(self.folder / LOCK, "lock the folder"):
             if not self._lock.acquire():

@@ -33,7 +33,7 @@ from morphlab.experiment.timing import FrameStats
 from morphlab.output import from_spreadsheet, is_complete
 from tests.session_harness import REPO, session_command, xdisplay  # noqa: F401  (a fixture)
 from tests.stimset import PAPER_IDS, make_set
-from tests.test_export_safety import FIELDS, make_db
+from tests.test_export_safety import FIELDS, _one_line, _tree, make_db
 
 IDS = ("loco_walk", "loco_limp", "loco_pca")
 END_SCALE = """
@@ -71,23 +71,6 @@ def _query(db: Path, sql: str, params: tuple = ()) -> list[tuple]:
         return con.execute(sql, params).fetchall()
     finally:
         con.close()
-
-
-def _tree(root: Path) -> dict[str, bytes]:
-    """Every file's bytes, SQLite's -shm (the shared-memory index every reader updates) as b''."""
-    return {
-        p.relative_to(root).as_posix(): b"" if p.name.endswith("-shm") else p.read_bytes()
-        for p in sorted(root.rglob("*"))
-        if p.is_file()
-    }
-
-
-def _one_line(capsys, *needles) -> str:
-    err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
-    for n in needles:
-        assert str(n) in err, err
-    return err
 
 
 def _book(out: Path) -> dict[tuple[str, str], dict[str, str]]:

@@ -29,7 +29,7 @@ _EXPORTS = {
     "read_responses": ".responses",
     "write_responses": ".responses",
     "check_responses": ".responses",
-    "sqlite_schema": ".responses",
+    "sqlite_schema": "morphlab.responses",  # the contract of the record (the session writes it)
     "code_reports": ".free_reports",
     "cohen_kappa": ".free_reports",
     "simulate_study": ".simulate",

@@ -43,7 +43,7 @@ def _include(text: str) -> frozenset[str]:
 def register(jobs) -> None:
     p = jobs.add_parser(
         "analyze",
-        help="run the ANOVAs of an analysis plan on response data",
+        help="run the analyses of a plan (ANOVAs, mixed models) on response data",
         description="Run every analysis of a plan on tidy response data (CSV or SQLite, "
         "format in analysis/README.md) and write CSV tables, tables.txt, "
         "figures and a self-contained report.html into an output folder of its own "
@@ -94,7 +94,7 @@ def register(jobs) -> None:
         metavar="WHAT",
         help="analyse what is left out by default, a comma list of: test (participants of --test sessions), "
         "simulated (simulated observers beside real participants), flagged (answers of flagged movie showings "
-        "that the plan's [exclude].flagged_trials leaves out)",
+        "that the plan's exclude.flagged_trials leaves out)",
     )
     # one line on stderr for every usage error, like the InputErrors below (the usage is in --help)
     p.error = lambda message: p.exit(2, f"morphlab analyze: {message} (see morphlab analyze --help)\n")

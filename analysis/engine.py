@@ -25,6 +25,7 @@ import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import reduce
+from typing import Literal, TypedDict, get_args
 
 import numpy as np
 import pandas as pd
@@ -33,8 +34,7 @@ from scipy import stats
 from morphlab.errors import InputError
 
 ZERO_SS = 1e-20  # sums of squares below this share of sum(y²) are rounding noise of an exact zero
-COLUMNS = (
-    "effect",
+Statistic = Literal[
     "SS",
     "df1",
     "df2",
@@ -53,7 +53,34 @@ COLUMNS = (
     "mauchly_p",
     "SS_error",
     "MSE",
-)
+]
+STATISTICS: tuple[Statistic, ...] = get_args(Statistic)  # the table's columns after "effect", in order
+COLUMNS = ("effect", *STATISTICS)
+
+
+class BatchResult(TypedDict):
+    """`anova_batch`'s result: the effects, their degrees of freedom (n_effects,), and every other statistic of
+    every dataset (n_datasets, n_effects); the keys after ``effects`` are `STATISTICS`."""
+
+    effects: tuple[str, ...]
+    SS: np.ndarray
+    df1: np.ndarray
+    df2: np.ndarray
+    MS: np.ndarray
+    F: np.ndarray
+    p: np.ndarray
+    eta2_p: np.ndarray
+    eta2_g: np.ndarray
+    eps_GG: np.ndarray
+    eps_HF: np.ndarray
+    p_GG: np.ndarray
+    p_HF: np.ndarray
+    df1_GG: np.ndarray
+    df2_GG: np.ndarray
+    mauchly_W: np.ndarray
+    mauchly_p: np.ndarray
+    SS_error: np.ndarray
+    MSE: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -178,7 +205,7 @@ def anova(
         source=source,
     )
     table = pd.DataFrame({"effect": list(out["effects"])})
-    for col in COLUMNS[1:]:
+    for col in STATISTICS:
         table[col] = np.broadcast_to(out[col], (1, len(out["effects"])))[0]
     no_error = table.loc[table["SS_error"] == 0, "effect"].tolist()
     notes = (
@@ -205,7 +232,7 @@ def anova_batch(
     observed: Sequence[str] = (),
     correction: bool = True,
     source: str = "anova_batch",
-) -> dict:
+) -> BatchResult:
     """Many datasets of one design in one vectorised call (the engine behind `anova` and the power analysis).
 
     Parameters
@@ -225,10 +252,10 @@ def anova_batch(
 
     Returns
     -------
-    dict
-        "effects" (tuple of names, afex order), "df1", "df2" of shape (n_effects,), and "SS", "F", "p",
-        "eta2_p", "eta2_g", "eps_GG", "eps_HF", "p_GG", "p_HF", "df1_GG", "df2_GG", "mauchly_W", "mauchly_p",
-        "SS_error", "MSE" of shape (n_datasets, n_effects).
+    BatchResult
+        A dict: "effects" (tuple of names, afex order), "df1", "df2" of shape (n_effects,), and "SS", "MS", "F",
+        "p", "eta2_p", "eta2_g", "eps_GG", "eps_HF", "p_GG", "p_HF", "df1_GG", "df2_GG", "mauchly_W",
+        "mauchly_p", "SS_error", "MSE" of shape (n_datasets, n_effects).
 
     Examples
     --------
@@ -298,10 +325,13 @@ def anova_batch(
     resid = z_err.T @ t  # (D, df_err, K)
     hyp = {b: zb[b].T @ t for b in b_terms}  # (D, df_B, K)
 
-    names, df1, df2, cols = [], [], [], {c: [] for c in COLUMNS[1:] if c not in ("df1", "df2", "eta2_g")}
+    names: list[str] = []
+    df1: list[int] = []
+    df2: list[int] = []
+    cols: dict[Statistic, list[np.ndarray]] = {c: [] for c in STATISTICS if c not in ("df1", "df2", "eta2_g")}
     sse_strata = []
-    observed = set(observed)
-    is_obs = []
+    observed_set = set(observed)
+    is_obs: list[bool] = []
     # Sums of squares at rounding level are exact zeros (e.g. constant ratings): F is then inf or
     # NaN, not a ratio of rounding errors.
     tiny = ZERO_SS * np.sum(y**2, axis=(1, 2))  # (D,)
@@ -323,7 +353,9 @@ def anova_batch(
             d1 = p_w * zb[b].shape[1]
             d2 = p_w * df_err
             names.append(":".join([between_names[i] for i in b] + [within_names[i] for i in w]))
-            is_obs.append(any(between_names[i] in observed for i in b) or any(within_names[i] in observed for i in w))
+            is_obs.append(
+                any(between_names[i] in observed_set for i in b) or any(within_names[i] in observed_set for i in w)
+            )
             df1.append(d1)
             df2.append(d2)
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -336,22 +368,43 @@ def anova_batch(
                 cols["eta2_p"].append(ss / (ss + sse))
             cols["SS_error"].append(sse)
             cols["MSE"].append(sse / d2)
-            eps = [gg, hf] if correction else [np.full_like(sse, np.nan)] * 2
-            for label, e in zip(("GG", "HF"), eps, strict=True):
-                cols[f"eps_{label}"].append(e)
-                cols[f"p_{label}"].append(stats.f.sf(f_val, e * d1, e * d2))
-            cols["df1_GG"].append(eps[0] * d1)
-            cols["df2_GG"].append(eps[0] * d2)
+            eps_gg, eps_hf = (gg, hf) if correction else (np.full_like(sse, np.nan),) * 2
+            cols["eps_GG"].append(eps_gg)
+            cols["p_GG"].append(stats.f.sf(f_val, eps_gg * d1, eps_gg * d2))
+            cols["eps_HF"].append(eps_hf)
+            cols["p_HF"].append(stats.f.sf(f_val, eps_hf * d1, eps_hf * d2))
+            cols["df1_GG"].append(eps_gg * d1)
+            cols["df2_GG"].append(eps_gg * d2)
             cols["mauchly_W"].append(mw)
             cols["mauchly_p"].append(mp)
     out = {k: np.stack(v, axis=1) for k, v in cols.items()}
     # Generalised eta squared (afex "ges"): every stratum's error plus the observed effects.
-    is_obs = np.array(is_obs)
-    denom = np.sum(sse_strata, axis=0)[:, None] + np.sum(out["SS"] * is_obs, axis=1, keepdims=True)
+    obs = np.array(is_obs)
+    ss = out["SS"]
+    denom = np.sum(sse_strata, axis=0)[:, None] + np.sum(ss * obs, axis=1, keepdims=True)
     with np.errstate(divide="ignore", invalid="ignore"):
-        out["eta2_g"] = out["SS"] / (out["SS"] + denom - out["SS"] * is_obs)
-    out.update(effects=tuple(names), df1=np.array(df1, float), df2=np.array(df2, float))
-    return out
+        eta2_g = ss / (ss + denom - ss * obs)
+    return BatchResult(
+        effects=tuple(names),
+        SS=ss,
+        df1=np.array(df1, float),
+        df2=np.array(df2, float),
+        MS=out["MS"],
+        F=out["F"],
+        p=out["p"],
+        eta2_p=out["eta2_p"],
+        eta2_g=eta2_g,
+        eps_GG=out["eps_GG"],
+        eps_HF=out["eps_HF"],
+        p_GG=out["p_GG"],
+        p_HF=out["p_HF"],
+        df1_GG=out["df1_GG"],
+        df2_GG=out["df2_GG"],
+        mauchly_W=out["mauchly_W"],
+        mauchly_p=out["mauchly_p"],
+        SS_error=out["SS_error"],
+        MSE=out["MSE"],
+    )
 
 
 def wide_data(
@@ -397,7 +450,7 @@ def wide_data(
         if missing.any():
             raise InputError(
                 source,
-                f"row {data.index[np.argmax(missing)]}, column '{col}'",
+                f"row {data.index[int(np.argmax(missing))]}, column '{col}'",
                 "expected a factor level or subject id, found a missing value",
             )
     levels = {f: _levels(data[f]) for f in within + between}
@@ -441,7 +494,7 @@ def wide_data(
             f"subject '{subj_ids[s]}'" + (f", cell {where}" if where else ""),
             f"{counts[s, c]} rows for one subject and cell, expected one (pass aggregate=True to average them)",
         )
-    complete = (counts > 0).all(axis=1)
+    complete = np.asarray((counts > 0).all(axis=1))  # (numpy's stubs: all over an axis may be a scalar)
     if not complete.any():
         raise InputError(
             source,
@@ -476,7 +529,7 @@ def _rare_levels(counts: np.ndarray, within: list[str], levels: dict, subj_ids) 
     per = counts.reshape(len(subj_ids), *shape) > 0
     found = []
     for k, f in enumerate(within):
-        has = per.any(axis=tuple(1 + j for j in range(len(within)) if j != k))  # (subjects, levels of f)
+        has = np.asarray(per.any(axis=tuple(1 + j for j in range(len(within)) if j != k)))  # (subjects, levels of f)
         n = has.sum(axis=0)
         for i in np.flatnonzero(n < n.max()):
             who = ", ".join(map(str, subj_ids[has[:, i]][:3])) + (", ..." if n[i] > 3 else "")
@@ -531,7 +584,7 @@ def _numeric(col: pd.Series, dv: str, source: str) -> np.ndarray:
     else:
         bad = col.map(lambda v: not (pd.isna(v) or (isinstance(v, numbers.Real) and not isinstance(v, bool))))
         if bad.any():
-            i = bad.to_numpy().argmax()
+            i = int(bad.to_numpy().argmax())
             raise InputError(source, f"row {col.index[i]}, column '{dv}'", f"expected a number, found {col.iloc[i]!r}")
         values = col.to_numpy(dtype=float, na_value=np.nan)
     if np.isinf(values).any():
@@ -567,12 +620,9 @@ def _helmert(n: int) -> np.ndarray:
 
 def _within_basis(levels: tuple[int, ...], terms) -> np.ndarray:
     """(K, K) orthonormal basis of the cells, grouped by within term (columns of _term_columns)."""
+    one: np.ndarray = np.ones((1, 1))
     blocks = [
-        reduce(
-            np.kron,
-            [(_helmert(n) if i in t else np.full((n, 1), n**-0.5)) for i, n in enumerate(levels)],
-            np.ones((1, 1)),
-        )
+        reduce(np.kron, [(_helmert(n) if i in t else np.full((n, 1), n**-0.5)) for i, n in enumerate(levels)], one)
         for t in terms
     ]
     return np.hstack(blocks)

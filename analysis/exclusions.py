@@ -12,11 +12,11 @@ Leaving out (`leave_out`), in this order, each step counting what it leaves out 
 1. participants of ``session run --test`` sessions (``test = yes``), unless ``include`` has ``"test"``;
 2. simulated observers (``simulated = yes``) when the data also hold real participants, unless ``include`` has
    ``"simulated"``; data of simulated observers alone are analysed (under the report's SIMULATED banner);
-3. the plan's ``[exclude].participants``;
+3. the plan's ``exclude.participants``;
 4. the plan's ``[[exclude.rules]]`` in the order written: level ``"row"`` leaves out the rows whose column lies
    below ``below`` or above ``above`` (empty cells never match) or equals one of ``equals``; level
    ``"participant"`` leaves out every row of a participant with such a row;
-5. with ``[exclude].flagged_trials = true`` (and unless ``include`` has ``"flagged"``), every answer of a movie
+5. with ``exclude.flagged_trials = true`` (and unless ``include`` has ``"flagged"``), every answer of a movie
    showing whose timing was flagged: its ratings and its free report, since both are about the movie as it was
    shown. This needs movie timing in every file (an InputError names a file without it).
 
@@ -37,6 +37,7 @@ import pandas as pd
 
 from morphlab.analysis import responses as rsp
 from morphlab.errors import InputError
+from morphlab.responses import SQLITE_SUFFIXES
 
 if TYPE_CHECKING:
     from morphlab.analysis.plan import ExcludeRule, Plan
@@ -67,7 +68,7 @@ class Data:
 class Excluded:
     """What one step of `leave_out` left out."""
 
-    rule: str  # "test", "simulated", "[exclude].participants", "exclude.rules[0]", "[exclude].flagged_trials"
+    rule: str  # "test", "simulated", "exclude.participants", "exclude.rules[0]", "exclude.flagged_trials"
     what: str  # why, in words
     level: str  # "participant", "row" or "showing"
     participants: tuple[str, ...]  # whose rows were left out
@@ -182,7 +183,7 @@ def read_data(paths: str | Path | Iterable[str | Path]) -> Data:
                 "merge), a copy of a file is given once",
             )
         owner.update(dict.fromkeys(ids, path))
-        timing = rsp.timing_flags(path) if path.suffix.lower() in rsp.SQLITE_SUFFIXES else None
+        timing = rsp.timing_flags(path) if path.suffix.lower() in SQLITE_SUFFIXES else None
         if timing is None:
             timing = _flag_column(frame)
         if timing is None:
@@ -238,7 +239,7 @@ def leave_out(plan: Plan, data: Data, include: Iterable[str] = ()) -> tuple[pd.D
         raise InputError(
             data.untimed[0],
             None,
-            f"the plan {name} leaves out the answers of flagged movie showings ([exclude].flagged_trials = true), "
+            f"the plan {name} leaves out the answers of flagged movie showings (exclude.flagged_trials = true), "
             "which needs each showing's movie timing: a session database (its trials table) or a timing_flag "
             "column; this file has neither (set flagged_trials = false, or analyse the session database)",
         )
@@ -278,11 +279,11 @@ def leave_out(plan: Plan, data: Data, include: Iterable[str] = ()) -> tuple[pd.D
                 f"together with {real} real participant(s)"
             )
     if spec.participants:
-        drop(frame["participant"].isin(spec.participants), "[exclude].participants",
-             f"named in [exclude].participants of the plan {name}", "participant")  # fmt: skip
+        drop(frame["participant"].isin(spec.participants), "exclude.participants",
+             f"named in exclude.participants of the plan {name}", "participant")  # fmt: skip
         absent = [p for p in spec.participants if p not in set(data.frame["participant"])]
         if absent:
-            notes.append(f"[exclude].participants of the plan {name} names {', '.join(absent)}: not in the data")
+            notes.append(f"exclude.participants of the plan {name} names {', '.join(absent)}: not in the data")
     for rule in spec.rules:
         hit = _matches(rule, frame)
         if rule.level == "participant":
@@ -296,8 +297,8 @@ def leave_out(plan: Plan, data: Data, include: Iterable[str] = ()) -> tuple[pd.D
     in_flagged = shown.isin(keys)
     answers = Counter(shown[in_flagged])  # showing -> its answer rows still in the data
     if leave_flagged:
-        drop(in_flagged, "[exclude].flagged_trials",
-             f"the answers of {len(answers)} movie showing(s) whose timing was flagged ([exclude].flagged_trials); "
+        drop(in_flagged, "exclude.flagged_trials",
+             f"the answers of {len(answers)} movie showing(s) whose timing was flagged (exclude.flagged_trials); "
              "--include flagged analyses them", "showing")  # fmt: skip
     kept = "analysed (--include flagged)" if spec.flagged_trials else "analysed"
     flagged["answers"] = [

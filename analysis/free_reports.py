@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from morphlab.analysis import responses as rsp
 from morphlab.analysis.csvfile import read_cells, stripped
 from morphlab.errors import InputError
+from morphlab.responses import PARTICIPANT_FIELDS
 
 UNIT = ("participant", "block", "stimulus")  # one coded report = one participant's report on one movie
 _UMLAUTS = str.maketrans({"ä": "ae", "ö": "oe", "ü": "ue"})
@@ -277,5 +277,5 @@ def by_level_table(coded: pd.DataFrame, spec: FreeReportSpec, coding: str = "key
 
 def participants_of(data: pd.DataFrame) -> pd.DataFrame:
     """One row per participant with the participant fields present."""
-    cols = ["participant", *(c for c in rsp.PARTICIPANT_FIELDS if c in data.columns)]
+    cols = ["participant", *(c for c in PARTICIPANT_FIELDS if c in data.columns)]
     return data[cols].drop_duplicates("participant").reset_index(drop=True)

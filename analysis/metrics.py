@@ -70,7 +70,7 @@ def set_metrics(folder: Path) -> pd.DataFrame:
         stored = entry.data.get("metrics") or {}
         if not isinstance(stored, dict):
             raise InputError(source, f"stimulus {entry.id}.metrics", f"expected a table of metrics, found {stored!r}")
-        row = {"stimulus": entry.id, "method": entry.method}
+        row: dict[str, str | float] = {"stimulus": entry.id, "method": entry.method}
         for name, value in stored.items():
             where = f"stimulus {entry.id}.metrics.{name}"
             if name in row:
@@ -109,7 +109,7 @@ def correlation_table(means: pd.DataFrame, metrics: pd.DataFrame) -> pd.DataFram
         for metric in metric_columns(metrics):
             ok = part[metric].notna()
             x, y = part.loc[ok, metric].to_numpy(), part.loc[ok, "mean"].to_numpy()
-            row = dict(
+            row: dict[str, object] = dict(
                 block=block,
                 scale=scale,
                 metric=metric,

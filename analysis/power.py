@@ -168,4 +168,11 @@ def plan_power(
         table = simulate_power(model, subjects, within, spec.between, n_sims, alpha, seed + k, cells=cells)
         table.insert(0, "analysis", spec.id)
         tables.append(table.assign(subjects=label))
+    if not tables:
+        covered = ", ".join(f"{b}/{s}" for b, s in scales)
+        raise InputError(
+            plan.source,
+            "anova",
+            f"expected an ANOVA of a block and scale the power model covers ({covered}), found none",
+        )
     return pd.concat(tables, ignore_index=True)

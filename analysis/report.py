@@ -12,6 +12,8 @@ from __future__ import annotations
 import base64
 import html
 import io
+import itertools
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -19,9 +21,10 @@ import pandas as pd
 from matplotlib.figure import Figure  # not pyplot: rendering never touches the user's backend
 from matplotlib.ticker import MaxNLocator
 
-from morphlab.analysis import responses as rsp
 from morphlab.analysis.engine import format_effect, format_p
-from morphlab.analysis.plan import FIGURE_METRICS, AnovaOutcome, MetricsOutcome, PlanResult
+from morphlab.analysis.plan import FIGURE_METRICS, AnovaOutcome, MetricsOutcome, ModelOutcome, PlanResult
+from morphlab.analysis.plan.models import effects
+from morphlab.responses import SCALE_POINTS
 
 SIMULATED = "SIMULATED DATA: these responses come from simulated observers (analysis/simulate.py), not from people."
 MIXED = (
@@ -29,6 +32,7 @@ MIXED = (
     "(analysis/simulate.py), analysed with the real ones on request (--include simulated)."
 )
 MAUCHLY_ALPHA = 0.05
+TITLE_CHARS_PER_INCH = 11  # characters of a 9-point figure title per inch of figure width
 
 
 # --- text ----------------------------------------------------------------------------------
@@ -64,6 +68,7 @@ def repetition_text(res: PlanResult) -> str:
         f"Each movie was shown up to {res.repetitions} times to a participant (column repetition): a participant's "
         "ratings of one movie (and part) were averaged over its showings, then over the movies of a design cell, "
         "before the cell means and the ANOVAs."
+        + (" The mixed models take every showing's rating, nothing averaged." if res.models else "")
     )
 
 
@@ -122,6 +127,85 @@ def posthoc_rows(table: pd.DataFrame) -> list[str]:
     ]
 
 
+MODEL_NAMES = {"lmm": "linear mixed model (lmm)", "clmm": "cumulative-link mixed model (clmm)"}
+TRIAL_ROWS = "every rating row, nothing averaged: one per participant, stimulus, part and showing, after the exclusions"
+
+
+def model_head(o: ModelOutcome) -> str:
+    """What was fitted, in one line: the model, its estimation, the formula and the rows it saw."""
+    r = o.result
+    how = ("REML" if r.reml else "ML") if o.spec.model == "lmm" else f"{r.link} link, {r.method}"
+    groups = ", ".join(f"{g} {n}" for g, n in r.n_groups.items())
+    return f"{MODEL_NAMES[o.spec.model]}, {how}: {r.formula}; {r.n_obs} ratings (levels: {groups})"
+
+
+def variance_rows(o: ModelOutcome) -> list[str]:
+    """The variance components, one line each (lmm: also the correlations of a random intercept and slopes)."""
+    v = o.result.variance
+    if o.spec.model == "clmm":
+        return [f"{r.group}: (Intercept): variance = {r.variance:.3f}, SD = {r.sd:.3f}" for r in v.itertuples()]
+    out = []
+    for r in v.itertuples():
+        if isinstance(r.var2, str):
+            out.append(f"{r.group}: corr({r.var1}, {r.var2}) = {_r(r.sd_or_corr)}")
+        else:
+            name = r.group if r.group == "Residual" else f"{r.group}: {r.var1}"
+            out.append(f"{name}: variance = {r.variance:.3f}, SD = {r.sd_or_corr:.3f}")
+    return out
+
+
+def tests_text(o: ModelOutcome) -> list[str]:
+    """Each effect's test in APA style: F with Satterthwaite df (lmm) or the likelihood-ratio chi-square (clmm)."""
+    if o.spec.model == "clmm":
+        return [f"χ²({r.df}) = {r.chisq:.2f}, {format_p(r.p)}" for r in o.result.lrt.itertuples()]
+    return [f"F({r.num_df:.0f}, {r.den_df:.2f}) = {r.F:.2f}, {format_p(r.p)}" for r in o.result.anova.itertuples()]
+
+
+def _levels_text(row: dict, factors) -> str:
+    """The factor levels of one row of marginal means (factors averaged over are empty there)."""
+    return " / ".join(row[f] for f in factors if isinstance(row[f], str))
+
+
+def model_text(o: ModelOutcome) -> str:
+    """One mixed model as text: the fit, its tests, variance components, means or probabilities, warnings."""
+    r, factors = o.result, list(o.spec.factors)
+    lines = [f"{o.spec.id}: {o.spec.title}", f"  {model_head(o)}"]
+    lines.append(f"  data: block '{o.spec.block}', scale '{o.spec.scale}': {TRIAL_ROWS}")
+    lines.append(f"  contrasts: {r.contrasts}")
+    if o.spec.paper:
+        lines.append(f"  paper: {o.spec.paper}")
+    lines += [f"  warning: {w}" for w in r.warnings]
+    if o.spec.model == "lmm":
+        lines.append("  type III F tests, Satterthwaite df:")
+    else:
+        lines.append("  likelihood-ratio tests (each term against the model without it):")
+    tests = o.result.anova if o.spec.model == "lmm" else o.result.lrt
+    lines += [f"    {e}: {t}" for e, t in zip(tests["effect"], tests_text(o), strict=True)]
+    lines += ["  variance components:"] + [f"    {v}" for v in variance_rows(o)]
+    if o.spec.model == "lmm":
+        lines.append("  estimated marginal means (SE, Satterthwaite df, 95% CI):")
+        lines += [
+            f"    {m['effect']} {_levels_text(m, factors)}: {m['emmean']:.2f} (SE {m['se']:.3f}, df {m['df']:.1f}) "
+            f"[{m['lower']:.2f}, {m['upper']:.2f}]"
+            for m in o.emmeans.to_dict("records")
+        ]
+        lines.append("  pairwise contrasts of each factor's means (Holm-adjusted within the factor):")
+        lines += [
+            f"    {c.contrast}: {c.estimate:.2f} (SE {c.se:.3f}), t({c.df:.1f}) = {c.t:.2f}, "
+            f"{format_p(c.p).replace('p', 'p_holm', 1)}"
+            for c in o.contrasts.itertuples()
+        ]
+    else:
+        lines.append(
+            "  thresholds: " + ", ".join(f"{t.threshold} = {t.estimate:.2f}" for t in r.thresholds.itertuples())
+        )
+        lines.append("  predicted category probabilities (random effects at 0; 95% CI):")
+        for key, part in r.probabilities.groupby(factors, sort=False):
+            cells = ", ".join(f"{p.rating}: {p.prob:.2f} [{p.lower:.2f}, {p.upper:.2f}]" for p in part.itertuples())
+            lines.append(f"    {' / '.join(map(str, key if isinstance(key, tuple) else (key,)))}: {cells}")
+    return "\n".join(lines)
+
+
 def text_report(res: PlanResult, power: pd.DataFrame | None = None, run=None) -> str:
     """All results as plain text (the readable form of the CSV tables); run: the output RunFolder (its id and
     start time head the text, as in report.html, so that the two are seen to come from one run)."""
@@ -154,6 +238,7 @@ def text_report(res: PlanResult, power: pd.DataFrame | None = None, run=None) ->
             ]
         out.append("")
     out += [anova_text(o) + "\n" for o in res.anovas]
+    out += [model_text(o) + "\n" for o in res.models]
     for p in res.posthocs:
         out += [f"{p.spec.id}: {p.spec.title}"] + ([f"  paper: {p.spec.paper}"] if p.spec.paper else [])
         out += ["  " + line for line in posthoc_rows(p.table)] + [""]
@@ -219,22 +304,25 @@ def _png(fig: Figure) -> bytes:
     return buf.getvalue()
 
 
-def anova_plot(o: AnovaOutcome) -> Figure:
-    """Cell means with 95% CIs: x = levels of the first factor (within first), one line per other combination,
-    both in the plan's level order. Every interval is drawn to its true ends: the axis reaches past the rating
-    scale when an interval does (few subjects, high variance), the scale's range stays marked by a band."""
-    x_factor, *others = [*o.spec.within, *o.spec.between]
-    s = o.summary
-    levels = list(o.cells[x_factor].cat.categories)
-    fig = Figure(figsize=(max(5.0, 0.9 * len(levels) + 2), 3.4), layout="constrained")
+def means_plot(means: pd.DataFrame, factors: list[str], levels: dict[str, list], title: str, ylabel: str) -> Figure:
+    """Means with 95% intervals (columns mean, ci_low, ci_high): x = levels of the first factor, one line per
+    combination of the others, both in the order of `levels` (factor -> its levels). Every interval is drawn to
+    its true ends: the axis reaches past the rating scale when an interval does (few subjects, high variance),
+    the scale's range stays marked by a band."""
+    x_factor, *others = factors
+    s = means.astype({f: pd.CategoricalDtype(levels[f]) for f in factors})
+    order = levels[x_factor]
+    width = max(5.0, 0.9 * len(order) + 2)
+    fig = Figure(figsize=(width, 3.4), layout="constrained")
+    title = textwrap.fill(title, int(TITLE_CHARS_PER_INCH * width))  # a long title wraps, never runs off the page
     ax = fig.subplots()
     series = s.groupby(others, sort=True, observed=True) if others else [((), s)]  # sorted: categories' order
     n_series = s.groupby(others, observed=True).ngroups if others else 1
     offsets = np.linspace(-0.12, 0.12, n_series) if n_series > 1 else [0.0]
     for k, (key, part) in enumerate(series):
         key = key if isinstance(key, tuple) else (key,)
-        part = part.set_index(x_factor).reindex(levels)
-        x = np.arange(len(levels)) + offsets[k]
+        part = part.set_index(x_factor).reindex(order)
+        x = np.arange(len(order)) + offsets[k]
         ax.errorbar(
             x,
             part["mean"],
@@ -243,27 +331,90 @@ def anova_plot(o: AnovaOutcome) -> Figure:
             capsize=3,
             label=" / ".join(map(str, key)) or "all",
         )
-    ax.set_xticks(np.arange(len(levels)), [str(v) for v in levels], rotation=20, ha="right", fontsize=8)
-    ax.set_ylabel(f"{o.spec.scale} (mean, 95% CI)")
+    ax.set_xticks(np.arange(len(order)), [str(v) for v in order], rotation=20, ha="right", fontsize=8)
+    ax.set_ylabel(ylabel)
     low = np.nanmin([1.0, s["ci_low"].min()])  # NaN ends (one subject in a cell) draw no bar
-    high = np.nanmax([float(rsp.SCALE_POINTS), s["ci_high"].max()])
+    high = np.nanmax([float(SCALE_POINTS), s["ci_high"].max()])
     pad = 0.05 * (high - low)
     ax.set_ylim(low - pad, high + pad)
-    ax.axhspan(1, rsp.SCALE_POINTS, color="0.92", zorder=0)
-    if low < 1 or high > rsp.SCALE_POINTS:
-        ax.set_title(
-            f"{o.spec.title}\n(grey band: the rating scale 1-{rsp.SCALE_POINTS}; CIs reach past it)", fontsize=9
-        )
+    ax.axhspan(1, SCALE_POINTS, color="0.92", zorder=0)
+    if low < 1 or high > SCALE_POINTS:
+        ax.set_title(f"{title}\n(grey band: the rating scale 1-{SCALE_POINTS}; CIs reach past it)", fontsize=9)
     else:
-        ax.set_title(o.spec.title, fontsize=9)
+        ax.set_title(title, fontsize=9)
     if others:
         ax.legend(fontsize=7, title=" / ".join(others), title_fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
     return fig
 
 
+def anova_plot(o: AnovaOutcome) -> Figure:
+    """Cell means with 95% CIs of the subjects' cell values (`means_plot`), in the plan's level order."""
+    factors = [*o.spec.within, *o.spec.between]
+    levels = {f: list(o.cells[f].cat.categories) for f in factors}
+    return means_plot(o.summary, factors, levels, o.spec.title, f"{o.spec.scale} (mean, 95% CI)")
+
+
 def anova_figure(o: AnovaOutcome) -> bytes:
     """`anova_plot` as PNG."""
     return _png(anova_plot(o))
+
+
+def probability_plot(probs: pd.DataFrame, factors: list[str], levels: dict[str, list], title: str) -> Figure:
+    """Predicted probability of each rating with 95% intervals: x = the rating categories, one series per level
+    of the first factor, one panel per combination of the other factors (levels in the order of `levels`)."""
+    x_factor, *others = factors
+    panels = list(itertools.product(*(levels[f] for f in others)))
+    ratings = list(dict.fromkeys(probs["rating"]))
+    ncols = min(3, len(panels))
+    nrows = -(-len(panels) // ncols)
+    fig = Figure(figsize=(3.4 * ncols + 1.6, 2.6 * nrows + 0.6), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False, sharey=True)
+    series = levels[x_factor]
+    offsets = np.linspace(-0.25, 0.25, len(series)) if len(series) > 1 else [0.0]
+    top = min(1.0, 1.1 * float(probs["upper"].max()))
+    for ax, key in zip(axes.flat, panels, strict=False):
+        part = probs
+        for f, v in zip(others, key, strict=True):
+            part = part[part[f] == v]
+        for k, level in enumerate(series):
+            p = part[part[x_factor] == level].set_index("rating").reindex(ratings)
+            ax.errorbar(
+                np.arange(len(ratings)) + offsets[k],
+                p["prob"],
+                yerr=[p["prob"] - p["lower"], p["upper"] - p["prob"]],
+                marker="o",
+                markersize=3,
+                capsize=2,
+                linewidth=1,
+                color=f"C{k}",
+                label=str(level),
+            )
+        ax.set_xticks(np.arange(len(ratings)), ratings)
+        ax.set_xlabel("rating", fontsize=8)
+        ax.set_ylim(0, top)
+        ax.tick_params(labelsize=7)
+        ax.grid(axis="y", alpha=0.3)
+        ax.set_title(" / ".join(f"{f} {v}" for f, v in zip(others, key, strict=True)), fontsize=8)
+    for ax in axes.flat[len(panels) :]:
+        ax.set_visible(False)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("predicted probability\n(95% CI)", fontsize=8)
+    fig.suptitle(f"{title}\n(random effects at 0)", fontsize=9)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, title=x_factor, loc="outside right center", fontsize=7, title_fontsize=7)
+    return fig
+
+
+def model_plot(o: ModelOutcome) -> Figure:
+    """lmm: the estimated marginal means of every cell with 95% CIs (`means_plot`); clmm: the predicted
+    probability of each rating per cell with 95% CIs (`probability_plot`); levels in the plan's order."""
+    factors = list(o.spec.factors)
+    levels = {f: list(o.rows[f].cat.categories) for f in factors}
+    if o.spec.model == "clmm":
+        return probability_plot(o.result.probabilities, factors, levels, o.spec.title)
+    cells = o.emmeans[o.emmeans["effect"] == effects(o.spec)[-1]]
+    means = cells.rename(columns={"emmean": "mean", "lower": "ci_low", "upper": "ci_high"})
+    return means_plot(means, factors, levels, o.spec.title, f"{o.spec.scale} (estimated mean, 95% CI)")
 
 
 def shares_figure(shares: pd.DataFrame) -> bytes:
@@ -324,6 +475,7 @@ def _share(value: float) -> str:
 def figures(res: PlanResult) -> dict[str, bytes]:
     """Every figure of the report as PNG bytes, keyed by a file-name stem."""
     out = {f"anova_{o.spec.id}": anova_figure(o) for o in res.anovas}
+    out |= {f"model_{o.spec.id}": _png(model_plot(o)) for o in res.models}
     if res.free_reports:
         out["free_reports_shares"] = shares_figure(res.free_reports.shares)
     if res.metrics and (png := metrics_figure(res.metrics)) is not None:
@@ -340,6 +492,7 @@ table { border-collapse: collapse; margin: .5em 0 1em; font-size: .85em; }
 th, td { border: 1px solid #bbb; padding: .2em .5em; text-align: left; }
 th { background: #eee; }
 .note { color: #555; font-size: .9em; }
+.warning { color: #8a3b00; font-weight: bold; }
 img { max-width: 100%; display: block; margin: .5em 0; }
 """
 
@@ -405,6 +558,82 @@ def _anova_section(o: AnovaOutcome, png: bytes) -> str:
     return "".join(parts) + "</section>"
 
 
+def _p_text(frame: pd.DataFrame) -> pd.DataFrame:
+    """p columns as text for a table: three decimals, two significant digits below .001 (never "0.000")."""
+    cols = [c for c in frame.columns if c == "p" or str(c).startswith("p_") and c != "p_adjust"]
+    return frame.assign(**{c: frame[c].map(lambda p: f"{p:.3f}" if p >= 0.001 else f"{p:.2g}") for c in cols})
+
+
+def _tests_table(o: ModelOutcome) -> pd.DataFrame:
+    """The tests of a model's effects, each written out after its effect (`tests_text`)."""
+    table = _p_text(o.result.anova if o.spec.model == "lmm" else o.result.lrt)
+    table.insert(1, "test", tests_text(o))
+    return table
+
+
+def probability_table(o: ModelOutcome) -> pd.DataFrame:
+    """A clmm's cell probabilities wide: one row per cell, one column per rating, "prob [lower, upper]"."""
+    probs = o.result.probabilities
+    factors = list(o.spec.factors)
+    text = probs.assign(cell=[f"{r.prob:.3f} [{r.lower:.3f}, {r.upper:.3f}]" for r in probs.itertuples()])
+    cells = pd.MultiIndex.from_frame(probs[factors].drop_duplicates())  # the engine's order: the plan's levels
+    wide = text.pivot(index=factors, columns="rating", values="cell").reindex(cells).reset_index()
+    wide.columns = [*factors, *(f"P({r})" for r in wide.columns[len(factors) :])]
+    return wide
+
+
+def _model_section(o: ModelOutcome, png: bytes) -> str:
+    r, sid = o.result, o.spec.id
+    parts = [
+        f'<section id="model-{sid}"><h2>{html.escape(o.spec.title)}</h2>',
+        f'<p class="note">{html.escape(model_head(o))}; block {html.escape(o.spec.block)}, scale '
+        f"{html.escape(o.spec.scale)}: {TRIAL_ROWS}.</p>",
+        f"<p class='note'><b>Contrasts:</b> {html.escape(r.contrasts)}.</p>",
+    ]
+    if o.spec.paper:
+        parts.append(f"<p><b>Paper:</b> {html.escape(o.spec.paper)}</p>")
+    if r.warnings:
+        parts.append(
+            f"<ul class='warning' id='warnings-{sid}'>"
+            + "".join(f"<li>{html.escape(w)}</li>" for w in r.warnings)
+            + "</ul>"
+        )
+    else:
+        fine = "not singular, converged" if o.spec.model == "lmm" else "converged, Hessian positive definite"
+        parts.append(f"<p class='note' id='warnings-{sid}'>Fit: no warnings ({fine}).</p>")
+    if o.spec.model == "lmm":
+        parts += [
+            "<p><b>Type III F tests</b> (Satterthwaite denominator df)</p>",
+            _table(_tests_table(o), f"table-model-{sid}"),
+            "<p><b>Variance components</b></p>",
+            _table(r.variance.fillna(""), f"table-variance-{sid}"),
+            _img(png, f"estimated marginal means of {sid}"),
+            "<p><b>Estimated marginal means</b> (95% CI, Satterthwaite df; averaged over the other factors with "
+            "equal weights)</p>",
+            _table(o.emmeans.fillna(""), f"table-emmeans-{sid}"),
+            "<p><b>Pairwise contrasts</b> of each factor's means (Holm-adjusted within the factor)</p>",
+            _table(_p_text(o.contrasts), f"table-contrasts-{sid}"),
+            "<p><b>Fixed-effect coefficients</b> (sum-to-zero coding)</p>",
+            _table(_p_text(r.fixed), f"table-fixed-{sid}"),
+        ]
+    else:
+        parts += [
+            "<p><b>Likelihood-ratio tests</b> (each term against the model without it)</p>",
+            _table(_tests_table(o), f"table-model-{sid}"),
+            "<p><b>Variance components</b> (random intercepts)</p>",
+            _table(r.variance, f"table-variance-{sid}"),
+            _img(png, f"predicted category probabilities of {sid}"),
+            "<p><b>Predicted category probabilities</b> per cell, P(rating) [95% CI] (random effects at 0; delta "
+            "method, clipped to 0..1)</p>",
+            _table(probability_table(o), f"table-probabilities-{sid}"),
+            "<p><b>Thresholds</b></p>",
+            _table(_p_text(r.thresholds), f"table-thresholds-{sid}"),
+            "<p><b>Fixed-effect coefficients</b> (sum-to-zero coding; Wald z tests)</p>",
+            _table(_p_text(r.fixed), f"table-fixed-{sid}"),
+        ]
+    return "".join(parts) + "</section>"
+
+
 def html_report(
     res: PlanResult, power: pd.DataFrame | None = None, figs: dict[str, bytes] | None = None, run=None
 ) -> str:
@@ -420,7 +649,7 @@ def html_report(
         f"<h1>{html.escape(title)}</h1><p class='note' id='provenance'>plan {html.escape(shown(res.plan.source))}; "
         f"data {html.escape(data_text(res))}; {html.escape(_sample_text(res))}{html.escape(stamp)}. "
         "Cell means with 95% t confidence intervals of the subjects' cell values, drawn to their computed ends "
-        f"(past the rating scale where they reach past it; grey band: the scale 1-{rsp.SCALE_POINTS}); p values "
+        f"(past the rating scale where they reach past it; grey band: the scale 1-{SCALE_POINTS}); p values "
         "uncorrected unless marked GG (Greenhouse-Geisser) or Holm/Bonferroni.</p>"
     )
     sel = res.selection
@@ -434,7 +663,7 @@ def html_report(
         body.append(
             "<section id='flagged-trials'><h2>Movie showings with flagged timing</h2><p class='note'>Showings whose "
             "movie duration or dropped frames were off by more than the protocol's threshold, and what became of "
-            "their answers ([exclude].flagged_trials = true in the plan leaves them out).</p>"
+            "their answers (exclude.flagged_trials = true in the plan leaves them out).</p>"
             + _table(sel.flagged.assign(file=sel.flagged["file"].map(shown)), "table-flagged-trials")
             + "</section>"
         )
@@ -455,6 +684,7 @@ def html_report(
     if res.notes:
         body.append("<ul class='note'>" + "".join(f"<li>{html.escape(n)}</li>" for n in res.notes) + "</ul>")
     body += [_anova_section(o, figs[f"anova_{o.spec.id}"]) for o in res.anovas]
+    body += [_model_section(o, figs[f"model_{o.spec.id}"]) for o in res.models]
     for p in res.posthocs:
         body.append(
             f'<section id="posthoc-{p.spec.id}"><h2>Post hoc: {html.escape(p.spec.title)}</h2>'

@@ -1,9 +1,10 @@
-"""The tidy response format: one row per answer, read from CSV or SQLite, validated, typed.
+"""Reading and writing the responses record for analysis: CSV or SQLite in, a checked and typed DataFrame out.
 
-The format is specified in analysis/README.md; `COLUMNS` below is its single source (the lab-session
-code writes exactly these columns, the SQLite schema is derived from them). Every bad cell is
-reported as an InputError naming the CSV line (or SQLite rowid), the column, what was expected and
-what was found.
+The record itself (its columns, keys, scale and format version) is the contract of `morphlab.responses`, which the
+session writes; this module reads it the way the analysis needs it: `read_responses` (every bad cell reported as an
+InputError naming the CSV line or SQLite rowid, the column, what was expected and what was found; an SQLite file of
+a format version this morphlab does not read refused), `write_responses`, the rating and free-report rows, and
+what a session database adds (`protocol_note`, `timing_flags`).
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import sqlite3
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -20,65 +20,21 @@ import pandas as pd
 from morphlab.analysis.csvfile import check_input, numbers, read_cells, stripped
 from morphlab.errors import InputError
 from morphlab.output import connect_sqlite, sqlite_errors, write_bytes, write_text
-
-FREE_REPORT = "free_report"  # the scale of free-text rows (value empty, text holds the report)
-SCALE_POINTS = 5  # ratings are integers 1..SCALE_POINTS
-TABLE = "responses"  # SQLite table name
-SQLITE_SUFFIXES = (".db", ".sqlite", ".sqlite3")
-MAX_TRIAL = 1_000_000  # no session shows more movies; bounds keep typed columns within int64
-MAX_AGE = 150
-
-
-@dataclass(frozen=True)
-class Column:
-    name: str
-    kind: str  # "str" (non-empty text), "text" (may be empty), "int", "rating", "seconds", "flag"
-    required: bool
-    doc: str
-    low: int = 0  # smallest allowed value of an "int" column
-    high: int = 2**53  # largest allowed value of an "int" column (default: the largest exact in a float)
-
-
-COLUMNS: tuple[Column, ...] = (
-    Column("participant", "str", True, "participant id"),
-    Column("group", "str", True, "observer group, e.g. naive / expert (constant per participant)"),
-    Column("block", "str", True, "set of movies, e.g. kata / locomotion"),
-    Column("trial", "int", True, "presentation position in the session, 1-based", low=1, high=MAX_TRIAL),
-    Column("stimulus", "str", True, "stimulus id (as in the stimulus manifest)"),
-    Column("method", "str", True, "animation method of the stimulus, or 'prototype' (constant per stimulus)"),
-    Column("part", "str", True, "part of the movie rated: whole, beginning or end"),
-    Column("scale", "str", True, f"rating scale, e.g. naturalness, skill, speed; '{FREE_REPORT}' for free text"),
-    Column("value", "rating", True, f"integer rating 1..{SCALE_POINTS}; empty for free reports"),
-    Column("rt_s", "seconds", True, "response time in seconds from the rating prompt; empty if not measured"),
-    Column("text", "text", True, "free-report text; empty for ratings"),
-    Column("age", "int", False, "participant age in years (constant per participant)", high=MAX_AGE),
-    Column("sex", "str", False, "participant sex as reported (constant per participant)"),
-    Column("martial_arts", "flag", False, "participant has >= 1 year of martial-arts training: yes / no"),
-    Column("simulated", "flag", False, "yes on every row of simulated observers (the report labels them)"),
-    Column("test", "flag", False, "yes on every row of a session run with --test (analyze leaves them out)"),
-    Column(
-        "repetition",
-        "int",
-        False,
-        "showing of the movie to the participant, 1-based (protocol repeats)",
-        low=1,
-        high=MAX_TRIAL,
-    ),
+from morphlab.responses import (
+    ANSWER_KEY,
+    COLUMNS,
+    FLAGS,
+    FREE_REPORT,
+    PARTICIPANT_FIELDS,
+    REQUIRED,
+    SCALE_POINTS,
+    SQLITE_SUFFIXES,
+    STIMULUS_FIELDS,
+    TABLE,
+    read_version,
+    sqlite_schema,
+    write_version,
 )
-REQUIRED = tuple(c.name for c in COLUMNS if c.required)
-PARTICIPANT_FIELDS = ("group", "age", "sex", "martial_arts", "simulated", "test")  # constant per participant
-STIMULUS_FIELDS = ("method",)  # constant per (block, stimulus)
-ANSWER_KEY = ("participant", "block", "stimulus", "repetition", "part", "scale")  # one rating per key
-FLAGS = ("yes", "no")
-
-_SQL_TYPES = {"int": "INTEGER", "rating": "INTEGER", "seconds": "REAL"}
-
-
-def sqlite_schema(columns: list[str] | tuple[str, ...] = REQUIRED) -> str:
-    """CREATE TABLE statement for the responses table with these columns (names quoted: 'group' is SQL)."""
-    kinds = {c.name: c.kind for c in COLUMNS}
-    cols = [f'"{c}" {_SQL_TYPES.get(kinds.get(c, "str"), "TEXT")}' for c in columns]
-    return f"CREATE TABLE IF NOT EXISTS {TABLE} ({', '.join(cols)})"
 
 
 def read_responses(path: str | Path) -> pd.DataFrame:
@@ -92,7 +48,8 @@ def read_responses(path: str | Path) -> pd.DataFrame:
     Returns
     -------
     DataFrame
-        Typed responses (see `check_responses`); every bad cell is an InputError naming the line or row.
+        Typed responses (see `check_responses`); every bad cell is an InputError naming the line or row, and so
+        is an SQLite file of a format version this morphlab does not read (`morphlab.responses.read_version`).
 
     Examples
     --------
@@ -122,7 +79,8 @@ def write_responses(frame: pd.DataFrame, path: str | Path) -> Path:
         Tidy responses; the format's columns first, in its order, then any others.
     path : str or Path
         The file; text is written verbatim (this is data: no spreadsheet escaping), so that
-        `read_responses` gives it back exactly.
+        `read_responses` gives it back exactly. An SQLite file carries the format version
+        (`morphlab.responses.write_version`).
 
     Returns
     -------
@@ -144,6 +102,7 @@ def write_responses(frame: pd.DataFrame, path: str | Path) -> Path:
     frame = frame[known + [c for c in frame.columns if c not in known]]
     if path.suffix.lower() in SQLITE_SUFFIXES:
         with contextlib.closing(sqlite3.connect(":memory:")) as con:  # built in memory, written atomically
+            write_version(con)
             con.execute(sqlite_schema(list(frame.columns)))
             cols = ", ".join(f'"{c}"' for c in frame.columns)
             marks = ", ".join("?" * frame.shape[1])
@@ -188,6 +147,7 @@ def _database(path: Path) -> Iterator[sqlite3.Connection]:
 
 def _read_sqlite(path: Path) -> tuple[pd.DataFrame, np.ndarray]:
     with _database(path) as con:
+        read_version(con, path)  # a major version this morphlab does not read is refused before any row
         tables = [r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")]
         if TABLE not in tables:
             raise InputError(path, None, f"expected a table '{TABLE}', found tables: {', '.join(tables) or 'none'}")

@@ -23,6 +23,7 @@ import pandas as pd
 from morphlab.analysis import report
 from morphlab.analysis.exclusions import check_include, read_data
 from morphlab.analysis.plan import read_plan, run_plan
+from morphlab.analysis.plan.models import fit_row
 from morphlab.analysis.power import plan_power
 from morphlab.analysis.simulate import SimulatedStudy, check_seed, write_study
 from morphlab.errors import InputError
@@ -68,16 +69,17 @@ def analyze(
     include : iterable of str
         Analyse what is left out by default (analysis/exclusions.py): "test" (participants of --test
         sessions), "simulated" (simulated observers beside real participants), "flagged" (the answers of
-        flagged movie showings that the plan's [exclude].flagged_trials leaves out).
+        flagged movie showings that the plan's exclude.flagged_trials leaves out).
     log : callable, optional
         Called with the note on a database whose sessions ran under more than one protocol, one line per step
-        that left rows out before the analyses, one on the flagged movie showings, and one per participant left
-        out of an analysis (the CLI prints them on stderr).
+        that left rows out before the analyses, one on the flagged movie showings, one per participant left
+        out of an analysis and one per warning of a mixed-model fit (the CLI prints them on stderr).
 
     Returns
     -------
     Path
-        The report.html written. Beside it: anova.csv, cell_means.csv, posthoc.csv, free_reports_*.csv,
+        The report.html written. Beside it: anova.csv, cell_means.csv (with ANOVAs), mixed_models.csv, lmm_*.csv
+        and clmm_*.csv (with mixed models, `_model_tables`), posthoc.csv, free_reports_*.csv,
         metrics_*.csv, power.csv (with power_sims > 0), exclusions.csv (when something was left out),
         flagged_trials.csv (when showings were flagged), test_retest.csv (with repeated showings), tables.txt,
         figures/*.png and the index ``.morphlab-run.json``.
@@ -101,6 +103,13 @@ def analyze(
     inputs = [("plan", plan_path), ("--coding", coding), ("--metrics", metrics), *(("--data", p) for p in given)]
     check_out_folder(out_dir, [(k, v) for k, v in inputs if v is not None])
     plan = read_plan(plan_path)
+    if power_sims and not plan.anovas:
+        raise InputError(
+            "--power",
+            None,
+            f'expected a plan with an ANOVA (model = "anova"; the power simulation covers ANOVAs), found only mixed '
+            f"models in {plan.source}",
+        )
     if simulated:  # our own data: the folder is claimed first, to hold them
         folder = RunFolder(out_dir, KIND, force=force)
         try:
@@ -115,8 +124,9 @@ def analyze(
         files = read_data(given)
         res = run_plan(plan, files, files.source, coding=coding, metrics=metrics, include=include)
         folder = RunFolder(out_dir, KIND, force=force)
-    # sessions under two protocols pooled, what was left out, flagged showings: on stderr and in the report
-    for line in [*files.notes, *res.selection.lines(), *res.dropped_lines()] if log else ():
+    # sessions under two protocols pooled, what was left out, flagged showings, mixed-model fit warnings: on
+    # stderr and in the report
+    for line in [*files.notes, *res.selection.lines(), *res.dropped_lines(), *res.model_warnings()] if log else ():
         log(line)
     with folder:
         power = plan_power(plan, res.participants, n_sims=power_sims, seed=seed) if power_sims > 0 else None
@@ -155,10 +165,11 @@ def check_out_folder(out_dir, inputs: Iterable[tuple[str, str | Path]]) -> Path:
 
 def _tables(res, power: pd.DataFrame | None) -> dict[str, pd.DataFrame]:
     """The result tables by file stem, the analysis id first."""
-    tables = {
-        "anova": pd.concat([o.result.table.assign(analysis=o.spec.id) for o in res.anovas]),
-        "cell_means": pd.concat([o.summary.assign(analysis=o.spec.id) for o in res.anovas]),
-    }
+    tables = {}
+    if res.anovas:
+        tables["anova"] = pd.concat([o.result.table.assign(analysis=o.spec.id) for o in res.anovas])
+        tables["cell_means"] = pd.concat([o.summary.assign(analysis=o.spec.id) for o in res.anovas])
+    tables |= _model_tables(res.models)
     if res.posthocs:
         tables["posthoc"] = pd.concat([p.table.assign(analysis=p.spec.id) for p in res.posthocs])
     if res.free_reports:
@@ -186,6 +197,36 @@ def _tables(res, power: pd.DataFrame | None) -> dict[str, pd.DataFrame]:
         name: table[["analysis", *table.columns.drop("analysis")]] if "analysis" in table.columns else table
         for name, table in tables.items()
     }
+
+
+def _model_tables(models) -> dict[str, pd.DataFrame]:
+    """The mixed models' tables, each model's rows under its analysis id: mixed_models (one row per fit),
+    lmm_anova (type III F, Satterthwaite df), lmm_fixed, lmm_variance, lmm_emmeans, lmm_contrasts (Holm),
+    clmm_lrt, clmm_thresholds, clmm_fixed, clmm_variance, clmm_probabilities."""
+    if not models:
+        return {}
+    tables = {"mixed_models": pd.DataFrame([fit_row(o) for o in models])}
+    parts = {
+        "lmm": {
+            "anova": lambda o: o.result.anova,
+            "fixed": lambda o: o.result.fixed,
+            "variance": lambda o: o.result.variance,
+            "emmeans": lambda o: o.emmeans,
+            "contrasts": lambda o: o.contrasts,
+        },
+        "clmm": {
+            "lrt": lambda o: o.result.lrt,
+            "thresholds": lambda o: o.result.thresholds,
+            "fixed": lambda o: o.result.fixed,
+            "variance": lambda o: o.result.variance,
+            "probabilities": lambda o: o.result.probabilities,
+        },
+    }
+    for kind, tabs in parts.items():
+        mine = [o for o in models if o.spec.model == kind]
+        for name, table in tabs.items() if mine else ():
+            tables[f"{kind}_{name}"] = pd.concat([table(o).assign(analysis=o.spec.id) for o in mine], ignore_index=True)
+    return tables
 
 
 def _spreadsheet_safe(table: pd.DataFrame) -> pd.DataFrame:

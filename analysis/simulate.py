@@ -40,6 +40,7 @@ import pandas as pd
 from morphlab.analysis import responses as rsp
 from morphlab.errors import InputError
 from morphlab.output import RunFolder, write_text
+from morphlab.responses import COLUMNS, FREE_REPORT, SCALE_POINTS
 
 METHODS = ("hstmm-constant", "hstmm-constant-notw", "hstmm-continuous", "hstmm-continuous-notw", "pca")
 PARTS = ("beginning", "end")
@@ -278,7 +279,7 @@ def simulate_cells(
         + model.sd_subject * rng.standard_normal((n_datasets, n_s, 1))
         + model.sd_noise * rng.standard_normal((n_datasets, n_s, n_c))
     )
-    return np.clip(np.floor(latent + 0.5), 1, rsp.SCALE_POINTS)
+    return np.clip(np.floor(latent + 0.5), 1, SCALE_POINTS)
 
 
 @dataclass(frozen=True)
@@ -335,7 +336,7 @@ def simulate_study(
         .sort_values(["participant", "trial", "_q", "part"], kind="stable")
         .drop(columns="_q")
     )
-    columns = [c.name for c in rsp.COLUMNS if c.name in responses.columns]  # one showing each, no test rows
+    columns = [c.name for c in COLUMNS if c.name in responses.columns]  # one showing each, no test rows
     return SimulatedStudy(responses[columns].reset_index(drop=True), coding, _metrics(movies, rng))
 
 
@@ -370,7 +371,7 @@ def _free_reports(people, movies, model: ReportModel, rng) -> tuple[pd.DataFrame
         texts[p, m] = "; ".join(phrases) if phrases else NOTHING[lang]
     rows = people.loc[people.index.repeat(n_m)].reset_index(drop=True)
     rows = pd.concat([rows, pd.concat([movies] * n_p, ignore_index=True)], axis=1)
-    rows["part"], rows["scale"], rows["value"] = "whole", rsp.FREE_REPORT, np.nan
+    rows["part"], rows["scale"], rows["value"] = "whole", FREE_REPORT, np.nan
     rows["rt_s"] = np.round(rng.lognormal(np.log(20.0), 0.5, len(rows)), 3)
     rows["text"] = texts.ravel()
     coding = rows[["participant", "block", "stimulus"]].copy()

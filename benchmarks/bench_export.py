@@ -25,10 +25,10 @@ from pathlib import Path
 import pandas as pd
 from timing import best_of
 
-from morphlab.analysis.responses import TABLE
 from morphlab.experiment.database import HISTORY_TABLE, PRACTICE_TABLE, SessionDB, now
 from morphlab.experiment.export import export
 from morphlab.resources import protocol_file
+from morphlab.responses import TABLE
 
 FIELDS = ("group", "martial_arts", "martial_arts_years", "age", "sex", "vision")
 STIMULI = ("loco_walk", "loco_limp", "loco_hstmm-constant", "loco_hstmm-constant-notw", "loco_hstmm-continuous",

@@ -77,13 +77,13 @@ def _child(cases: list[str]) -> None:
 
     from psychopy import core, logging, visual
 
-    from morphlab.experiment.protocol import load_protocol
+    from morphlab.experiment.protocol import read_protocol
     from morphlab.experiment.screens.movie import play
     from morphlab.experiment.screens.ui import Screen, wait_until
     from morphlab.manifest import Entry, StimulusSet, probe
 
     logging.console.setLevel(logging.ERROR)
-    protocol = load_protocol(Path(__file__).resolve().parents[1] / "protocols" / "session_demo.toml")
+    protocol = read_protocol(Path(__file__).resolve().parents[1] / "protocols" / "session_demo.toml")
     screen = Screen(replace(protocol.display, fullscreen=False, size=(1280, 1024)), protocol.texts)
     for case in cases:
         path, hz = case.rsplit("@", 1)

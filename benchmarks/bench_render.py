@@ -38,7 +38,7 @@ from morphlab.stimuli.core.ops import trim
 from morphlab.stimuli.render.figure import avatar, point_lights
 from morphlab.stimuli.render.movie import _Mp4Writer, render_movie
 from morphlab.stimuli.render.renderer import MovieRenderer
-from morphlab.stimuli.render.settings import render_settings
+from morphlab.stimuli.render.settings import read_render_settings
 
 FPS = 60.0
 
@@ -185,7 +185,7 @@ def main() -> None:
     print(f"{os.cpu_count()} cores, load average {load:.1f} before the run; {args.frames} frames at {FPS:g} fps; "
           f"ratio = frames per second / {FPS:g}")  # fmt: skip
     figures = {"avatar": avatar(motion), "points": point_lights(motion)}
-    with MovieRenderer(figures["points"], render_settings({"width": 64, "height": 48, "platform": args.platform},
+    with MovieRenderer(figures["points"], read_render_settings({"width": 64, "height": 48, "platform": args.platform},
                                                           "bench")) as r:  # fmt: skip
         print(f"OpenGL renderer: {r.renderer_name} (a GPU run must name the GPU here)")
     with tempfile.TemporaryDirectory() as tmp:
@@ -202,9 +202,9 @@ def main() -> None:
             }
             print(f"\n{w}x{h}")
             for label, (kind, extra) in rows.items():
-                seconds = bench_renderer(figures[kind], render_settings({**base, **extra}, "bench"), args.frames)
+                seconds = bench_renderer(figures[kind], read_render_settings({**base, **extra}, "bench"), args.frames)
                 print(f"  render    {label:28s} {_rate(args.frames, seconds)}")
-            settings = render_settings(base, "bench")
+            settings = read_render_settings(base, "bench")
             with MovieRenderer(figures["avatar"], settings) as r:
                 frames = [r.frame(k) for k in range(args.frames)]
             seconds = bench_encode(frames, settings, tmp)

@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from argparse import _SubParsersAction
+
+    from morphlab.cli import Parser
 
 DEST_HELP = (
     "the folder to download into (default: the user's data folder, see 'morphlab data list'); mocap: paths look "
@@ -10,7 +16,7 @@ DEST_HELP = (
 )
 
 
-def register(jobs) -> None:
+def register(jobs: _SubParsersAction[Parser]) -> None:
     p = jobs.add_parser(
         "data",
         help="list and download the public motion capture the study protocols use",
@@ -57,7 +63,7 @@ def register(jobs) -> None:
     f.set_defaults(run=_fetch)
 
 
-def _list(args) -> int:
+def _list(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from morphlab.data.fetch import listing
@@ -67,7 +73,7 @@ def _list(args) -> int:
     return 0
 
 
-def _fetch(args) -> int:
+def _fetch(args: argparse.Namespace) -> int:
     from morphlab.data.fetch import fetch
 
     fetch(args.names, args.dest, accept_terms=args.accept_terms)

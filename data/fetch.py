@@ -13,7 +13,6 @@ One fetch at a time per folder (``morphlab.output.Lock``).
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import os
 import re
 import shutil
@@ -23,17 +22,12 @@ from pathlib import Path
 
 from morphlab.data.registry import DataFile, Dataset, cache_dir, load_registry
 from morphlab.errors import InputError
+from morphlab.manifest import sha256_file
 from morphlab.output import Lock, os_errors, writable
 
 STAGING = ".morphlab-download"  # pooch's working folder inside the destination: ours alone
 LOCK = ".morphlab-fetch.lock"
 TIMEOUT_S = 30  # for connecting and between received bytes, not for the whole file
-
-
-def sha256(path: Path) -> str:
-    """The SHA-256 of a file, as 64 hex digits."""
-    with path.open("rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 def file_state(folder: Path, entry: DataFile) -> str:
@@ -43,17 +37,18 @@ def file_state(folder: Path, entry: DataFile) -> str:
         return "missing"
     if not path.is_file() or (entry.size is not None and path.stat().st_size != entry.size):
         return "changed"
-    return "cached" if sha256(path) == entry.sha256 else "changed"
+    return "cached" if sha256_file(path) == entry.sha256 else "changed"
 
 
 def human_size(n: int | None) -> str:
     """A size in bytes as people read it: 983 B, 6.9 kB, 2.6 MB (SI units, as ``ls -h --si``)."""
     if n is None:
         return "size unknown"
+    size: float = n
     for unit in ("B", "kB", "MB"):
-        if n < 1000 or unit == "MB":
-            return f"{n} {unit}" if unit == "B" else f"{n:.1f} {unit}"
-        n /= 1000
+        if size < 1000 or unit == "MB":
+            return f"{size} {unit}" if unit == "B" else f"{size:.1f} {unit}"
+        size /= 1000
     raise AssertionError("unreachable")
 
 

@@ -116,7 +116,7 @@ def _dataset(path: Path, name: str, table: object) -> Dataset:
     if not isinstance(table, dict):
         raise InputError(path, where, f"expected a table, found {table!r}")
     entries = _field(path, where, table, "files", list)
-    found = []
+    found: list[DataFile] = []
     for i, entry in enumerate(entries):
         at = f"{where}.files[{i}]"
         if not isinstance(entry, dict):

@@ -1,5 +1,7 @@
-"""`morphlab session run|orders|export|merge|status|serve`: run a lab session from a protocol and a built stimulus
-set, print the participants' planned orders, export, merge and list the data, serve the session to browsers."""
+"""`morphlab session run|orders|export|merge|status|serve|web-participant|export-web|import-jatos`: run a lab session
+from a protocol and a built stimulus set, print the participants' planned orders, export, merge and list the data,
+serve the session to browsers, answer a served session as a scripted browser participant, export it as a JATOS
+study and import the JATOS study's results."""
 
 from __future__ import annotations
 
@@ -154,6 +156,69 @@ def register(jobs) -> None:
         help="the reverse proxy's addresses, comma-separated: its X-Forwarded-For names the client",
     )
     w.set_defaults(run=_serve)
+    j = sub.add_parser(
+        "export-web",
+        help="write the browser session as a static study folder for JATOS (jsPsych, jatos.js)",
+        description="Write the protocol's browser session as a JATOS study component: a new folder with the page, "
+        "jsPsych, the sets' movies and the study plan (the lab session's trial lists of the participants). "
+        "Participants open the JATOS study link with ?participant=ID (or the protocol's [web] participant_param); "
+        "results come back with 'session import-jatos'. --participants N issues N ids and prints them; without "
+        "participants the page takes any id of the protocol's pattern (fixed or Latin orders only).\n\n"
+        "exit status: 0 written; 2 bad input (one line on stderr)",
+        epilog="example: morphlab session export-web protocols/session_demo.toml --stimuli demo_out/stimuli "
+        "--out jatos_study --participants 40 --jzip jatos_study.jzip > ids.txt",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    j.add_argument("protocol", help="session protocol TOML")
+    j.add_argument("--stimuli", required=True, action="append", metavar="SET", help="stimulus set folder, once per set")
+    j.add_argument("--out", required=True, help="the study folder to make (must not exist)")
+    who = j.add_mutually_exclusive_group()
+    who.add_argument("--participants", type=int, metavar="N", help="issue N participant ids (printed, one a line)")
+    who.add_argument("--participant-ids", metavar="FILE", help="the participants' ids, one a line")
+    j.add_argument("--jzip", metavar="FILE", help="also write JATOS's study archive (.jzip) to import in JATOS")
+    j.add_argument("--jspsych", metavar="DIR", help="npm folder holding jsPsych (default: the checkout's .web)")
+    j.set_defaults(run=_export_web)
+    ij = sub.add_parser(
+        "import-jatos",
+        help="store the results of a JATOS study (session export-web) in a session database",
+        description="Read JATOS's exported result data (text, or a .jrzip results archive) of a study made by "
+        "'session export-web' and store it in the session database as 'session serve' stores its answers. Checked "
+        "first, nothing stored when refused: another protocol, movies whose sha256 is not the set's, conflicting "
+        "duplicates. Importing a file again adds nothing.\n\n"
+        "exit status: 0 imported; 2 bad input (one line on stderr)",
+        epilog="example: morphlab session import-jatos jatos_results.txt --protocol protocols/session_demo.toml "
+        "--stimuli demo_out/stimuli --db web.db",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ij.add_argument("results", help="JATOS's exported result data (.txt) or results archive (.jrzip)")
+    ij.add_argument("--protocol", required=True, help="the session protocol TOML the study was exported from")
+    ij.add_argument(
+        "--stimuli", required=True, action="append", metavar="SET", help="stimulus set folder, once per set"
+    )
+    ij.add_argument("--db", default="sessions.db", help="session database (SQLite; default: sessions.db)")
+    ij.set_defaults(run=_import_jatos)
+    wp = sub.add_parser(
+        "web-participant",
+        help="a scripted participant in headless Chromium answering a served session (tests and demos)",
+        description="Open the session link in Chromium (Playwright with the system's chromium) and answer every "
+        "page of the real page to its completion page: the participant form, the texts, the movies, the rating "
+        "scales and free reports, as the lab's simulated observer ('session run --simulate') answers. Prints one "
+        "line: the participant, the trials answered and the seconds. A participant stopped part-way continues "
+        "where it stopped when run again. The browser tells the page it is automated (navigator.webdriver), so "
+        "the server marks the participant simulated (simulated = yes), as the lab marks its simulated observers.\n\n"
+        "exit status: 0 the session complete; 2 bad input (one line on stderr): the server cannot be reached, the "
+        "page is not a morphlab session, the participant completed it already, the page refused",
+        epilog="example: morphlab session web-participant 'http://127.0.0.1:8000/?participant=SIM01' --simulate\n"
+        "example (a link without an id; watch it): xvfb-run -a morphlab session web-participant "
+        "http://127.0.0.1:8000/ --simulate --participant SIM02 --seed 3 --headed",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    wp.add_argument("url", help="the session link, e.g. 'http://127.0.0.1:8000/?participant=SIM01'")
+    wp.add_argument("--simulate", action="store_true", help="the lab's simulated observer answers (required)")
+    wp.add_argument("--participant", help="the participant id where the link names none (typed into the form)")
+    wp.add_argument("--seed", type=int, default=0, help="seed of the simulated observer (default 0)")
+    wp.add_argument("--headed", action="store_true", help="show the browser window (default: headless)")
+    wp.set_defaults(run=_web_participant)
 
 
 def _run(args) -> int:
@@ -202,12 +267,12 @@ def _orders(args) -> int:
     import os
 
     from morphlab.experiment.participant import check_id
-    from morphlab.experiment.protocol import load_protocol
+    from morphlab.experiment.protocol import read_protocol
     from morphlab.experiment.stimuli import open_stimuli
     from morphlab.experiment.trials import assign_list, plan_trials
     from morphlab.output import spreadsheet_safe
 
-    protocol = load_protocol(args.protocol)
+    protocol = read_protocol(args.protocol)
     stimset = open_stimuli(args.stimuli, verify=False)  # the plan needs ids and blocks; run checks the movies
     ids = [check_id(protocol, p, "--participants") for p in args.participants]
     rows = [assign_list(protocol, p, args.list) for p in ids]
@@ -286,4 +351,47 @@ def _serve(args) -> int:
         rate=args.rate,
         forwarded_allow_ips=args.forwarded_allow_ips,
     )
+    return 0
+
+
+def _web_participant(args) -> int:
+    from morphlab.errors import InputError
+    from morphlab.experiment.web.participant import simulate
+
+    if not args.simulate:
+        raise InputError("--simulate", None, "expected --simulate: the scripted participant answers as the lab's "
+                         "simulated observer (the only kind there is)")  # fmt: skip
+    print(simulate(args.url, args.participant, args.seed, args.headed).summary())
+    return 0
+
+
+def _export_web(args) -> int:
+    from morphlab.experiment.web.jatos import export_web
+
+    done = export_web(
+        args.protocol,
+        args.stimuli,
+        args.out,
+        participants=args.participants,
+        participant_ids=args.participant_ids,
+        jzip=args.jzip,
+        npm=args.jspsych,
+        log=lambda line: print(f"morphlab session export-web: {line}", file=sys.stderr),
+    )
+    for participant in done.issued:
+        print(participant)
+    return 0
+
+
+def _import_jatos(args) -> int:
+    from morphlab.experiment.web.jatos_results import import_jatos
+
+    summary = import_jatos(
+        args.results,
+        args.protocol,
+        args.stimuli,
+        args.db,
+        log=lambda line: print(f"morphlab session import-jatos: warning: {line}", file=sys.stderr),
+    )
+    print(f"morphlab session import-jatos: {summary}", file=sys.stderr)
     return 0

@@ -3,7 +3,7 @@
 Every answer is written the moment it is given, in its own transaction, with WAL journaling and
 ``synchronous=FULL``: a crash or SIGKILL loses nothing that was committed, and the database stays
 intact. All SQL is parameterised. `responses` has the tidy columns of analysis/README.md
-(`analysis.responses.sqlite_schema()`) plus the protocol's participant columns, ``session`` and
+(`morphlab.responses.sqlite_schema()`) plus the protocol's participant columns, ``session`` and
 ``answered_at``, so ``morphlab analyze`` reads the database directly. A rating changed on the same page
 updates its row (one rating per participant, block, stimulus, repetition, part and scale) and every answer
 ever given is appended to `answer_history` in the same transaction; a free report is updated as it is
@@ -37,10 +37,11 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
-from morphlab.analysis.responses import ANSWER_KEY, COLUMNS, REQUIRED, TABLE, sqlite_schema
 from morphlab.errors import InputError
 from morphlab.output import connect_sqlite, sqlite_errors
+from morphlab.responses import ANSWER_KEY, COLUMNS, REQUIRED, TABLE, read_version, sqlite_schema, write_version
 
 SCHEMA_VERSION = "2"
 PRACTICE_TABLE = "practice_responses"
@@ -127,6 +128,7 @@ def create_schema(con: sqlite3.Connection, columns: tuple[str, ...]) -> None:
     """Create the session database's tables on `con`, or bring an older database's up to date: added columns, an
     answer key with ``repetition``, the schema version."""
     con.executescript(_TABLES)
+    write_version(con)
     con.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (SCHEMA_VERSION,))
     for table, added in ADDED_COLUMNS.items():
         have = {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
@@ -172,6 +174,7 @@ class SessionDB:
                 self.con.execute("PRAGMA synchronous=FULL")
                 self.con.execute("PRAGMA foreign_keys=ON")
             with self._tx() as con:
+                read_version(con, self.path)  # a newer format's database is refused before anything changes
                 create_schema(con, self.columns)
         except BaseException:
             self.con.close()
@@ -377,7 +380,7 @@ class SessionDB:
     # --- answers -------------------------------------------------------------------------------------------
     def answer(
         self,
-        base: dict,
+        base: dict[str, Any],
         part: str,
         scale: str,
         value: int | None,

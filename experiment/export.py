@@ -49,12 +49,13 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
+from typing import Any
 
-from morphlab.analysis.responses import COLUMNS, FREE_REPORT, SCALE_POINTS, TABLE
 from morphlab.errors import InputError
 from morphlab.experiment.database import HISTORY_TABLE, PRACTICE_TABLE
-from morphlab.experiment.protocol import MAX_REPEATS, PARTS
 from morphlab.output import RunFolder, atomic_open, connect_sqlite, os_errors, spreadsheet_safe, sqlite_errors
+from morphlab.responses import COLUMNS, FREE_REPORT, SCALE_POINTS, TABLE, read_version
+from morphlab.schema.session import MAX_REPEATS, PARTS
 
 KIND = "session-export"
 TRIAL_COLUMNS = ("showings", "movie_start", "movie_end", "refresh_hz", "paced", "flips", "dropped", "on_time_share",
@@ -98,7 +99,7 @@ STAMPS = {  # the timestamp columns of each file, rounded to the second
 UTC_SECOND = "ISO 8601 UTC, to the second"
 
 # The meaning of every column the export writes that is not a tidy response column (those are described by
-# analysis.responses.COLUMNS): (type, unit, description). The trials' timing columns are described here once.
+# morphlab.responses.COLUMNS): (type, unit, description). The trials' timing columns are described here once.
 DOCS: dict[str, tuple[str, str, str]] = {
     "session": ("integer", "", "session number (one per participant; sessions.csv)"),
     "answered_at": ("timestamp", UTC_SECOND, "when the answer was given (its last change)"),
@@ -321,6 +322,7 @@ def check_database(con, source: str | Path) -> set[str]:
     tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
     if not {TABLE, "sessions", "trials"} <= tables:
         raise InputError(source, None, "not a session database (expected tables responses, sessions, trials)")
+    read_version(con, source)  # a newer format's database is refused, not misread
     for table, needed in [*NEEDED.items(), *((t, c) for t, c in OPTIONAL.items() if t in tables)]:
         have = set(columns(con, table))
         missing = [c for c in needed if c not in have]
@@ -421,11 +423,13 @@ def _export(con, source, folder: RunFolder, tables: set[str], log) -> list[Path]
     )
     ids = [s["session"] for s in sessions]
     study = _StudyWide(book, layouts)
-    for s, name, rows, shown in zip(sessions, wide, _per_session(answers, ids), _per_session(trials, ids), strict=True):
+    for s, name, rated, shown in zip(
+        sessions, wide, _per_session(answers, ids), _per_session(trials, ids), strict=True
+    ):
         layout = layouts[s["protocol_text"]]
-        person = _person(s, layout, at, rows)
-        _wide(path[name], layout, at, person, rows, shown, book)
-        study.add(s, person, at, rows)
+        person = _person(s, layout, at, rated)
+        _wide(path[name], layout, at, person, rated, shown, book)
+        study.add(s, person, at, rated)
     study.write(path[STUDY_WIDE])
     index = [(s["participant"], s["session"], name) for s, name in zip(sessions, wide, strict=True)]
     book.add(WIDE_INDEX, ["participant", "session", "file"])
@@ -527,12 +531,12 @@ def read_sessions(con, tables: set[str]) -> list[dict]:
     for sid, seq, stimulus, done, why in con.execute(
         f"SELECT session, seq, stimulus, done, {flag} FROM trials ORDER BY session, seq"
     ):
-        s = by_id.get(sid)
-        if s is not None:
-            s["trials"] += 1
-            s["trials_done"] += done is not None
+        one = by_id.get(sid)
+        if one is not None:
+            one["trials"] += 1
+            one["trials_done"] += done is not None
             if why is not None:
-                s["flagged"].append((seq, stimulus, why))
+                one["flagged"].append((seq, stimulus, why))
     times = [
         f"SELECT CAST(session AS INTEGER) AS session, MAX({c}) AS t FROM {t} GROUP BY 1"
         for t, c in ACTIVITY
@@ -540,9 +544,9 @@ def read_sessions(con, tables: set[str]) -> list[dict]:
     ]
     if times:
         for sid, t in con.execute(f"SELECT session, MAX(t) FROM ({' UNION ALL '.join(times)}) GROUP BY 1"):
-            s = by_id.get(sid)
-            if s is not None:
-                s["last_activity"] = _latest(s["last_activity"], t)
+            one = by_id.get(sid)
+            if one is not None:
+                one["last_activity"] = _latest(one["last_activity"], t)
     return sessions
 
 
@@ -565,7 +569,8 @@ SESSION_COLUMNS = ("session", "participant", "status", "test", "simulated", "sta
 
 def _sessions_file(path: Path, sessions: list[dict], book: Codebook) -> None:
     """sessions.csv: the stored columns, the counts, and the JSON columns flattened (each key a column)."""
-    rows, flat = [], {}  # flat: each flattened column, the JSON column it came from and its values
+    rows: list[dict[str, Any]] = []
+    flat: dict[str, tuple[str, list[Any]]] = {}  # each flattened column: the JSON column it came from, its values
     for s in sessions:
         row = s | {"test": "yes" if s["test"] else "no", "list": s["order_index"], "flagged_trials": len(s["flagged"])}
         for name in SESSION_JSON:
@@ -726,8 +731,8 @@ def _wide(path: Path, layout: Layout, at: dict[str, int], person: dict, rows, tr
     out = []
     for trial, block, stimulus, method, repetition, *timing in trials:
         mine = got.get((block, stimulus, repetition), {})
-        cells = [c for key in layout.answers for c in mine.get(key, empty[key])]
-        out.append([*lead, trial, block, stimulus, method, repetition, *cells, *timing])
+        answered = [c for key in layout.answers for c in mine.get(key, empty[key])]
+        out.append([*lead, trial, block, stimulus, method, repetition, *answered, *timing])
     _write(path, header, out, safe=True, stamps=STAMPS[WIDE_FILE])
     book.add(WIDE_FILE, header)
     for scale, part in layout.answers:
@@ -746,14 +751,15 @@ class _StudyWide:
     (and ``_r<repetition>`` where the movies are shown more than once)."""
 
     def __init__(self, book: Codebook, layouts: dict[str, Layout]):
-        self.book, self.rows = book, []
+        self.book = book
+        self.rows: list[list[Any]] = []
         self.fields = list(dict.fromkeys(f.column for lay in layouts.values() for f in lay.fields))
         self.lead = ["participant", "session", *self.fields, "simulated", "test", "status"]
         keys = list(dict.fromkeys(k for lay in layouts.values() for k in lay.rated))
         several = max((lay.repeats for lay in layouts.values()), default=1) > 1
         taken = {c.casefold() for c in self.lead}
         self.at: dict[tuple, int] = {}
-        names = []
+        names: list[str] = []
         for key in keys:  # names unique even where case is ignored (SPSS)
             block, stimulus, repetition, scale, part = key
             base = f"{_label(scale, part)}_{stimulus}" + (f"_r{repetition}" if several else "")

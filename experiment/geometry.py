@@ -20,8 +20,10 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from morphlab.errors import InputError
 from morphlab.experiment.protocol import Display, Protocol
@@ -94,7 +96,7 @@ class Geometry:
         }
 
 
-def read_profile(name: str, source: str | Path) -> dict:
+def read_profile(name: str, source: str | Path) -> dict[str, Any]:
     """A PsychoPy Monitor Center profile's width (cm), distance (cm) and size (pixels), None where it has none.
 
     Raises
@@ -122,16 +124,17 @@ def read_profile(name: str, source: str | Path) -> dict:
     except Exception as exc:  # noqa: BLE001  (json_tricks and the profile's own checks raise anything)
         raise InputError(source, "display.monitor", f"the profile {name!r} cannot be read ({exc})") from None
 
-    def positive(value) -> float | None:
-        ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value > 0
-        return float(value) if ok else None
+    def positive(value: object) -> float | None:
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+            return None
+        return float(value) if float(value) > 0 else None
 
-    size = calib.get("sizePix")
-    size = [positive(v) for v in size] if isinstance(size, (list, tuple)) and len(size) == 2 else [None]
+    given = calib.get("sizePix")
+    size = [positive(v) for v in given] if isinstance(given, (list, tuple)) and len(given) == 2 else [None]
     return {
         "width_cm": positive(calib.get("width")),
         "distance_cm": positive(calib.get("distance")),
-        "size_px": None if None in size else [int(v) for v in size],
+        "size_px": None if None in size else [int(v) for v in size if v is not None],
     }
 
 
@@ -172,7 +175,8 @@ def resolve(display: Display, source: str | Path, screen_px: tuple[int, int]) ->
 
 def window_size(display: Display, screen_px: tuple[int, int]) -> tuple[int, int]:
     """The window's size in pixels: the screen's when full screen, else ``display.size``."""
-    return tuple(screen_px) if display.fullscreen else tuple(display.size)
+    width, height = screen_px if display.fullscreen else display.size
+    return width, height
 
 
 def check_fits(
@@ -180,7 +184,7 @@ def check_fits(
     source: str | Path,
     geometry: Geometry | None,
     window_px: tuple[int, int],
-    movies: list[tuple[str, int, int]] = (),
+    movies: Sequence[tuple[str, int, int]] = (),
 ) -> None:
     """Refuse sizes in degrees the window cannot show: the movie (``movie_width_deg``, each of `movies` (id,
     width, height) at its aspect ratio) wider or taller than the window, or letters (``text_height_deg``) at

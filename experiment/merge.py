@@ -36,7 +36,6 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from morphlab.analysis.responses import SQLITE_SUFFIXES, TABLE
 from morphlab.errors import InputError
 from morphlab.experiment.database import (
     EXTRA_COLUMNS,
@@ -48,6 +47,7 @@ from morphlab.experiment.database import (
     response_columns,
 )
 from morphlab.output import Lock, atomic_open, check_output_file, connect_sqlite, os_errors, sqlite_errors
+from morphlab.responses import SQLITE_SUFFIXES, TABLE, read_version
 
 # copied in this order (participants and sessions first: the others refer to them)
 TABLES = ("participants", "sessions", "trials", "events", TABLE, PRACTICE_TABLE, HISTORY_TABLE)
@@ -115,6 +115,7 @@ def _open(path: Path, notes: list[str]) -> _Input:
             if check != "ok":
                 found = " ".join(str(check).split())  # SQLite's report spans lines: one line here
                 raise InputError(path, None, f"not a readable SQLite database (corrupt): {found}")
+            read_version(con, path)
             tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
             missing = [t for t in NEEDED if t not in tables]
             if missing:

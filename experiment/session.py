@@ -42,21 +42,23 @@ import platform
 import socket
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from morphlab import manifest
-from morphlab.analysis.responses import FREE_REPORT
 from morphlab.errors import InputError
 from morphlab.experiment import environment, geometry
 from morphlab.experiment import participant as pt
 from morphlab.experiment.database import SessionDB, TrialRow, now
-from morphlab.experiment.protocol import Protocol, load_protocol
+from morphlab.experiment.protocol import Protocol, read_protocol
 from morphlab.experiment.simulate import SimulatedObserver
 from morphlab.experiment.stimuli import SessionStimuli, open_stimuli
 from morphlab.experiment.timing import FrameStats, flips_per_frame, rate_warnings
 from morphlab.experiment.trials import PlannedTrial, assign_list, plan_trials
 from morphlab.output import Lock, os_errors
+from morphlab.responses import FREE_REPORT
 
 NO_VSYNC = 1.5  # a measured rate above this many times the nominal one means flips do not wait for vsync
 
@@ -106,7 +108,7 @@ def prepare(
     stimuli: str | Path | list[str | Path],
     db_path: str | Path,
     participant: str | None,
-    info: list[str] = (),
+    info: Sequence[str] = (),
     resume: bool = False,
     simulate: bool = False,
     seed: int = 0,
@@ -124,10 +126,10 @@ def prepare(
         a session; a finished session; a session another process runs; a protocol or stimulus set that changed
         since the session began; a new session of another protocol than the database's sessions.
     """
-    protocol = load_protocol(protocol_path)
-    stimuli = open_stimuli(stimuli, verify=True)
-    plan_trials(protocol, stimuli, assign_list(protocol, "", order_list))  # unknown ids, wrong blocks, --list
-    check_rates(protocol, stimuli, protocol.display.refresh_hz, "display.refresh_hz")
+    protocol = read_protocol(protocol_path)
+    opened = open_stimuli(stimuli, verify=True)
+    plan_trials(protocol, opened, assign_list(protocol, "", order_list))  # unknown ids, wrong blocks, --list
+    check_rates(protocol, opened, protocol.display.refresh_hz, "display.refresh_hz")
     values = pt.parse_info(protocol, list(info))
     if participant is not None:
         participant = pt.check_id(protocol, participant)
@@ -141,17 +143,26 @@ def prepare(
         raise InputError("--resume", None, detail)
     db = SessionDB(db_path, tuple(f.column for f in protocol.fields))
     try:
-        return _open(protocol, stimuli, db, participant, values, resume, simulate, observer, order_list, test)
+        return _open(protocol, opened, db, participant, values, resume, simulate, observer, order_list, test)
     except BaseException:
         db.close()
         raise
 
 
 def _open(
-    protocol, stimuli, db: SessionDB, participant, values, resume, simulate, observer, order_list, test
+    protocol: Protocol,
+    stimuli: SessionStimuli,
+    db: SessionDB,
+    participant: str | None,
+    values: dict[str, str],
+    resume: bool,
+    simulate: bool,
+    observer: SimulatedObserver | None,
+    order_list: int | None,
+    test: bool,
 ) -> Prepared | None:
     stored = db.session_of(participant) if participant is not None else None
-    if stored is not None:
+    if participant is not None and stored is not None:
         sid = stored["session"]
         lock = _lock(db, sid, participant, "--resume" if resume else "--participant")
         try:
@@ -452,6 +463,8 @@ def screen_text(protocol: Protocol, name: str, block: str | None = None) -> str:
     block whose ``intro`` it is."""
     texts = protocol.texts
     if name == "intro":
+        if block is None:
+            raise ValueError("screen_text: the intro screen is a block's: give the block")
         return protocol.block(block).intro
     return {
         "break": texts.block_break,
@@ -494,10 +507,10 @@ def _warn(db: SessionDB, sid: int, message: str) -> None:
 
 def answer_base(
     protocol: Protocol, participant: str, info: dict[str, str], session: int, row: TrialRow, simulated: bool, test: bool
-) -> dict:
+) -> dict[str, Any]:
     """What every answer of one showing stores besides the answer (`SessionDB.answer`'s `base`): the participant
     and their columns, the showing, the session, the marks."""
-    base = {f.column: info.get(f.name) or None for f in protocol.fields}
+    base: dict[str, Any] = {f.column: info.get(f.name) or None for f in protocol.fields}
     base.update(
         participant=participant,
         block=row.block,
@@ -532,7 +545,7 @@ def _trial(prep: Prepared, screen, row: TrialRow, refresh: float, paced: bool, r
     stored = db.answers(sid, row)
     values = {i: stored[(s.scale, s.part)][0] for i, s in enumerate(block.scales) if (s.scale, s.part) in stored}
     text = (stored.get((FREE_REPORT, "whole")) or (None, ""))[1] or ""
-    progress = None if row.practice else (row.trial, rated)
+    progress = None if row.practice or row.trial is None else (row.trial, rated)  # a practice row has no trial
     page = RatingPage(screen, block, values, text, progress=progress, practice=row.practice)
     db.rating_shown(sid, row.seq)
     db.event(sid, "rating", row.stimulus, row.seq)

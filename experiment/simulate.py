@@ -9,11 +9,19 @@ Free reports are an empty report or one of a few fixed phrases. Everything they 
 from __future__ import annotations
 
 import hashlib
+from typing import Literal
 
 import numpy as np
 
-from morphlab.analysis.responses import SCALE_POINTS
 from morphlab.experiment.protocol import Block, Protocol
+from morphlab.responses import SCALE_POINTS
+
+# What an observer does on a rating page, at seconds after its onset: rate (scale row, value), type a report, continue
+Action = (
+    tuple[float, Literal["rate"], tuple[int, int]]
+    | tuple[float, Literal["text"], str]
+    | tuple[float, Literal["continue"], None]
+)
 
 REPORTS = ("", "", "the feet seem to slide", "arms pass through the body", "movement looks jerky at times")
 
@@ -49,9 +57,9 @@ class SimulatedObserver:
                 out[f.name] = "simulated"
         return out
 
-    def plan(self, block: Block, values: dict[int, int], text: str) -> list[tuple[float, str, object]]:
+    def plan(self, block: Block, values: dict[int, int], text: str) -> list[Action]:
         """Timed actions for one rating page: (seconds after onset, "rate"|"text"|"continue", argument)."""
-        actions: list[tuple[float, str, object]] = []
+        actions: list[Action] = []
         t = self.step_s
         for row in range(len(block.scales)):
             if row not in values:

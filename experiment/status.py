@@ -16,7 +16,7 @@ from __future__ import annotations
 import csv as csvlib
 import io
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from morphlab.errors import InputError
@@ -108,7 +108,8 @@ def _table(path: Path, sessions: list[dict]) -> str:
          " ".join(_marks(s)), len(s["flagged"]), stamp(s["started"]), stamp(s["last_activity"])]
         for s in sessions
     ]  # fmt: skip
-    cells = [[_shown(v) for v in r] for r in [list(TABLE_COLUMNS), *rows]]
+    table: list[Sequence[object]] = [TABLE_COLUMNS, *rows]  # the header, then the sessions
+    cells = [[_shown(v) for v in r] for r in table]
     width = [max(len(r[i]) for r in cells) for i in range(len(TABLE_COLUMNS))]
     lines = [head]
     for k, r in enumerate(cells):

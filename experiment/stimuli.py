@@ -1,9 +1,11 @@
 """The movies of one session, from one or more built stimulus sets (``session run --stimuli A --stimuli B``).
 
 Each set is read through its own manifest (`morphlab.manifest.read_set`), so each is checked by its own hashes;
-ids must be unique across the sets. The session's hash is the set's ``content_hash`` for one set (as sessions
-stored before several sets were possible) and, for several, the SHA-256 of their content hashes sorted: the
-order in which the sets are named does not matter, a changed movie in any of them does.
+ids must be unique across the sets, and every movie must be of a format a session shows
+(`morphlab.manifest.SESSION_FORMATS`: a set of PNG frames is refused before anything is planned or shown). The
+session's hash is the set's ``content_hash`` for one set (as sessions stored before several sets were possible)
+and, for several, the SHA-256 of their content hashes sorted: the order in which the sets are named does not
+matter, a changed movie in any of them does.
 """
 
 from __future__ import annotations
@@ -43,7 +45,8 @@ def of_sets(sets: list[StimulusSet] | tuple[StimulusSet, ...] | StimulusSet) -> 
     Raises
     ------
     InputError
-        For a set given twice, or an id found in two sets (naming both manifests).
+        For a set given twice, an id found in two sets (naming both manifests), or a movie a session cannot show
+        (a folder of PNG frames; naming the manifest and the stimulus).
     """
     sets = (sets,) if isinstance(sets, StimulusSet) else tuple(sets)
     stimuli: dict[str, Entry] = {}
@@ -55,6 +58,9 @@ def of_sets(sets: list[StimulusSet] | tuple[StimulusSet, ...] | StimulusSet) -> 
                 "--stimuli", None, f"{str(sset.folder)!r} is the same set as {str(twin.folder)!r}: name each set once"
             )
         for sid, entry in sset.stimuli.items():
+            fmt = manifest.movie_format(entry.path)
+            found = f" ({entry.file!r}, a folder of PNG frames)" if fmt == "png" else ""
+            manifest.check_session_format(fmt, sset.folder / MANIFEST, f"stimulus {sid}", found)
             if sid in stimuli:
                 raise InputError(
                     sset.folder / MANIFEST,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from morphlab.analysis import cli as analysis_cli
 from morphlab.data import cli as data_cli
@@ -16,8 +17,11 @@ from morphlab.experiment import cli as experiment_cli
 from morphlab.schema import cli as schema_cli
 from morphlab.stimuli import cli as stimuli_cli
 
+if TYPE_CHECKING:
+    from argparse import _SubParsersAction
 
-def _register_demo(jobs) -> None:
+
+def _register_demo(jobs: _SubParsersAction[Parser]) -> None:
     p = jobs.add_parser(
         "demo",
         help="run the whole chain on the built-in example (no external data)",
@@ -36,7 +40,7 @@ def _register_demo(jobs) -> None:
     p.set_defaults(run=_demo)
 
 
-def _demo(args) -> int:
+def _demo(args: argparse.Namespace) -> int:
     from morphlab.demo import run
 
     return run(args)
@@ -46,12 +50,12 @@ class Parser(argparse.ArgumentParser):
     """argparse with its usage errors on one line (exit code 2), like every other bad-input error of morphlab;
     the usage itself is one --help away. Subcommand parsers are of this class too (argparse copies it)."""
 
-    def set_defaults(self, **kwargs):
+    def set_defaults(self, **kwargs: Any) -> None:
         if "run" in kwargs:  # the command's name, for its error messages (see main)
             kwargs.setdefault("command", self.prog)
         super().set_defaults(**kwargs)
 
-    def error(self, message: str):
+    def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 

@@ -1,16 +1,22 @@
 """The stimulus-set contract: ``manifest.json`` as `morphlab stimuli build` writes it and every reader checks it.
 
-A set folder holds movies (H.264 mp4 files or folders of PNG frames) and ``manifest.json`` (format
+A set folder holds movies (H.264 mp4 files, the one format of `SESSION_FORMATS`; a set of folders of PNG frames
+is read, e.g. for a contact sheet, but no session shows it) and ``manifest.json`` (format `FORMAT`,
 ``morphlab.stimulus-set/1``): the set's ``content_hash``, the protocol it was built from, software versions,
-``complete``, and one entry per stimulus (id, block, method, file, sha256, content_hash, fps, frames,
-duration_s, width, height, renderer, and what the build adds: schedule, sources, render, metrics, ...).
+``complete``, and one entry per stimulus (id, block, method, file, sha256, content_hash, fps, frames, duration_s,
+width, height, renderer, and what the build adds: schedule, sources, render, metrics, ...).
 
-The set's ``content_hash`` covers every entry's content hash (its inputs), file, movie sha256 and renderer, so
-a changed movie is a changed set even when its entry was edited to match. ``read_set`` checks the document,
-every field's type and range, that every file lies inside the folder, and (``verify``) every movie against its
-entry: sha256, size, frame count and rate as ffmpeg reads them. ``check_movie`` re-checks one movie's sha256
-just before it is shown (the size and frame count were checked for that very content when the set was read).
-Errors are InputErrors naming manifest.json and the field (``stimuli[3].sha256``).
+The format is versioned (`morphlab.versions`): ``read_set`` reads every minor version of the majors in `MAJORS`
+and refuses another major, naming manifest.json, the version found and the versions it reads; `is_set` knows a set
+of any version (a newer set is refused by name, not mistaken for a foreign folder). The set's ``content_hash``
+covers every entry's content hash (its inputs), file, movie sha256 and renderer, so a changed movie is a changed
+set even when its entry was edited to match. ``read_set`` checks the document, every field's type and range, that
+every file lies inside the folder, and (``verify``) every movie against its entry: sha256, size, frame count and
+rate as ffmpeg reads them. ``check_movie`` re-checks one movie's sha256 just before it is shown (the size and frame
+count were checked for that very content when the set was read). Errors are InputErrors naming manifest.json and
+the field (``stimuli[3].sha256``).
+
+`sha256_file` is the project's one file hash (movies, protocols, prototypes, downloaded datasets).
 
 This module imports neither numpy nor the renderer: a build's main process and the session both use it.
 """
@@ -22,12 +28,20 @@ import json
 import math
 import re
 import subprocess
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
+from typing import Any
 
+from morphlab import versions
 from morphlab.errors import InputError
+from morphlab.versions import Version
 
-FORMAT = "morphlab.stimulus-set/1"
+NAME = "morphlab.stimulus-set"
+VERSION = Version(1, 0)  # what the build writes
+MAJORS = (1,)  # the major versions `read_set` reads
+FORMAT = versions.tag(NAME, VERSION)  # "morphlab.stimulus-set/1": also an input of every content hash
+SESSION_FORMATS = ("mp4",)  # the movie formats a session (lab or browser) shows; a set of PNG frames is read, not shown
 MANIFEST = "manifest.json"
 SHEET = "contact_sheet.png"  # the contact sheet `stimuli build --sheet` and `stimuli preview` write into a set
 RESERVED = {MANIFEST, SHEET}  # names in a set folder that are never a movie
@@ -39,12 +53,9 @@ ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")  # a stimulus id (always matched
 
 
 def sha256_file(path: str | Path) -> str:
-    """Hex SHA-256 of a file, read in blocks."""
-    h = hashlib.sha256()
+    """The SHA-256 of a file's bytes as 64 lowercase hex digits, read in blocks (OSError as open raises it)."""
     with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 def folder_digest(folder: Path) -> str:
@@ -62,6 +73,30 @@ def movie_digest(path: Path) -> str | None:
     if path.is_dir():
         return folder_digest(path)
     return None
+
+
+def movie_format(path: Path) -> str:
+    """The format of a movie: ``"png"`` for a folder of PNG frames, else ``"mp4"``."""
+    return "png" if path.is_dir() else "mp4"
+
+
+def check_session_format(fmt: str, source: str | Path, where: str | None, found: str = "") -> None:
+    """Refuse a movie format no session can show (`SESSION_FORMATS`); ``found`` says more of the movie (its file).
+
+    Raises
+    ------
+    InputError
+        Naming ``source`` and ``where``, the formats a session shows and what to build instead.
+    """
+    if fmt in SESSION_FORMATS:
+        return
+    raise InputError(
+        source,
+        where,
+        f"expected {' or '.join(SESSION_FORMATS)} movies, the format a session (lab or browser) shows, found "
+        f'{fmt!r}{found}: build the set with [render] format = "mp4" (PNG frames of one motion: '
+        "morphlab stimuli render --out FOLDER)",
+    )
 
 
 @dataclass(frozen=True)
@@ -119,15 +154,15 @@ def _probe_png(folder: Path) -> Probe:
     return Probe(w, h, None, len(frames))
 
 
-def set_hash(entries: list[dict]) -> str:
+def set_hash(entries: list[dict[str, Any]]) -> str:
     """The set's content hash: SHA-256 over every entry's id, content hash, file, movie sha256 and renderer."""
     keys = ("id", "content_hash", "file", "sha256", "renderer")
     doc = [[e.get(k) for k in keys] for e in entries]
     return hashlib.sha256(json.dumps(doc, separators=(",", ":")).encode()).hexdigest()
 
 
-def document(*, created: str, protocol: str, protocol_sha256: str, software: dict, entries: list[dict],
-             complete: bool) -> dict:  # fmt: skip
+def document(*, created: str, protocol: str, protocol_sha256: str, software: dict[str, Any],
+             entries: list[dict[str, Any]], complete: bool) -> dict[str, Any]:  # fmt: skip
     """The manifest document of a set (what the build writes)."""
     return {
         "format": FORMAT,
@@ -141,12 +176,12 @@ def document(*, created: str, protocol: str, protocol_sha256: str, software: dic
     }
 
 
-def dumps(doc: dict) -> str:
+def dumps(doc: dict[str, Any]) -> str:
     """The manifest as the file holds it."""
     return json.dumps(doc, indent=1, allow_nan=False) + "\n"
 
 
-def check_file_name(name, source, where: str) -> str:
+def check_file_name(name: object, source: str | Path, where: str) -> str:
     """A movie's place in the set folder: a relative POSIX path below the folder, no '..', not a reserved name,
     no hidden part (temporary files are hidden). Returns it normalised (no '.' parts)."""
     if not isinstance(name, str) or not name.strip():
@@ -188,7 +223,7 @@ class Entry:
     width: int
     height: int
     renderer: str | None
-    data: dict
+    data: dict[str, Any]
 
 
 @dataclass(frozen=True)
@@ -199,18 +234,18 @@ class StimulusSet:
     content_hash: str
     complete: bool
     stimuli: dict[str, Entry]
-    doc: dict
+    doc: dict[str, Any]
 
 
-def _text(value) -> bool:
+def _text(value: object) -> bool:
     return isinstance(value, str) and value.strip() != ""
 
 
-def _int_in(lo: int, hi: int):
+def _int_in(lo: int, hi: int) -> Callable[[object], bool]:
     return lambda v: isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi
 
 
-def _number_in(lo: float, hi: float):
+def _number_in(lo: float, hi: float) -> Callable[[object], bool]:
     return lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and lo <= v <= hi
 
 
@@ -249,9 +284,8 @@ def read_set(folder: str | Path, *, verify: bool = True, complete: bool = True) 
         raise InputError(path, None, f"not valid JSON ({exc})") from None
     except OSError as exc:
         raise InputError(path, None, f"cannot read: {exc.strerror}") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
-        raise InputError(path, "format", f"expected {FORMAT!r}, found {found!r}")
+    found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+    versions.check(found, name=NAME, majors=MAJORS, source=path, where="format")
     items = doc.get("stimuli")
     if not isinstance(items, list) or not items:
         raise InputError(path, "stimuli", f"expected a non-empty list of stimuli, found {_short(items)}")
@@ -284,12 +318,12 @@ def read_set(folder: str | Path, *, verify: bool = True, complete: bool = True) 
     return sset
 
 
-def _short(value) -> str:
+def _short(value: object) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-def _entry(path: Path, where: str, item, base: Path) -> Entry:
+def _entry(path: Path, where: str, item: object, base: Path) -> Entry:
     if not isinstance(item, dict):
         raise InputError(path, where, f"expected an object, found {_short(item)}")
     for key, (ok, what) in _FIELDS.items():
@@ -346,30 +380,37 @@ def check_movie(sset: StimulusSet, entry: Entry, where: str | None = None, *, fu
 
 
 def is_set(folder: str | Path) -> bool:
-    """Whether ``folder`` holds a morphlab stimulus set's manifest (a web app's manifest.json is not one)."""
+    """Whether ``folder`` holds a morphlab stimulus set's manifest, of any version (a web app's manifest.json is not
+    one)."""
     try:
         doc = json.loads((Path(folder) / MANIFEST).read_text(encoding="utf-8"))
     except (OSError, ValueError, UnicodeDecodeError):
         return False
-    return isinstance(doc, dict) and doc.get("format") == FORMAT
+    return isinstance(doc, dict) and isinstance(doc.get("format"), str) and doc["format"].startswith(NAME + "/")
 
 
 __all__ = [
     "FORMAT",
     "ID",
+    "MAJORS",
     "MANIFEST",
+    "NAME",
     "RESERVED",
+    "SESSION_FORMATS",
     "SHEET",
+    "VERSION",
     "Entry",
     "Probe",
     "StimulusSet",
     "check_file_name",
     "check_movie",
+    "check_session_format",
     "document",
     "dumps",
     "folder_digest",
     "is_set",
     "movie_digest",
+    "movie_format",
     "probe",
     "read_set",
     "set_hash",

@@ -176,7 +176,8 @@ class Lock:
     """
 
     def __init__(self, path: str | Path):
-        self.path, self._fd = Path(path), None
+        self.path = Path(path)
+        self._fd: int | None = None  # the open, locked file while held
 
     def acquire(self) -> bool:
         while True:
@@ -351,7 +352,7 @@ class RunFolder:
                 f"run, not {self.kind!r}; choose another folder or pass --force",
             )
         mine = earlier is not None and earlier.get("kind") == self.kind
-        listed = set(earlier.get("files", [])) | set(self.owns) if mine else set()
+        listed = set(earlier.get("files", [])) | set(self.owns) if earlier is not None and mine else set()
         owned = {name for name in present if _below(name, listed)}
         if mine:  # temp files of a run killed while writing
             owned |= {n for n in present if (t := _temp_target(n)) is not None and _below(t, listed)}

@@ -25,6 +25,15 @@ def mocap_dir() -> Path:
     return Path(env) if env else cache_dir()
 
 
+def inside_mocap(rest: str) -> bool:
+    """Whether ``rest`` names a place inside the motion-capture folder: a non-empty relative path, no ``..``
+    leading out. The check is on the text, so that links inside the folder still work."""
+    if not rest or os.path.isabs(rest):
+        return False
+    norm = os.path.normpath(rest)
+    return norm != ".." and not norm.startswith(".." + os.sep)
+
+
 def mocap_path(rest: str, source: str = "command line") -> Path:
     """The file that ``mocap:<rest>`` names: in ``$MORPHLAB_MOCAP_DIR`` if set and it is there, else in the
     download folder of ``morphlab data fetch``; never outside those folders.
@@ -33,13 +42,13 @@ def mocap_path(rest: str, source: str = "command line") -> Path:
     check is on the text, so that links inside the folder still work. InputError naming source otherwise, and
     where neither folder has the file: the error names its dataset and the command that fetches it.
     """
-    norm = os.path.normpath(rest) if rest else ""
-    if not rest or os.path.isabs(rest) or norm == ".." or norm.startswith(".." + os.sep):
+    if not inside_mocap(rest):
         raise InputError(
             source,
             f"mocap:{rest}",
             f"expected a file inside the motion-capture folder {str(mocap_dir())!r}, found {rest!r}",
         )
+    norm = os.path.normpath(rest)
     env = os.environ.get("MORPHLAB_MOCAP_DIR")
     folders = ([Path(env)] if env else []) + [cache_dir()]
     for folder in folders:

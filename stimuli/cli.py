@@ -145,12 +145,12 @@ def _morph(args) -> int:
 
     from morphlab.errors import ArgumentError, InputError
     from morphlab.output import check_output_file
+    from morphlab.schema.morph import memory_note, prototype_index
     from morphlab.stimuli.morph.defaults import METHOD_NAMES
     from morphlab.stimuli.morph.protocol import (
         NUMBERS,
         MorphJob,
         extrapolate_hint,
-        memory_note,
         parse_weights,
         read_morph_protocol,
         resolve_path,
@@ -196,12 +196,9 @@ def _morph(args) -> int:
             job = replace(job, **{attr: value})
     if args.reference is not None:
         ref = int(args.reference) if args.reference.isascii() and args.reference.isdecimal() else args.reference
-        if ref != "average" and not (isinstance(ref, int) and ref < len(job.prototypes)):
-            raise InputError(
-                "--reference",
-                None,
-                f"expected average or a prototype index 0 .. {len(job.prototypes) - 1}, found {args.reference!r}",
-            )
+        expected = prototype_index(ref, len(job.prototypes), average=True)
+        if expected:
+            raise InputError("--reference", None, f"expected {expected}, found {args.reference!r}")
         job = replace(job, reference=ref)
     if args.out is not None:
         inputs = (*job.prototypes, *job.segmentations, *([args.protocol] if args.protocol else []))
@@ -403,7 +400,7 @@ def _render(args) -> int:
     from morphlab.resources import resolve_input
     from morphlab.stimuli.io.load import load_motion
     from morphlab.stimuli.render.movie import render_movie
-    from morphlab.stimuli.render.settings import render_settings
+    from morphlab.stimuli.render.settings import read_render_settings
 
     table = load_toml(args.settings).get("render", {}) if args.settings else {}
     if not isinstance(table, dict):
@@ -415,7 +412,7 @@ def _render(args) -> int:
         table["fps"] = args.fps
     out = Path(args.out)
     table["format"] = "mp4" if out.suffix.lower() == ".mp4" else "png"
-    settings = render_settings(table, args.settings or "command line")
+    settings = read_render_settings(table, args.settings or "command line")
     source = resolve_input(args.motion)
     inputs = [source, *([args.settings] if args.settings else [])]
     if table["format"] == "mp4":

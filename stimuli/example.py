@@ -42,14 +42,14 @@ def example_skeleton(height: float = 1.75) -> Skeleton:
         raise InputError(
             "example_skeleton", "height", f"expected an adult body height in metres in [1.4, 2.1], got {height!r}"
         )
-    joints = [
+    joints: list[tuple[str, str | None, tuple[float, float, float]]] = [  # (name, parent, offset)
         ("Hips", None, (0, _ANKLE + _SHANK + _THIGH + _HIP_BELOW_ROOT, 0)),
         ("Spine", "Hips", (0, 0.050, 0)),
         ("Chest", "Spine", (0, 0.120, 0)),
         ("Neck", "Chest", (0, 0.100, 0)),
         ("Head", "Neck", (0, 0.050, 0)),
     ]
-    ends = [("Head", (0, 0.130, 0))]
+    ends: list[tuple[str, tuple[float, float, float]]] = [("Head", (0, 0.130, 0))]  # (joint, offset)
     for side, sx in (("Left", 1.0), ("Right", -1.0)):
         joints += [
             (f"{side}Shoulder", "Chest", (0.020 * sx, 0.080, 0)),
@@ -265,7 +265,8 @@ def _foot(leg: _Leg, u, plant, stride, half_width, scale, geo):
     pitch_sw = _hermite5(s, *(p_to * ks), *(p_hs * ks))
     # the toes relax within the first part of the swing
     relax = np.array([1, _TOE_RELAX, _TOE_RELAX**2])
-    mtp_sw = _hermite5(np.clip(s / _TOE_RELAX, 0, 1), *(-p_to * ks * relax), 0.0, 0.0, 0.0)
+    mtp0, mtp_v0, mtp_a0 = -p_to * ks * relax
+    mtp_sw = _hermite5(np.clip(s / _TOE_RELAX, 0, 1), mtp0, mtp_v0, mtp_a0, 0.0, 0.0, 0.0)
 
     # lowest ankle height that keeps heel, ball and toe tip leg.clearance above the ground (smoothed)
     c, sn = np.cos(pitch_sw), np.sin(pitch_sw)

@@ -263,7 +263,7 @@ def test_figure_shows_the_plans_metrics(files, tmp_path):
     extra.to_csv(tmp_path / "m.csv", index=False)
     res = run_plan(read_plan(PLAN), data, "r.csv", metrics=tmp_path / "m.csv")
     assert "ldlj_mean" not in res.metrics.figure and "frames" not in res.metrics.figure
-    assert "figure metrics ([metrics].figure) not in the metrics file: ldlj_mean" in res.notes
+    assert "figure metrics (metrics.figure) not in the metrics file: ldlj_mean" in res.notes
 
 
 def test_importing_the_report_leaves_the_backend_alone():

@@ -218,7 +218,7 @@ def test_plan_rules_equal_removing_the_rows_by_hand(real, tmp_path):
     assert all(rows > 0 for rows, _ in counts) and counts[2][1] == 2  # SIM04 (33) and SIM07 (31)
     _same_tables(out, _by_hand(hand, tmp_path, "hand"))
     table = pd.read_csv(out / "exclusions.csv")
-    assert table["rule"].tolist() == ["[exclude].participants", "exclude.rules[0]", "exclude.rules[1]",
+    assert table["rule"].tolist() == ["exclude.participants", "exclude.rules[0]", "exclude.rules[1]",
                                       "exclude.rules[2]"]  # fmt: skip
     assert list(zip(table["n_rows"], table["n_participants"], strict=True)) == counts
     lines = [line for line in err.splitlines() if "left out" in line and "exclude" in line]
@@ -272,7 +272,7 @@ def test_flagged_showings_are_listed_whether_or_not_the_plan_leaves_them_out(lab
                     "--out", tmp_path / "left")  # fmt: skip
     pairs = [(p, s) for p, s, _ in FLAGS]
     _same_tables(left, _by_hand(real[~_showing(real, pairs)], tmp_path, "unflagged"))
-    row = pd.read_csv(left / "exclusions.csv").set_index("rule").loc["[exclude].flagged_trials"]
+    row = pd.read_csv(left / "exclusions.csv").set_index("rule").loc["exclude.flagged_trials"]
     assert (row["n_rows"], row["n_participants"]) == (int(_showing(real, pairs).sum()), 2) == (4, 2)
     assert "the answers of 2 movie showing(s) whose timing was flagged" in err
     assert pd.read_csv(left / "flagged_trials.csv")["answers"].tolist()[:2] == ["left out", "left out"]
@@ -292,7 +292,7 @@ def test_flagged_trials_from_a_timing_flag_column_and_refused_without_timing(rea
     assert "1 movie showing(s) with flagged timing: SIM05 kata_pca: late by 3 frames (answers: 1 left out)" in err
     plain = rsp.write_responses(real, tmp_path / "plain.csv")
     _refused([flag, "--data", plain, "--out", tmp_path / "x"], f"{plain}: the plan flag.toml leaves out",
-             "[exclude].flagged_trials = true", "this file has neither")  # fmt: skip
+             "exclude.flagged_trials = true", "this file has neither")  # fmt: skip
     assert _analyze(flag, "--data", plain, "--include", "flagged", "--out", tmp_path / "y")[0] == 0
     # a database of responses alone (no trials table) has no timing either; a session database made before
     # morphlab recorded movie timing (trials without timing_flag) neither
@@ -648,7 +648,7 @@ def test_odd_ids_and_paths_across_files(real, tmp_path):
              f"{c}, participant \"'; DROP TABLE responses; --\": also in {a}")  # fmt: skip
     plan = _plan(tmp_path, '\n[exclude]\nparticipants = ["%41", "李"]\n', "odd.toml")
     _, err = _ok(plan, "--data", a, "--data", b, "--out", folder / "left")
-    assert "left out 2 participant(s) (%41, 李; 20 rows): named in [exclude].participants" in err
+    assert "left out 2 participant(s) (%41, 李; 20 rows): named in exclude.participants" in err
     assert [hashlib.sha256(p.read_bytes()).hexdigest() for p in (a, b)] == digests  # inputs never changed
 
 

@@ -296,14 +296,15 @@ def test_build_imports_only_what_it_uses(inputs, tmp_path, jobs, unused):
     "old, new, field",
     [
         ('methods = ["hstmm-constant"]', 'methods = ["hstmm-magic"]', "stimuli.methods"),
-        ('method = "pca"', 'method = "morph"', "stimulus[0].method"),
-        ("weights = [0.3, 0.7]", "weights = [0.3, 0.8]", "stimulus[0].weights"),
+        ('method = "pca"', 'method = "morph"', "stimulus[0] (loco_pca_30).method"),
+        ("weights = [0.3, 0.7]", "weights = [0.3, 0.8]", "stimulus[0] (loco_pca_30).weights"),
         ("weights = [0.5, 0.5]", "weights = [0.2, 0.3, 0.5]", "morph.weights"),
         ('"limp.bvh"]', '"missing.bvh"]', "morph.prototypes"),
         ("duration = 0.25", "duration = 0", "stimuli.duration"),
         ('prefix = "loco"', 'prefix = "loco"\nfile = "../{id}.mp4"', "stimuli.file"),
         ("width = 64", "width = 0", "render.width"),
         ("height = 48", "height = 47", "render.height"),
+        ("fps = 20", 'fps = 20\nformat = "png"', "render.format"),
     ],
 )
 def test_bad_protocol_fails_before_rendering(inputs, tmp_path, old, new, field):

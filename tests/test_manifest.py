@@ -13,6 +13,7 @@ import pytest
 
 from morphlab import manifest as mf
 from morphlab.errors import InputError
+from morphlab.versions import Version
 from tests.stimset import write_movie
 
 FRAMES, SIZE, FPS = 12, (64, 48), 30.0
@@ -207,3 +208,55 @@ def test_file_names_stay_inside_the_set(name, ok):
     else:
         with pytest.raises(InputError, match="p.toml, file: expected a relative"):
             mf.check_file_name(name, "p.toml", "file")
+
+
+# --- the format version -----------------------------------------------------------------------------------------
+
+
+def _with_format(folder: Path, tag) -> None:
+    doc = json.loads((folder / mf.MANIFEST).read_text())
+    (folder / mf.MANIFEST).write_text(json.dumps(doc | {"format": tag}))
+
+
+def test_the_build_writes_version_1_as_sets_were_always_tagged():
+    # the tag is an input of every content hash and what older readers compare with: it stays "/1" for 1.0
+    assert mf.FORMAT == "morphlab.stimulus-set/1" and mf.VERSION == Version(1, 0)
+    doc = mf.document(created="c", protocol="p", protocol_sha256="0" * 64, software={}, entries=[], complete=True)
+    assert doc["format"] == mf.FORMAT
+
+
+def test_a_later_minor_version_is_read(built):
+    before = mf.read_set(built)
+    _with_format(built, "morphlab.stimulus-set/1.4")
+    after = mf.read_set(built)
+    assert after.stimuli == before.stimuli and after.content_hash == before.content_hash
+    assert mf.is_set(built)
+
+
+@pytest.mark.parametrize(
+    "tag, found",
+    [
+        ("morphlab.stimulus-set/2", "found version 2.0 ('morphlab.stimulus-set/2'), written by a newer morphlab: "
+                                    "update morphlab to read it"),
+        ("morphlab.stimulus-set/0.9", "found version 0.9 ('morphlab.stimulus-set/0.9'), a version this morphlab no "
+                                      "longer reads"),
+    ],
+)  # fmt: skip
+def test_another_major_version_is_refused_naming_the_manifest_the_version_found_and_those_read(built, tag, found):
+    _with_format(built, tag)
+    assert mf.is_set(built)  # a set, of a version this morphlab cannot read: refused by name, never overwritten blind
+    with pytest.raises(InputError) as e:
+        mf.read_set(built, verify=False)
+    assert str(e.value) == (
+        f"{built / mf.MANIFEST}, format: expected format version 1.x of morphlab.stimulus-set (the versions this "
+        f"morphlab reads), {found}"
+    )
+
+
+@pytest.mark.parametrize("tag", ["morphlab.stimulus-set", "morphlab.stimulus-set/one", "morphlab.stimulus-set/1.0.1",
+                                 "morphlab.responses/1", 1, None])  # fmt: skip
+def test_a_format_that_is_no_set_version_is_named(built, tag):
+    _with_format(built, tag)
+    with pytest.raises(InputError, match=r"manifest\.json, format: expected 'morphlab\.stimulus-set/1', found "):
+        mf.read_set(built, verify=False)
+    assert mf.is_set(built) == (isinstance(tag, str) and tag.startswith("morphlab.stimulus-set/"))

@@ -242,27 +242,30 @@ def test_designs_are_the_seeded_simulations():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     files = module.all_files()
-    assert set(files) == {p.name for p in DATA.glob("*.csv")} - {"reference.csv"}
+    assert set(files) == {p.name for p in DATA.glob("*.csv")} - {"reference.csv", "kr_reference.csv"}
     for name, text in files.items():
         assert (DATA / name).read_text(encoding="utf-8") == text, name
 
 
-def _r_ready() -> str | None:
+def r_ready(packages: tuple[str, ...] = ("lme4", "lmerTest", "emmeans", "ordinal")) -> str | None:
+    """None where Rscript and these R packages are installed, else why a re-run of a reference script is skipped."""
+    debian = " ".join(["r-base-core", *(f"r-cran-{p.lower()}" for p in packages)])
     if shutil.which("Rscript") is None:
-        return "Rscript not installed (Debian: r-base-core r-cran-lme4 r-cran-lmertest r-cran-emmeans r-cran-ordinal)"
+        return f"Rscript not installed (Debian: {debian})"
+    names = ",".join(f"'{p}'" for p in packages)
     probe = subprocess.run(
-        ["Rscript", "-e", "for (p in c('lme4','lmerTest','emmeans','ordinal')) library(p, character.only=TRUE)"],
-        capture_output=True,
-        text=True,
+        ["Rscript", "-e", f"for (p in c({names})) library(p, character.only=TRUE)"], capture_output=True, text=True
     )
     if probe.returncode != 0:
-        return f"R packages lme4, lmerTest, emmeans, ordinal are not all installed: {probe.stderr.strip()[-200:]}"
+        return (
+            f"R packages {', '.join(packages)} are not all installed (Debian: {debian}): {probe.stderr.strip()[-200:]}"
+        )
     return None
 
 
 def test_reference_script_reproduces_the_stored_values(tmp_path):
     """Where R is installed, make_reference.R re-run on the stored designs gives the stored reference values."""
-    reason = _r_ready()
+    reason = r_ready()
     if reason:
         pytest.skip(reason)
     run = subprocess.run(["Rscript", str(DATA / "make_reference.R"), str(tmp_path)], capture_output=True, text=True)

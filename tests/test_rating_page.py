@@ -23,12 +23,12 @@ PAPER = REPO / "protocols" / "session_paper.toml"
 PAGE = """
 import json, sys
 from dataclasses import replace
-from morphlab.experiment.protocol import Scale, load_protocol
+from morphlab.experiment.protocol import Scale, read_protocol
 from morphlab.experiment.screens.rating import RatingPage
 from morphlab.experiment.screens.ui import Screen
 
 path, width, height, variant, shot = sys.argv[1:]
-protocol = load_protocol(path)
+protocol = read_protocol(path)
 block = protocol.block("kata")  # six scales
 if variant == "long":  # eight scales, long questions and end labels, one word longer than its column
     block = replace(block, scales=tuple(
@@ -129,13 +129,13 @@ def test_scales_fit_any_window(xdisplay, tmp_path, size, variant):  # noqa: F811
 WARNING = """
 import json, sys
 from dataclasses import replace
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.experiment.screens.rating import RatingPage
 from morphlab.experiment.screens.ui import Screen
 import numpy as np
 
 path, shot = sys.argv[1:]
-protocol = load_protocol(path)
+protocol = read_protocol(path)
 block = protocol.block("kata")
 
 

@@ -19,7 +19,7 @@ from morphlab.stimuli.render.figure import avatar, point_lights
 from morphlab.stimuli.render.movie import render_movie
 from morphlab.stimuli.render.platform import load_pyrender
 from morphlab.stimuli.render.renderer import MovieRenderer, RenderContext
-from morphlab.stimuli.render.settings import render_settings
+from morphlab.stimuli.render.settings import read_render_settings
 from morphlab.stimuli.render.skin import skins
 
 W, H = 160, 120
@@ -34,7 +34,7 @@ def pose():
 
 
 def _frame(motion, table, style_figure=avatar):
-    settings = render_settings({"width": W, "height": H, **FRONT, **table}, "test")
+    settings = read_render_settings({"width": W, "height": H, **FRONT, **table}, "test")
     with MovieRenderer(style_figure(motion), settings) as r:
         return r.frame(0)
 
@@ -110,7 +110,7 @@ def test_floor_pattern_lies_on_the_floor_tiles(pose, pattern):
     camera = {"mode": "fixed", "reference": "world", "elevation": 50, "distance": 3.0, "fov": 40}
     table = {"width": 320, "height": 240, "light": {"shadows": False}, "floor": {"pattern": pattern, "tile": 0.5},
              "camera": camera}  # fmt: skip
-    settings = render_settings(table, "test")
+    settings = read_render_settings(table, "test")
     fig = avatar(pose)
     with MovieRenderer(fig, settings) as r:
         img = r.frame(0).astype(float).sum(-1)
@@ -176,8 +176,8 @@ def test_osmesa_and_egl_agree(tmp_path):
         "from morphlab.stimuli.core.ops import trim\n"
         "from morphlab.stimuli.render.figure import avatar\n"
         "from morphlab.stimuli.render.renderer import MovieRenderer\n"
-        "from morphlab.stimuli.render.settings import render_settings\n"
-        f"s = render_settings({{'width': {W}, 'height': {H}, 'platform': sys.argv[1]}}, 'test')\n"
+        "from morphlab.stimuli.render.settings import read_render_settings\n"
+        f"s = read_render_settings({{'width': {W}, 'height': {H}, 'platform': sys.argv[1]}}, 'test')\n"
         "with MovieRenderer(avatar(trim(builtin_prototypes()['walk'], 0, 2)), s) as r:\n"
         "    np.save(sys.argv[2], r.frame(0))\n"
     )
@@ -209,7 +209,7 @@ def test_movie_decodes_to_declared_frames_size_and_rate(tmp_path, pose):
     import imageio_ffmpeg
 
     walk = trim(builtin_prototypes()["walk"], 0, 25)  # 25 frames at 120 Hz: 0.2 s -> 7 frames at 30 fps
-    settings = render_settings({"width": 64, "height": 48, "fps": 30}, "test")
+    settings = read_render_settings({"width": 64, "height": 48, "fps": 30}, "test")
     info = render_movie(walk, settings, tmp_path / "m.mp4")
     assert (info.frames, info.width, info.height) == (7, 64, 48) and info.duration_s == pytest.approx(7 / 30)
     reader = imageio_ffmpeg.read_frames(str(tmp_path / "m.mp4"))
@@ -243,7 +243,7 @@ def test_a_movie_is_byte_identical_on_one_core_and_on_all(tmp_path):
 def test_a_shared_context_renders_each_movie_as_its_own():
     """Movies drawn one after another with one RenderContext (as a build's worker does) get the frames that their
     own contexts give, and each leaves nothing behind in it."""
-    settings = render_settings({"width": W, "height": H, **FRONT}, "test")
+    settings = read_render_settings({"width": W, "height": H, **FRONT}, "test")
     walk, limp = (trim(m, 0, 2) for m in builtin_prototypes().values())
     movies = [
         (point_lights(limp), replace(settings, style="points")),
@@ -278,7 +278,7 @@ def test_failed_render_leaves_no_movie(tmp_path, monkeypatch):
     monkeypatch.setattr(renderer.MovieRenderer, "frame", broken)
     walk = trim(builtin_prototypes()["walk"], 0, 25)
     with pytest.raises(RuntimeError):
-        render_movie(walk, render_settings({"width": 64, "height": 48, "fps": 30}, "test"), tmp_path / "m.mp4")
+        render_movie(walk, read_render_settings({"width": 64, "height": 48, "fps": 30}, "test"), tmp_path / "m.mp4")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -336,20 +336,20 @@ def test_the_fitted_shadow_square_holds_the_whole_figure_in_every_frame(mocap_di
 )
 def test_bad_render_settings_name_the_field(table, field):
     with pytest.raises(InputError) as err:
-        render_settings(table, "study.toml")
+        read_render_settings(table, "study.toml")
     assert f"study.toml, {field}" in str(err.value)
 
 
 def test_supersampling_named_by_a_table_over_a_grid_count_names_antialias():
-    base = render_settings({"antialias": "supersample", "samples": 9}, "set.toml")
+    base = read_render_settings({"antialias": "supersample", "samples": 9}, "set.toml")
     with pytest.raises(InputError, match=r"set.toml, stimulus\[1\].render.antialias: .* found samples = 9"):
-        render_settings({"antialias": "auto"}, "set.toml", "stimulus[1].render", base=base)
+        read_render_settings({"antialias": "auto"}, "set.toml", "stimulus[1].render", base=base)
 
 
 def test_a_table_that_places_the_camera_turns_the_framing_off():
-    framed = render_settings({"camera": {"fill": 0.7}}, "set.toml")
-    assert framed.camera.fill == 0.7 and render_settings({"width": 64}, "x", base=framed).camera.fill == 0.7
-    placed = render_settings({"camera": {"distance": 3.0}}, "x", base=framed).camera
+    framed = read_render_settings({"camera": {"fill": 0.7}}, "set.toml")
+    assert framed.camera.fill == 0.7 and read_render_settings({"width": 64}, "x", base=framed).camera.fill == 0.7
+    placed = read_render_settings({"camera": {"distance": 3.0}}, "x", base=framed).camera
     assert placed.fill is None and placed.distance == 3.0
 
 

@@ -12,7 +12,7 @@ from morphlab.stimuli.render.camera import FRAME_MARGIN
 from morphlab.stimuli.render.figure import avatar
 from morphlab.stimuli.render.movie import figure_for
 from morphlab.stimuli.render.renderer import MovieRenderer, antialiasing, box_downsample
-from morphlab.stimuli.render.settings import render_settings
+from morphlab.stimuli.render.settings import read_render_settings
 
 W, H = 160, 120
 # the figure against a plain background: its silhouette is every edge there is
@@ -21,7 +21,7 @@ SIDE = {"mode": "fixed", "reference": "travel", "azimuth": 70, "fill": 0.8}  # t
 
 
 def _render(figure, table: dict, frames=(0,), size=(W, H)):
-    settings = render_settings({"width": size[0], "height": size[1], **table}, "test")
+    settings = read_render_settings({"width": size[0], "height": size[1], **table}, "test")
     with MovieRenderer(figure, settings) as r:
         return [r.frame(k) for k in frames], r.renderer_name
 
@@ -102,12 +102,12 @@ def test_box_downsample_is_the_rounded_block_mean():
     ],
 )
 def test_the_antialiasing_path_follows_what_the_renderer_offers(table, offered, expected):
-    assert antialiasing(render_settings(table, "test"), offered) == expected
+    assert antialiasing(read_render_settings(table, "test"), offered) == expected
 
 
 def test_msaa_asked_for_where_not_offered_says_what_is():
     with pytest.raises(InputError, match="render.samples: this OpenGL renderer multisamples with 4 samples, not 8"):
-        antialiasing(render_settings({"samples": 8, "antialias": "msaa"}, "test"), (4,))
+        antialiasing(read_render_settings({"samples": 8, "antialias": "msaa"}, "test"), (4,))
 
 
 def _masks(figure, table: dict) -> np.ndarray:
@@ -149,7 +149,7 @@ def test_fill_frames_the_tallest_frame_and_cuts_nothing(mocap_dir, source, camer
     if seconds is not None:
         motion = trim(motion, 0, int(seconds * motion.fps))
     table = {"fps": 10, "camera": {**camera, "fill": 0.7}}
-    fig = figure_for(motion, render_settings(table, "test"))
+    fig = figure_for(motion, read_render_settings(table, "test"))
     heights, gap = _extent(_masks(fig, table))
     assert gap >= MARGIN_PX - 1, gap
     assert abs(heights.max() - 0.7) <= FILL_TOLERANCE, heights.max()
@@ -160,7 +160,7 @@ def test_fill_backs_off_rather_than_cut_a_figure_that_leaves_a_fixed_camera():
     moves back until the figure stays MARGIN_PX from the side borders: smaller than asked, nothing cut, and the
     margin reached (not a camera backed off further than needed)."""
     table = {"fps": 10, "camera": {"mode": "fixed", "reference": "travel", "azimuth": 70, "fill": 0.7}}
-    fig = figure_for(builtin_prototypes()["walk"], render_settings(table, "test"))
+    fig = figure_for(builtin_prototypes()["walk"], read_render_settings(table, "test"))
     heights, gap = _extent(_masks(fig, table))
     assert heights.max() < 0.6
     assert MARGIN_PX - 1 <= gap <= MARGIN_PX + 2, gap
@@ -176,7 +176,7 @@ def test_a_movie_records_the_camera_as_placed(tmp_path):
 
     walk = trim(builtin_prototypes()["walk"], 0, 30)
     for camera in ({"fill": 0.6, "azimuth": 70}, {"distance": 3.0, "azimuth": 70}):
-        settings = render_settings({"width": 64, "height": 48, "fps": 20, "camera": camera}, "test")
+        settings = read_render_settings({"width": 64, "height": 48, "fps": 20, "camera": camera}, "test")
         info = render_movie(walk, settings, tmp_path / "m.mp4")
         if "fill" in camera:
             d, h = framing(figure_for(walk, settings), settings.camera, 64 / 48)
@@ -190,6 +190,6 @@ def test_a_supersampled_frame_larger_than_the_renderer_allows_is_refused():
     """8192 px at 4x4 would be 32768 px across: more than a renderbuffer may be (llvmpipe: 16384)."""
     from morphlab.stimuli.render.renderer import RenderContext
 
-    settings = render_settings({"width": 8192, "height": 64, "antialias": "supersample", "samples": 16}, "test")
+    settings = read_render_settings({"width": 8192, "height": 64, "antialias": "supersample", "samples": 16}, "test")
     with pytest.raises(InputError, match="render.samples: supersampling 4x4 draws 32768 pixels across, more than"):
         RenderContext(settings)

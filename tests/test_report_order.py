@@ -12,6 +12,7 @@ from morphlab.analysis import report
 from morphlab.analysis import responses as rsp
 from morphlab.analysis.plan import read_plan, run_plan
 from morphlab.analysis.run import analyze
+from morphlab.responses import SCALE_POINTS
 
 ORDER = ["zeta", "alpha", "mid"]  # the plan's order, not alphabetical
 GROUPS = ["naive", "expert"]
@@ -66,10 +67,10 @@ def _bar_ends(ax) -> list[tuple[float, float]]:
 def test_error_bars_reach_their_true_ends_past_the_scale(plan):
     o = _outcome(plan, wide=True)
     low, high = o.summary["ci_low"].min(), o.summary["ci_high"].max()
-    assert low < 1 and high > rsp.SCALE_POINTS  # the case of the issue: a lower bound below 1
+    assert low < 1 and high > SCALE_POINTS  # the case of the issue: a lower bound below 1
     ax = report.anova_plot(o).axes[0]
     bottom, top = ax.get_ylim()
-    assert bottom < low and top > high and bottom < 1 and top > rsp.SCALE_POINTS
+    assert bottom < low and top > high and bottom < 1 and top > SCALE_POINTS
     ends = sorted(_bar_ends(ax))
     assert ends == pytest.approx(sorted(zip(o.summary["ci_low"], o.summary["ci_high"], strict=True)))
     assert "rating scale" in ax.get_title()  # the reader is told why the axis leaves 1..5
@@ -78,9 +79,9 @@ def test_error_bars_reach_their_true_ends_past_the_scale(plan):
 
 def test_axis_keeps_the_scale_when_every_interval_lies_inside(plan):
     o = _outcome(plan, wide=False)
-    assert o.summary["ci_low"].min() >= 1 and o.summary["ci_high"].max() <= rsp.SCALE_POINTS
+    assert o.summary["ci_low"].min() >= 1 and o.summary["ci_high"].max() <= SCALE_POINTS
     ax = report.anova_plot(o).axes[0]
-    assert ax.get_ylim() == pytest.approx((0.8, rsp.SCALE_POINTS + 0.2))
+    assert ax.get_ylim() == pytest.approx((0.8, SCALE_POINTS + 0.2))
     assert "rating scale" not in ax.get_title()
 
 

@@ -1,4 +1,5 @@
-"""Tidy response format: CSV and SQLite round trips, and every bad cell named by line, column, expected, found."""
+"""Tidy response format: CSV and SQLite round trips, every bad cell named by line, column, expected, found, and the
+format version an SQLite file carries (morphlab.responses)."""
 
 import re
 import sqlite3
@@ -10,7 +11,11 @@ import pytest
 
 from morphlab.analysis import responses as rsp
 from morphlab.analysis.simulate import simulate_study
+from morphlab.cli import main
 from morphlab.errors import InputError
+from morphlab.experiment.database import SessionDB
+from morphlab.resources import protocol_file
+from morphlab.responses import COLUMNS, FORMAT, FORMAT_KEY, FREE_REPORT, META_TABLE, TABLE, VERSION, read_version
 
 README = Path(__file__).resolve().parents[1] / "analysis" / "README.md"
 
@@ -45,7 +50,7 @@ def test_csv_and_sqlite_round_trip_give_the_same_typed_table(study, tmp_path):
     assert a["trial"].dtype == "Int64" and a["rt_s"].dtype == float
     assert rsp.is_simulated(a)
     with sqlite3.connect(db_path) as con:  # the table a lab session writes: same columns
-        cols = [r[1] for r in con.execute(f"PRAGMA table_info({rsp.TABLE})")]
+        cols = [r[1] for r in con.execute(f"PRAGMA table_info({TABLE})")]
     con.close()
     assert cols == list(study.responses.columns)
 
@@ -154,7 +159,7 @@ def test_sqlite_errors_name_the_rowid(study, tmp_path):
 def test_readme_documents_every_column():
     spec = README.read_text(encoding="utf-8")
     documented = set(re.findall(r"^\| `(\w+)` \|", spec, flags=re.M))
-    assert documented == {c.name for c in rsp.COLUMNS}
+    assert documented == {c.name for c in COLUMNS}
 
 
 # --- files as spreadsheets write them ------------------------------------------------------
@@ -244,7 +249,7 @@ def test_non_utf8_file_names_the_line_and_the_fix(tmp_path):
 def test_free_report_text_survives_csv_and_sqlite_exactly(study, tmp_path):
     texts = ['  Füße "rutschen", und\r\nder Arm; geht durch!  ', "ß, é, 日本, 'quoted'", "line1\nline2\n", ""]
     frame = study.responses.copy()
-    free = np.flatnonzero((frame["scale"] == rsp.FREE_REPORT).to_numpy())[: len(texts)]
+    free = np.flatnonzero((frame["scale"] == FREE_REPORT).to_numpy())[: len(texts)]
     frame.loc[free, "text"] = texts
     for suffix in (".csv", ".db"):
         back = rsp.read_responses(rsp.write_responses(frame, tmp_path / f"r{suffix}"))
@@ -257,3 +262,110 @@ def test_file_that_is_not_an_sqlite_database(tmp_path):
     path.write_text(HEADER + GOOD, encoding="utf-8")
     with pytest.raises(InputError, match=r"r.db: not a readable SQLite database"):
         rsp.read_responses(path)
+
+
+# --- the format version --------------------------------------------------------------------------
+
+
+def _meta(db, value) -> None:
+    with sqlite3.connect(db) as con:
+        con.execute(f"UPDATE {META_TABLE} SET value = ? WHERE key = ?", (value, FORMAT_KEY))
+    con.close()
+
+
+def _version(db):
+    with sqlite3.connect(db) as con:
+        return read_version(con, db)
+
+
+def test_an_sqlite_file_carries_the_format_version(study, tmp_path):
+    db = rsp.write_responses(study.responses.head(30), tmp_path / "r.db")
+    with sqlite3.connect(db) as con:
+        rows = con.execute(f"SELECT key, value FROM {META_TABLE}").fetchall()
+    con.close()
+    assert rows == [(FORMAT_KEY, FORMAT)] and FORMAT == "morphlab.responses/1"
+    assert _version(db) == VERSION
+    _meta(db, "morphlab.responses/1.7")  # a later minor version adds only what this reader may ignore
+    pd.testing.assert_frame_equal(rsp.read_responses(db), rsp.read_responses(rsp.write_responses(
+        study.responses.head(30), tmp_path / "same.db")))  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        (
+            "morphlab.responses/2.1",
+            "expected format version 1.x of morphlab.responses (the versions this morphlab reads), found version 2.1 "
+            "('morphlab.responses/2.1'), written by a newer morphlab: update morphlab to read it",
+        ),
+        ("2", "expected 'morphlab.responses/1', found '2'"),
+        ("morphlab.stimulus-set/1", "expected 'morphlab.responses/1', found 'morphlab.stimulus-set/1'"),
+        ("'; DROP TABLE responses; --", "expected 'morphlab.responses/1', found \"'; DROP TABLE responses; --\""),
+    ],
+    ids=["newer major", "no tag", "another format", "sql as the value"],
+)
+def test_a_database_of_another_format_version_is_refused_naming_the_file_and_versions(
+    study, tmp_path, capsys, value, message
+):
+    db = rsp.write_responses(study.responses, tmp_path / "lab data %41.db")
+    _meta(db, value)
+    with pytest.raises(InputError) as err:
+        rsp.read_responses(db)
+    assert str(err.value) == f"{db}, {META_TABLE}.{FORMAT_KEY}: {message}"
+    out = tmp_path / "res"
+    rc = main(["analyze", str(protocol_file("paper_analysis.toml")), "--data", str(db), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.strip() == f"morphlab analyze: {db}, {META_TABLE}.{FORMAT_KEY}: {message}"
+    assert not out.exists()  # refused before anything was written
+    with sqlite3.connect(db) as con:  # and the table is still there
+        assert con.execute(f"SELECT COUNT(*) FROM {TABLE}").fetchone()[0] == len(study.responses)
+    con.close()
+
+
+def test_files_without_a_version_are_read_as_version_1(study, tmp_path):
+    """CSV files, databases made before the version was stored, another tool's meta table, a session database."""
+    frame = study.responses.head(40)
+    stamped = rsp.read_responses(rsp.write_responses(frame, tmp_path / "r.db"))
+    pd.testing.assert_frame_equal(rsp.read_responses(rsp.write_responses(frame, tmp_path / "r.csv")), stamped)
+    for case in ("no meta table", "no key", "another tool's meta"):
+        db = rsp.write_responses(frame, tmp_path / f"{case}.db")
+        with sqlite3.connect(db) as con:
+            con.execute(f"DROP TABLE {META_TABLE}")
+            if case == "no key":
+                con.execute(f"CREATE TABLE {META_TABLE} (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
+                con.execute(f"INSERT INTO {META_TABLE} VALUES ('schema', '2')")
+            if case == "another tool's meta":
+                con.execute(f"CREATE TABLE {META_TABLE} (name TEXT, content BLOB)")
+        con.close()
+        assert _version(db) == VERSION, case
+        pd.testing.assert_frame_equal(rsp.read_responses(db), stamped)
+    session = SessionDB(tmp_path / "sessions.db")  # the session's database carries the format
+    try:
+        assert read_version(session.con, session.path) == VERSION
+        stored = session.con.execute(f"SELECT value FROM {META_TABLE} WHERE key = ?", (FORMAT_KEY,)).fetchone()
+        assert stored == (FORMAT,)
+    finally:
+        session.close()
+    with sqlite3.connect(session.path) as con:  # a newer major version is refused on resume, and left as it is
+        con.execute(f"UPDATE {META_TABLE} SET value = 'morphlab.responses/2.0' WHERE key = ?", (FORMAT_KEY,))
+    con.close()
+    with pytest.raises(InputError, match="found version 2.0"):
+        SessionDB(session.path)
+    with sqlite3.connect(session.path) as con:
+        row = con.execute(f"SELECT value FROM {META_TABLE} WHERE key = ?", (FORMAT_KEY,)).fetchone()
+        assert row == ("morphlab.responses/2.0",)
+    con.close()
+
+
+@pytest.mark.parametrize("command", [["session", "export", "{db}", "--out", "{out}"], ["session", "status", "{db}"]])
+def test_session_commands_refuse_a_newer_database(tmp_path, capsys, command):
+    """export and status read a session database only in a format they know (exit 2, one line, nothing written)."""
+    SessionDB(tmp_path / "s.db").close()
+    with sqlite3.connect(tmp_path / "s.db") as con:
+        con.execute(f"UPDATE {META_TABLE} SET value = 'morphlab.responses/3.1' WHERE key = ?", (FORMAT_KEY,))
+    con.close()
+    args = [a.format(db=tmp_path / "s.db", out=tmp_path / "out") for a in command]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "found version 3.1" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()

@@ -260,7 +260,7 @@ def test_frame_times_outside_1_hz_to_10_khz_are_refused_at_once(walks, tmp_path,
         (["--steps", "20000"], "would need about 12.8 GB"),
         (["--steps", "2"], "--steps: expected an integer >= 3"),
         (["--lambda", "inf"], "--lambda: expected a finite number"),
-        (["--reference", "²"], "--reference: expected average or a prototype index"),
+        (["--reference", "²"], "--reference: expected \"average\" or a prototype index 0 .. 1, found '²'"),
     ],
 )
 def test_rates_and_sizes_are_bounded_with_the_cost_in_the_message(walks, tmp_path, capsys, args, words):

@@ -1,6 +1,7 @@
-"""The schema layer (morphlab.schema): every model refuses each bad field with its path, as the readers did; the
-session and set-protocol models agree with the readers still in use; TOML round trips; the exported JSON Schemas
-are up to date, named by the shipped protocols, and refuse what the models refuse."""
+"""The schema layer (morphlab.schema): every model refuses each bad field with its path; the session and set
+readers refuse it with the model's message; every [render] field reaches the renderer's settings; the checks the
+models share with the command line are one; TOML round trips; the exported JSON Schemas are up to date, named by
+the shipped protocols, and refuse what the models refuse."""
 
 from __future__ import annotations
 
@@ -8,15 +9,17 @@ import copy
 import json
 import re
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import jsonschema
 import pytest
 
 from morphlab.errors import InputError, load_toml
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.schema import KINDS, document_model, kind_of, schema_text
 from morphlab.schema.core import field_path, validate
+from morphlab.schema.morph import prototype_index
 from morphlab.schema.stimuli import RenderTable
 from morphlab.stimuli.render import settings
 from tests.writers_support import toml_dumps
@@ -110,6 +113,12 @@ CASES = [
     ("stimuli", ("stimulus",), [{"id": "x", "method": "prototype", "prototype": 5}], "stimulus[0] (x).prototype",
      "expected a prototype index 0 .. 1, found 5", False),
     ("stimuli", ("stimuli", "block"), "a b", "stimuli.block", "expected a name of letters, digits", True),
+    ("stimuli", ("stimuli", "file"), "{id.__class__}.mp4", "stimuli.file",
+     "expected {id} as the only placeholder (no . [ ! :), found '{id.__class__}.mp4'", False),
+    ("stimuli", ("stimuli",), {"methods": [], "prototype_names": []}, "stimuli",
+     "expected at least one stimulus (methods, prototype_names or [[stimulus]])", False),
+    ("stimuli", ("stimulus",), [{"id": "x", "method": "prototype"}], "stimulus[0] (x).prototype",
+     "expected a prototype index 0 .. 1, found nothing", False),
     ("session", ("session", "order"), "shuffled", "session.order", "expected one of fixed, random, latin", True),
     ("session", ("session", "repeats"), 0, "session.repeats", "expected showings of each movie >= 1 and <= 100", True),
     ("session", ("display", "size"), [1280], "display.size", "expected [width, height] in pixels, each 100..16384",
@@ -121,6 +130,10 @@ CASES = [
     ("session", ("blocks", 0, "scales", 0, "low"), DELETE, "blocks[0] (kata).scales[0].low",
      "missing required field (a non-empty text): the label of 1", True),
     ("session", ("blocks", 1, "id"), "kata", "blocks[1] (kata).id", "block 'kata' appears twice", False),
+    ("session", ("blocks", 0, "stimuli"), [], "blocks[0] (kata).stimuli",
+     "expected at least one stimulus id (a block without trials), found an empty list", True),
+    ("session", ("blocks", 0, "scales"), [], "blocks[0] (kata).scales",
+     "expected at least one [[blocks.scales]] table, found an empty list", True),
     ("session", ("blocks", 0, "stimuli", 1), "kata_hstmm-constant", "blocks[0] (kata).stimuli[1]",
      "expected distinct entries", False),
     ("session", ("participant", "fields", 0, "kind"), "list", "participant.fields[0].kind",
@@ -140,19 +153,15 @@ def test_every_model_refuses_each_bad_field_with_its_path(kind, path, value, whe
     assert says in err.detail and "\n" not in str(err)
 
 
-def _plain(where: str) -> str:
-    """A field path without the labels of array entries: what the readers of experiment and render write."""
-    return re.sub(r" \([^)]*\)", "", where)
-
-
 @pytest.mark.parametrize("kind, path, value, where, says, _", [c for c in CASES if c[0] == "session"])
-def test_the_session_model_refuses_what_load_protocol_refuses_at_the_same_field(tmp_path, kind, path, value, where,
-                                                                                 says, _):  # fmt: skip
+def test_the_session_reader_refuses_what_the_model_refuses_with_its_message(tmp_path, kind, path, value, where,
+                                                                            says, _):  # fmt: skip
     file = tmp_path / "session.toml"
     file.write_text(toml_dumps(mutated(kind, path, value)), encoding="utf-8")
-    with pytest.raises(InputError) as old:
-        load_protocol(file)
-    assert _plain(where).startswith(old.value.where), (old.value.where, old.value.detail)
+    with pytest.raises(InputError) as read:
+        read_protocol(file)
+    model = refusal(kind, mutated(kind, path, value))
+    assert (read.value.source, read.value.where, read.value.detail) == (str(file), model.where, model.detail)
 
 
 def lay_out_builtin(folder: Path) -> Path:
@@ -177,29 +186,94 @@ def builtin_set(tmp_path_factory) -> Path:
 
 
 @pytest.mark.parametrize("kind, path, value, where, says, _", [c for c in CASES if c[0] == "stimuli"])
-def test_the_set_model_refuses_what_read_set_protocol_refuses_at_the_same_field(builtin_set, kind, path, value,
-                                                                                 where, says, _):  # fmt: skip
+def test_the_set_reader_refuses_what_the_model_refuses_with_its_message(builtin_set, kind, path, value, where, says,
+                                                                        _):  # fmt: skip
     from morphlab.stimuli.render.protocol import read_set_protocol
 
     file = builtin_set / "set.toml"
     file.write_text(toml_dumps(mutated(kind, path, value)), encoding="utf-8")
-    with pytest.raises(InputError) as old:
+    with pytest.raises(InputError) as read:
         read_set_protocol(file)
-    assert _plain(where).startswith(old.value.where), (old.value.where, old.value.detail)
+    model = refusal(kind, mutated(kind, path, value))
+    assert (read.value.source, read.value.where, read.value.detail) == (str(file), model.where, model.detail)
 
 
-def test_the_set_model_knows_every_render_field_the_renderer_does():
-    """render/settings.py is the renderer's own reader: the schema has its fields, table by table."""
-    tables = {None: RenderTable, **{g: RenderTable.model_fields[g].annotation.__args__[0] for g in settings._TYPES}}
-    for group, checks in settings.CHECKS.items():
-        model = tables[group]
-        known = set(model.model_fields) - (set(settings._TYPES) if group is None else set())
-        assert known == set(checks), group
+# a valid value other than the default for every field of [render] and its tables
+CHANGED = {
+    None: {"style": "points", "width": 64, "height": 48, "fps": 30, "format": "png", "crf": 23, "preset": "slow",
+           "platform": "osmesa", "samples": 8, "antialias": "msaa", "background": [0, 0, 0.5], "points": "joints",
+           "dot_size": 0.05},
+    "camera": {"mode": "fixed", "reference": "world", "azimuth": 10, "elevation": 20, "distance": 3,
+               "target_height": 1, "fov": 40, "smoothing": 1, "fill": 0.6},
+    "floor": {"pattern": "grid", "tile": 1, "colors": [[1, 1, 1], [0, 0, 0.5]], "height": 0.1},
+    "light": {"azimuth": 10, "elevation": 20, "intensity": 2, "ambient": 0.2, "shadows": False, "shadow_size": 1024,
+              "shadow_extent": 3},
+    "colors": {k: [0.1, 0.2, 0.3] for k in ("shirt", "trousers", "skin", "shoes", "dots")},
+}  # fmt: skip
+
+
+def _tuples(value):
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
+
+
+def test_every_render_field_sets_the_renderers_field_of_its_name():
+    """Each field of the schema's [render] tables, set alone, changes that field of RenderSettings and nothing else
+    (a number read as a float where the renderer holds one); the points style brings its own defaults."""
+    defaults = settings.RenderSettings()
+    tables = {None: RenderTable, **{g: RenderTable.model_fields[g].annotation.__args__[0] for g in settings.GROUPS}}
+    for group, values in CHANGED.items():
+        assert set(values) | (set() if group else set(settings.GROUPS)) == set(tables[group].model_fields), group
+        for key, value in values.items():
+            got = settings.read_render_settings({key: value} if group is None else {group: {key: value}}, "t.toml")
+            if group is None:
+                expected = settings.POINTS if key == "style" else replace(defaults, **{key: _tuples(value)})
+                before, after = getattr(defaults, key), getattr(got, key)
+            else:
+                expected = replace(defaults, **{group: replace(getattr(defaults, group), **{key: _tuples(value)})})
+                before, after = getattr(getattr(defaults, group), key), getattr(getattr(got, group), key)
+            assert got == expected and after != before, (group, key)
+            assert not isinstance(before, float) or isinstance(after, float), (group, key)
+
+
+def test_prototype_index_is_the_one_check_of_an_index():
+    assert [prototype_index(v, 2) for v in (0, 1)] == ["", ""]
+    for value in (2, -1, True, 1.0, "1", "average", None):
+        assert prototype_index(value, 2) == "a prototype index 0 .. 1", value
+    assert prototype_index("average", 2, average=True) == ""
+    assert prototype_index(2, 2, average=True) == '"average" or a prototype index 0 .. 1'
+
+
+@pytest.mark.parametrize("rest", ["a/b.bvh", "a/../b.bvh", "./a.bvh", "..", "../a.bvh", "a/../../b.bvh", "/etc/passwd",
+                                  "", "x/../y.bvh", "..a/b.bvh", "a b/%41 '; DROP.bvh"])  # fmt: skip
+def test_the_segmentation_model_and_mocap_paths_keep_to_the_same_folder(rest, tmp_path, monkeypatch):
+    """One check: a segmentation file's motion is refused exactly where a ``mocap:`` path would be."""
+    from morphlab.resources import inside_mocap, mocap_path
+
+    monkeypatch.setenv("MORPHLAB_MOCAP_DIR", str(tmp_path))
+    try:
+        validate(document_model("segmentation"), mutated("segmentation", ("segmentation", "motion"), rest), "f")
+        model_ok = True
+    except InputError as exc:
+        assert exc.where == "segmentation.motion" and "inside the motion-capture folder" in exc.detail
+        model_ok = False
+    with pytest.raises(InputError) as err:
+        mocap_path(rest)  # no such file in an empty folder: refused either way, saying why
+    assert ("expected a file inside the motion-capture folder" in err.value.detail) == (not model_ok)
+    assert inside_mocap(rest) == model_ok
+
+
+def test_a_deprecated_order_reads_as_its_successor_and_stays_valid_for_editors():
+    doc = mutated("session", ("session", "order"), "counterbalanced")
+    doc["session"]["block_order"] = "counterbalanced"
+    spec = validate(document_model("session"), doc, "f.toml")
+    assert (spec.session.order, spec.session.block_order) == ("latin", "latin")
+    schema = json.loads((PROTOCOLS / "schemas" / "session.schema.json").read_text(encoding="utf-8"))
+    assert jsonschema.Draft202012Validator(schema).is_valid(json.loads(json.dumps(doc)))
 
 
 def test_the_session_model_has_the_fields_of_the_readers_tables():
-    """experiment/protocol.py reads each of these tables into a dataclass of the same fields (a [web] field added
-    there must be added to the schema too)."""
+    """experiment/protocol.py reads each of these tables into a dataclass of the same fields (a field added to the
+    schema reaches the session only if its dataclass has it too)."""
     from morphlab.experiment import protocol as p
     from morphlab.schema import session as s
 

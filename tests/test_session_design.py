@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from morphlab.errors import InputError
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.experiment.session import prepare
 from morphlab.experiment.stimuli import of_sets, open_stimuli
 from morphlab.experiment.trials import plan_trials
@@ -54,12 +54,12 @@ def test_the_paper_session_plans_from_two_sets(two_sets):
     """The paper's protocol takes its kata and locomotion movies from two sets; each movie keeps its own set."""
     kata, loco = two_sets
     stimuli = open_stimuli([kata, loco], verify=True)
-    protocol = load_protocol(PAPER)
+    protocol = read_protocol(PAPER)
     trials = plan_trials(protocol, stimuli, 0)
     assert [t.stimulus.id for t in trials] == [*protocol.block("kata").stimuli, *protocol.block("locomotion").stimuli]
     assert {stimuli.set_of(t.stimulus.id).folder for t in trials} == {kata.resolve(), loco.resolve()}
     with pytest.raises(InputError, match="unknown stimulus id 'loco_walk'") as err:
-        plan_trials(load_protocol(PAPER), open_stimuli([kata]), 0)  # a set missing
+        plan_trials(read_protocol(PAPER), open_stimuli([kata]), 0)  # a set missing
     assert str(kata / "manifest.json") in str(err.value)
 
 
@@ -103,7 +103,7 @@ def test_practice_from_a_separate_set(two_sets, practice_set, tmp_path):
     """A practice movie from a set of its own: shown first, answers apart, never rated in the block."""
     kata, loco = two_sets
     path = _protocol(tmp_path, {'id = "locomotion"\n': 'id = "locomotion"\npractice = ["practice_walk"]\n'})
-    trials = plan_trials(load_protocol(path), open_stimuli([kata, loco, practice_set]), 0)
+    trials = plan_trials(read_protocol(path), open_stimuli([kata, loco, practice_set]), 0)
     loco_trials = [t for t in trials if t.block == "locomotion"]
     assert loco_trials[0].practice and loco_trials[0].stimulus.id == "practice_walk"
     assert [t.stimulus.id for t in trials if not t.practice].count("practice_walk") == 0
@@ -120,7 +120,7 @@ def test_repeats_show_every_movie_once_per_pass(two_sets, tmp_path, order, repea
     kata, loco = two_sets
     changes = {'order = "fixed"': f'order = "{order}"\nrepeats = {repeats}'}
     path = _protocol(tmp_path, changes, {'id = "kata"\n': 'id = "kata"\npractice = ["kata_pca"]\n'})
-    protocol = load_protocol(path)
+    protocol = read_protocol(path)
     stimuli = open_stimuli([kata, loco], verify=False)
     for row in range(12):
         trials = plan_trials(protocol, stimuli, row)
@@ -141,8 +141,8 @@ def test_repeats_show_every_movie_once_per_pass(two_sets, tmp_path, order, repea
 def test_latin_repeats_take_the_next_rows(two_sets, tmp_path):
     kata, loco = two_sets
     stimuli = open_stimuli([kata, loco], verify=False)
-    once = load_protocol(_protocol(tmp_path, LATIN, name="once.toml"))
-    twice = load_protocol(_protocol(tmp_path, LATIN, {"seed = ": "repeats = 2\nseed = "}, name="twice.toml"))
+    once = read_protocol(_protocol(tmp_path, LATIN, name="once.toml"))
+    twice = read_protocol(_protocol(tmp_path, LATIN, {"seed = ": "repeats = 2\nseed = "}, name="twice.toml"))
     kata_of = lambda trials, rep: [t.stimulus.id for t in trials if t.block == "kata" and t.repetition == rep]  # noqa: E731
     for row in range(4):
         assert kata_of(plan_trials(twice, stimuli, row), 1) == kata_of(plan_trials(once, stimuli, row), 1)
@@ -154,13 +154,13 @@ def test_latin_repeats_take_the_next_rows(two_sets, tmp_path):
 @pytest.mark.parametrize(
     ("old", "new", "field", "says"),
     [
-        ("seed = ", "repeats = 0\nseed = ", "session.repeats", "expected showings of each movie from 1 to 100"),
-        ("seed = ", "repeats = true\nseed = ", "session.repeats", "expected int, found True"),
-        ("seed = ", "break_every_trials = -1\nseed = ", "session.break_every_trials", "from 0 to"),
-        ("seed = ", 'break_every_minutes = "5"\nseed = ', "session.break_every_minutes", "expected int or float"),
+        ("seed = ", "repeats = 0\nseed = ", "session.repeats", "expected showings of each movie >= 1 and <= 100"),
+        ("seed = ", "repeats = true\nseed = ", "session.repeats", "each movie >= 1 and <= 100, found true"),
+        ("seed = ", "break_every_trials = -1\nseed = ", "session.break_every_trials", r">= 0 and <= 1e\+06, found -1"),
+        ("seed = ", 'break_every_minutes = "5"\nseed = ', "session.break_every_minutes", "minutes .*, found text '5'"),
         ("[display]\n", "[display]\nmovie_width_deg = 10\n", "display.movie_width_deg", "sizes in degrees need"),
         ("[display]\n", "[display]\nscreen_width_cm = 52\n", "display.viewing_distance_cm", "missing field"),
-        ("[display]\n", "[display]\nviewing_distance_cm = 2\n", "display.viewing_distance_cm", "from 5 to 5000"),
+        ("[display]\n", "[display]\nviewing_distance_cm = 2\n", "display.viewing_distance_cm", ">= 5 and <= 5000"),
         (
             "[display]\n",
             "[display]\nscreen_width_cm = 52\nviewing_distance_cm = 57\nmovie_width_deg = 10\n",
@@ -171,16 +171,16 @@ def test_latin_repeats_take_the_next_rows(two_sets, tmp_path):
 )
 def test_design_fields_are_checked(tmp_path, old, new, field, says):
     with pytest.raises(InputError, match=says) as err:
-        load_protocol(_protocol(tmp_path, {old: new}, base=DEMO))
+        read_protocol(_protocol(tmp_path, {old: new}, base=DEMO))
     assert err.value.where == field
 
 
 def test_geometry_fields_read(tmp_path):
     text = "[display]\nscreen_width_cm = 52.5\nviewing_distance_cm = 57\ntext_height_deg = 0.8\n"
-    display_ = load_protocol(_protocol(tmp_path, {"[display]\n": text}, base=DEMO)).display
+    display_ = read_protocol(_protocol(tmp_path, {"[display]\n": text}, base=DEMO)).display
     assert (display_.screen_width_cm, display_.viewing_distance_cm, display_.text_height_deg) == (52.5, 57.0, 0.8)
     assert display_.in_degrees and display_.movie_width_deg is None
-    profile = load_protocol(_protocol(tmp_path, {"[display]\n": '[display]\nmonitor = "lab"\n'}, base=DEMO)).display
+    profile = read_protocol(_protocol(tmp_path, {"[display]\n": '[display]\nmonitor = "lab"\n'}, base=DEMO)).display
     assert profile.monitor == "lab" and not profile.in_degrees
 
 
@@ -224,7 +224,7 @@ def test_a_session_with_repeats_breaks_and_two_sets(xdisplay, two_sets, tmp_path
         expected.append(next(t[0] for t in trials if t[2] == "locomotion"))  # between the blocks
         assert sorted(breaks) == sorted(expected)
         environment = json.loads(con.execute("SELECT environment FROM sessions").fetchone()[0])
-        assert environment["protocol_sha256"] == load_protocol(path).sha256 and environment["window_px"]
+        assert environment["protocol_sha256"] == read_protocol(path).sha256 and environment["window_px"]
         con.execute("UPDATE sessions SET status = 'escaped'")  # as if ended early: resumable
         con.commit()
     finally:
@@ -301,7 +301,7 @@ def test_orders_lists_every_showing(two_sets, tmp_path, capsys):
     code = main(["session", "orders", str(path), "--stimuli", str(kata), "--stimuli", str(loco), "--participants",
                  "P01", "--csv"])  # fmt: skip
     rows = list(csv.DictReader(capsys.readouterr().out.splitlines()))
-    planned = plan_trials(load_protocol(path), open_stimuli([kata, loco]), _list(path))
+    planned = plan_trials(read_protocol(path), open_stimuli([kata, loco]), _list(path))
     assert code == 0
     assert [(r["stimulus"], int(r["repetition"])) for r in rows] == [(t.stimulus.id, t.repetition) for t in planned]
     assert Counter(int(r["repetition"]) for r in rows) == {1: 12, 2: 12}
@@ -310,7 +310,7 @@ def test_orders_lists_every_showing(two_sets, tmp_path, capsys):
 def _list(path: Path) -> int:
     from morphlab.experiment.trials import assign_list
 
-    return assign_list(load_protocol(path), "P01")
+    return assign_list(read_protocol(path), "P01")
 
 
 def test_resume_without_a_database_makes_none(two_sets, tmp_path):

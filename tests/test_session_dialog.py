@@ -12,7 +12,7 @@ import pytest
 
 from morphlab.errors import InputError
 from morphlab.experiment import participant as pt
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from tests.session_harness import REPO, xdisplay  # noqa: F401  (a fixture)
 
 PAPER = REPO / "protocols" / "session_paper.toml"
@@ -26,7 +26,7 @@ def _protocol(tmp_path, *edits: tuple[str, str]):
         text = text.replace(old, new)
     path = tmp_path / "session.toml"
     path.write_text(text, encoding="utf-8")
-    return load_protocol(path)
+    return read_protocol(path)
 
 
 def test_required_fields_are_marked(tmp_path):
@@ -44,7 +44,7 @@ def test_required_fields_are_marked(tmp_path):
 def test_choices_start_unchosen_and_ok_without_choosing_is_refused():
     """Every drop-down starts on "(choose)"; accepting it untouched is no value, refused naming each field by
     its label; a value given before (--info) is kept."""
-    protocol = load_protocol(PAPER)
+    protocol = read_protocol(PAPER)
     fields = pt.dialog_fields(protocol, "P07", {"sex": "male"})
     choices = [f for f in fields if f.choices is not None]
     assert [f.key for f in choices] == ["group", "martial_arts", "sex", "vision"]
@@ -67,7 +67,7 @@ def test_choices_start_unchosen_and_ok_without_choosing_is_refused():
 
 def test_bad_id_is_answered_in_words(tmp_path):
     """The protocol's id_hint, never the regular expression, for a bad id (dialog and --participant)."""
-    protocol = load_protocol(PAPER)
+    protocol = read_protocol(PAPER)
     problems = pt.dialog_problems(protocol, "Anna Muster", {"age": "30", "martial_arts_years": "1"})
     assert problems[0] == f"{pt.ID_LABEL}: expected {HINT}, found 'Anna Muster'"
     with pytest.raises(InputError) as err:
@@ -102,7 +102,7 @@ def test_describe_pattern(pattern, words):
 def test_rating_page_texts_in_the_protocol(tmp_path):
     """texts.progress (default "Movie {k} of {n}", "" for none) and texts.practice_label; a progress text with
     another placeholder is refused naming the field."""
-    protocol = load_protocol(REPO / "protocols" / "session_demo.toml")
+    protocol = read_protocol(REPO / "protocols" / "session_demo.toml")
     assert protocol.texts.progress.format(k=2, n=8) == "Movie 2 of 8" and protocol.texts.practice_label == "Practice"
     off = _protocol(tmp_path, ('progress = "Movie {k} of {n}"', 'progress = ""'))
     assert off.texts.progress == ""
@@ -117,7 +117,7 @@ import sys
 from psychopy.gui.qtgui import ensureQtApp
 from PyQt6 import QtCore, QtWidgets
 from morphlab.experiment.participant import ask
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 
 rounds = [  # what an experimenter does: OK without choosing (a bad id, a bad age), then everything right
     {"Participant id": "Anna", "Years of": "3", "Age": "7"},
@@ -148,7 +148,7 @@ def fill():
 
 ensureQtApp()  # the timer needs Qt's event loop
 QtCore.QTimer.singleShot(300, fill)
-print("result:", repr(ask(load_protocol(sys.argv[1]), "", {})))
+print("result:", repr(ask(read_protocol(sys.argv[1]), "", {})))
 """
 
 

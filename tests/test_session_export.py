@@ -28,9 +28,10 @@ from morphlab.analysis.simulate import simulate_study
 from morphlab.cli import main
 from morphlab.experiment.database import HISTORY_TABLE, SessionDB
 from morphlab.experiment.export import CODEBOOK, STUDY_WIDE, WIDE_FILE, WIDE_INDEX, stamp
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.experiment.timing import FrameStats
 from morphlab.output import from_spreadsheet, is_complete
+from morphlab.responses import ANSWER_KEY, COLUMNS
 from tests.session_harness import REPO, session_command, xdisplay  # noqa: F401  (a fixture)
 from tests.stimset import PAPER_IDS, make_set
 from tests.test_export_safety import FIELDS, _one_line, _tree, make_db
@@ -136,7 +137,7 @@ def _tidy(db: Path, table: str = "responses") -> dict[tuple, dict]:
         rows = [dict(r) for r in con.execute(f"SELECT * FROM {table}")]
     finally:
         con.close()
-    return {tuple(r[c] for c in rsp.ANSWER_KEY): r for r in rows}
+    return {tuple(r[c] for c in ANSWER_KEY): r for r in rows}
 
 
 def _history(db: Path) -> dict[tuple, tuple]:
@@ -163,7 +164,7 @@ def test_export_of_real_sessions(labs, tmp_path, capsys):
 
     back = rsp.read_responses(out / "responses.csv")
     stored = rsp.read_responses(db)
-    key = list(rsp.ANSWER_KEY)
+    key = list(ANSWER_KEY)
     columns = [c for c in stored.columns if c != "answered_at"]
     assert len(back) == len(stored) == 2 * (3 * 2) * (4 + 1)  # participants x showings x (scales + report)
     a = back.sort_values(key).reset_index(drop=True)
@@ -185,7 +186,7 @@ def test_export_of_real_sessions(labs, tmp_path, capsys):
     tidy = _tidy(db)
 
     # wide.csv: one row per participant, one column per scale x stimulus x showing, in the protocol's order
-    protocol = load_protocol(labs["protocol"])
+    protocol = read_protocol(labs["protocol"])
     block = protocol.blocks[0]
     names = [f"{s.scale if s.part == 'whole' else f'{s.scale}_{s.part}'}_{sid}_r{r}"
              for s in block.scales for sid in block.stimuli for r in (1, 2)]  # fmt: skip
@@ -248,14 +249,14 @@ def test_export_of_real_sessions(labs, tmp_path, capsys):
 
 
 def test_codebook_names_each_column_from_its_source(labs, tmp_path):
-    """The response columns described by analysis.responses.COLUMNS, the participant fields by the stored protocol
+    """The response columns described by morphlab.responses.COLUMNS, the participant fields by the stored protocol
     (labels and choices), the ratings of wide.csv by their questions and end labels, units and types."""
     out = tmp_path / "out"
     assert _run("session", "export", labs["A"], "--out", out) == 0
     book = check_codebook(out)
     assert [k for k, r in book.items() if "does not describe" in r["description"]] == []  # every column known
-    protocol = load_protocol(labs["protocol"])
-    for c in rsp.COLUMNS:
+    protocol = read_protocol(labs["protocol"])
+    for c in COLUMNS:
         for name in ("responses.csv", "practice_responses.csv"):
             assert book[name, c.name]["description"].startswith(c.doc), (name, c.name)
     for f in protocol.fields:
@@ -536,7 +537,7 @@ def test_status_of_real_sessions(labs, capsys):
         lines = [line for line in block.splitlines() if not line.strip().startswith("flagged:")]
         want = expected[lab]
         flagged = sum(int(s["flagged"]) for s in want)
-        assert lines[0] == (f"{labs[lab]}: {len(want)} session(s) of '{load_protocol(labs['protocol']).name}': "
+        assert lines[0] == (f"{labs[lab]}: {len(want)} session(s) of '{read_protocol(labs['protocol']).name}': "
                             f"{len(want)} completed; {flagged} flagged trial(s)")  # fmt: skip
         assert re.split(r"\s{2,}", lines[1].strip()) == ["participant", "session", "state", "runs", "trials", "marks",
                                                         "flagged", "started", "last activity"]  # fmt: skip

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from tests.session_harness import (
     REPO,
     Events,
@@ -61,7 +61,7 @@ def test_sigkill_at_20_random_moments_loses_nothing(xdisplay, tmp_path):  # noqa
     events.wait("screen", proc=proc)
     trials = _trials(db)
     texts = {seq: TEXTS.get(seq, OTHER_TEXT) for seq, _, _ in trials}
-    pages = plan_pages(inp, load_protocol(PAPER), trials, "K01", rng, texts)
+    pages = plan_pages(inp, read_protocol(PAPER), trials, "K01", rng, texts)
     stim_of = {seq: stim for seq, _, stim in trials}
     given: dict[tuple, int] = {}  # every rating on screen for at least SETTLE s before a kill
     typed: dict[str, str] = {}  # the report typed so far, per stimulus

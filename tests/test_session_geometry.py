@@ -25,7 +25,7 @@ from PIL import Image, ImageGrab
 
 from morphlab.errors import InputError
 from morphlab.experiment import geometry
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.experiment.screens.layout import DESIGN_WIDTH, MARGIN, QUESTION, TALLEST, layout, needed_px
 from tests.session_harness import REPO, Events, session_command, xdisplay  # noqa: F401  (a fixture)
 from tests.stimset import make_set
@@ -119,7 +119,7 @@ logging.console.setLevel(logging.ERROR)
 from psychopy import monitors
 from morphlab.errors import InputError
 from morphlab.experiment import geometry
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 
 lab = monitors.Monitor("lab_b", width=53.1, distance=70, verbose=False, autoLog=False)
 lab.setSizePix([1920, 1080])
@@ -127,7 +127,7 @@ lab.save()
 monitors.Monitor("no_distance", width=40, verbose=False, autoLog=False).save()
 Path(monitors.calibTools.monitorFolder, "broken.json").write_text("{ not json")
 Path(monitors.calibTools.monitorFolder, "folder.json").mkdir()
-display = load_protocol(sys.argv[1]).display
+display = read_protocol(sys.argv[1]).display
 out = {}
 for name, changes in {
     "profile": dict(monitor="lab_b"),
@@ -188,7 +188,7 @@ def test_monitor_center_profiles(tmp_path):
 def test_fits_refuses_with_the_pixels_needed():
     """A movie in degrees wider or taller (its aspect ratio) than the window, and letters at which the page would
     not fit, are refused naming the field, with the pixels needed and the window's; at the limit they pass."""
-    display = load_protocol(DEMO).display
+    display = read_protocol(DEMO).display
     g = geometry.Geometry(37.5, 57.0, (1280, 1024))
     width = by_hand(10, 37.5, 57, 1280)  # 340.4 px
     movies = [("a", 64, 48), ("tall", 48, 64)]
@@ -350,7 +350,7 @@ def test_session_in_degrees_refusals_then_the_run(xdisplay, tmp_path):  # noqa: 
     assert env["geometry"]["screen_px"] == [1280, 1024] and env["geometry"]["monitor"] == ""
     assert env["movie_width_deg"] == 10 and env["movie_width_px"] == pytest.approx(movie, abs=0.01)
     assert env["text_height_deg"] is None and env["text_height_px"] is None
-    assert env["protocol_sha256"] == load_protocol(path).sha256 and env["psychopy"] and env["morphlab"]
+    assert env["protocol_sha256"] == read_protocol(path).sha256 and env["psychopy"] and env["morphlab"]
 
 
 @contextlib.contextmanager
@@ -376,12 +376,12 @@ def _screen(size: tuple[int, int], home: Path):
 
 PAGE = """
 import json, sys
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.experiment.screens.rating import RatingPage
 from morphlab.experiment.screens.ui import Screen
 
 path, shot = sys.argv[1:]
-protocol = load_protocol(path)
+protocol = read_protocol(path)
 screen = Screen(protocol.display, protocol.texts, source=path)
 page = RatingPage(screen, protocol.block("kata"), {0: 4, 2: 2}, "rutscht", progress=(3, 12), practice=True)
 page.draw()

@@ -22,11 +22,12 @@ from types import SimpleNamespace
 
 import pytest
 
-from morphlab.analysis.responses import FREE_REPORT, read_responses
+from morphlab.analysis.responses import read_responses
 from morphlab.cli import main
 from morphlab.experiment.database import ADDED_COLUMNS
 from morphlab.experiment.merge import TABLES, merged
 from morphlab.experiment.session import lock_path, prepare
+from morphlab.responses import FREE_REPORT
 from tests.session_harness import REPO, display, session_command, xdisplay  # noqa: F401  (fixtures)
 from tests.stimset import PAPER_IDS, make_set
 from tests.test_faults_writers import fill, tmpfs  # noqa: F401  (a fixture)

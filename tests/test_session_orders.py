@@ -22,7 +22,7 @@ import pytest
 
 from morphlab.cli import main
 from morphlab.errors import InputError
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.experiment.session import prepare
 from morphlab.experiment.trials import assign_list, balanced_latin_square_row, list_count, plan_trials, square_rows
 from morphlab.manifest import read_set
@@ -93,7 +93,7 @@ def test_williams_square_balances_positions_and_carry_over(n):
 
 def test_latin_lists_follow_the_square(tmp_path, paper_set):
     """List k orders the blocks by row k of their square and each block's movies by row k of theirs."""
-    protocol = load_protocol(_protocol(tmp_path, LATIN))
+    protocol = read_protocol(_protocol(tmp_path, LATIN))
     assert list_count(protocol) == 70  # lcm(2 blocks, 2 * 5 kata movies, 2 * 7 locomotion movies)
     stimset = read_set(paper_set, verify=False)
     for k in range(list_count(protocol)):
@@ -106,11 +106,11 @@ def test_latin_lists_follow_the_square(tmp_path, paper_set):
 
 def test_counterbalanced_reads_as_latin(tmp_path):
     """The former name keeps old protocols (and their unfinished sessions) working; the message names the new."""
-    old = load_protocol(_protocol(tmp_path, {'order = "fixed"': 'order = "counterbalanced"',
+    old = read_protocol(_protocol(tmp_path, {'order = "fixed"': 'order = "counterbalanced"',
                                              'block_order = "fixed"': 'block_order = "counterbalanced"'}))  # fmt: skip
     assert (old.order, old.block_order) == ("latin", "latin")
-    with pytest.raises(InputError, match=r"session\.block_order: expected one of fixed, latin, found 'random'"):
-        load_protocol(_protocol(tmp_path, {'block_order = "fixed"': 'block_order = "random"'}))
+    with pytest.raises(InputError, match=r"session\.block_order: expected one of fixed, latin, .*found 'random'"):
+        read_protocol(_protocol(tmp_path, {'block_order = "fixed"': 'block_order = "random"'}))
 
 
 # -- lists by participant, not by database ----------------------------------------------------------------------------
@@ -121,7 +121,7 @@ def test_two_lab_computers_give_each_participant_its_own_list(tmp_path, paper_se
     """Two databases (two lab computers): their first participants get their planned, different lists; the same
     participant gets the same list and order on both, whatever the database held before."""
     path = _protocol(tmp_path, LATIN)
-    protocol = load_protocol(path)
+    protocol = read_protocol(path)
     a, b = "P01", next(p for p in IDS if assign_list(protocol, p) != assign_list(protocol, "P01"))
     one, two = tmp_path / "lab1.db", tmp_path / "lab2.db"
     for db, who in ((one, a), (two, b), (two, a)):
@@ -153,7 +153,7 @@ def test_test_and_escaped_sessions_do_not_shift_later_orders(tmp_path, paper_set
 @pytest.mark.usefixtures("display")
 def test_list_option_chooses_the_row_and_is_checked_before_anything_is_stored(tmp_path, paper_set):
     path = _protocol(tmp_path, LATIN)
-    protocol, db = load_protocol(path), tmp_path / "s.db"
+    protocol, db = read_protocol(path), tmp_path / "s.db"
     chosen = (assign_list(protocol, "P01") + 1) % 70
     prepare(path, paper_set, db, "P01", INFO, order_list=chosen).close()
     planned = [t.stimulus.id for t in plan_trials(protocol, read_set(paper_set, verify=False), chosen)]
@@ -186,8 +186,8 @@ def test_practice_movie_never_followed_by_the_same_movie(tmp_path, paper_set, or
     order would not begin with the practice movie keep exactly the order they have without practice, the others
     differ only there (Latin: the row's first movie moved to its end)."""
     mode = {'order = "fixed"': f'order = "{order}"', 'block_order = "fixed"': 'block_order = "latin"'}
-    protocol = load_protocol(_protocol(tmp_path, mode, PRACTICE))
-    plain = load_protocol(_protocol(tmp_path, mode, name="plain.toml"))
+    protocol = read_protocol(_protocol(tmp_path, mode, PRACTICE))
+    plain = read_protocol(_protocol(tmp_path, mode, name="plain.toml"))
     stimset = read_set(paper_set, verify=False)
     rows = {assign_list(protocol, p) for p in IDS}
     rows |= set(range(list_count(protocol))) if order == "latin" else set()
@@ -211,7 +211,7 @@ def test_fixed_order_that_repeats_the_practice_movie_is_refused(tmp_path, paper_
     path = _protocol(tmp_path, PRACTICE)
     says = r"blocks\[0\]\.practice: the practice movie 'kata_hstmm-constant' is the first rated movie of the fixed"
     with pytest.raises(InputError, match=says + " order: it would be shown twice in a row"):
-        plan_trials(load_protocol(path), read_set(paper_set, verify=False), 0)
+        plan_trials(read_protocol(path), read_set(paper_set, verify=False), 0)
 
 
 # -- morphlab session orders --------------------------------------------------------------------------------------
@@ -228,7 +228,7 @@ def _orders(capsys, *args) -> tuple[int, str, str]:
 
 def test_orders_prints_each_participants_planned_list(tmp_path, paper_set, capsys):
     path = _protocol(tmp_path, LATIN, PRACTICE)
-    protocol, stimset = load_protocol(path), read_set(paper_set, verify=False)
+    protocol, stimset = read_protocol(path), read_set(paper_set, verify=False)
     who = ["P01", "P02", "Q17"]
     code, out, err = _orders(capsys, path, "--stimuli", paper_set, "--participants", *who, "--csv")
     assert (code, err) == (0, "")
@@ -261,7 +261,10 @@ def test_orders_hostile_input_is_one_line(tmp_path, paper_set, capsys):
     cases = {
         "missing protocol": ([tmp_path / "none.toml", *ok], "none.toml"),
         "protocol is a folder": ([tmp_path, *ok], str(tmp_path)),
-        "bad order": ([bad_order, *ok], "session.order: expected one of fixed, random, latin, found 'sideways'"),
+        "bad order": (
+            [bad_order, *ok],
+            "session.order: expected one of fixed, random, latin, counterbalanced, found 'sideways'",
+        ),
         "no set": ([latin, "--stimuli", tmp_path / "nope", "--participants", "P01"], "not found"),
         "no manifest": ([latin, "--stimuli", no_manifest, "--participants", "P01"], "no manifest.json"),
         "manifest []": ([latin, "--stimuli", wrong, "--participants", "P01"], "format"),

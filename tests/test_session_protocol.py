@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from morphlab.errors import InputError
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.experiment.session import prepare
 from morphlab.experiment.timing import FrameStats, rate_warnings
 from morphlab.experiment.trials import assign_list, plan_trials
@@ -40,11 +40,13 @@ def _protocol(tmp_path, old: str, new: str):
 
 
 BAD = [
-    ('low = "very unnatural"\n', "", "blocks[0].scales[0].low", "every scale labels both ends"),
+    ('low = "very unnatural"\n', "", "blocks[0] (kata).scales[0].low",
+     "missing required field (a non-empty text): the label of 1 (every scale labels both ends, 1 and 5)"),
     ('"kata_hstmm-constant-notw", ', '"kata_bogus", ', "blocks[0].stimuli[1]", "unknown stimulus id 'kata_bogus'"),
     ('stimuli = ["loco_walk", "loco_limp", "loco_hstmm-constant", "loco_hstmm-constant-notw",\n'
      '           "loco_hstmm-continuous", "loco_hstmm-continuous-notw", "loco_pca"]', "stimuli = []",
-     "blocks[1].stimuli", "a block without trials"),
+     "blocks[1] (locomotion).stimuli",
+     "expected at least one stimulus id (a block without trials), found an empty list"),
 ]  # fmt: skip
 
 
@@ -84,10 +86,10 @@ def test_manifest_fields_and_movie_hashes_checked(tmp_path):
 def test_protocol_field_errors(tmp_path):
     path = _protocol(tmp_path, 'order = "fixed"', 'order = "shuffled"')
     with pytest.raises(InputError, match=r"session\.order: expected one of fixed, random, latin"):
-        load_protocol(path)
+        read_protocol(path)
     path = _protocol(tmp_path, "movie_size =", "movie_sise =")
     with pytest.raises(InputError, match=r"display\.movie_sise: unknown field \(did you mean 'movie_size'\?\)"):
-        load_protocol(path)
+        read_protocol(path)
 
 
 def test_participant_ids_and_fields(tmp_path, stimset):
@@ -125,16 +127,16 @@ def test_used_id_refused_unless_resuming_and_changed_set_refused(tmp_path):
 def test_orders_fixed_random_latin(tmp_path, stimset):
     """More in tests/test_session_orders.py (Williams squares, lists by participant, practice)."""
     stimset = read_set(stimset)
-    fixed = plan_trials(load_protocol(PAPER), stimset, 0)
+    fixed = plan_trials(read_protocol(PAPER), stimset, 0)
     ids = [t.stimulus.id for t in fixed]
     assert ids[:5] == [f"kata_{m}" for m in ("hstmm-constant", "hstmm-constant-notw", "hstmm-continuous",
                                              "hstmm-continuous-notw", "pca")]  # fmt: skip
     assert [t.trial for t in fixed] == list(range(1, 13)) and {t.block for t in fixed[5:]} == {"locomotion"}
-    random = load_protocol(_protocol(tmp_path, 'order = "fixed"', 'order = "random"'))
+    random = read_protocol(_protocol(tmp_path, 'order = "fixed"', 'order = "random"'))
     a, b = (plan_trials(random, stimset, assign_list(random, p)) for p in ("P01", "P02"))
     assert [t.stimulus.id for t in a] != [t.stimulus.id for t in b]
     assert sorted(t.stimulus.id for t in a[:5]) == sorted(ids[:5])  # shuffled within the block
-    latin = load_protocol(_protocol(tmp_path, 'block_order = "fixed"', 'block_order = "latin"'))
+    latin = read_protocol(_protocol(tmp_path, 'block_order = "fixed"', 'block_order = "latin"'))
     assert plan_trials(latin, stimset, 1)[0].block == "locomotion"
 
 

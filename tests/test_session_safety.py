@@ -21,7 +21,7 @@ import pytest
 from morphlab import manifest
 from morphlab.errors import InputError
 from morphlab.experiment.database import SessionDB
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.experiment.session import lock_path, prepare
 from tests.session_harness import REPO, Events, display, session_command, xdisplay  # noqa: F401  (fixtures)
 from tests.stimset import PAPER_IDS, make_set, write_movie
@@ -238,7 +238,7 @@ def test_one_database_holds_one_study(tmp_path, paper_set):
     prepare(PAPER, paper_set, db, "P01", INFO).close()
     other = tmp_path / "other.toml"
     other.write_text(PAPER.read_text().replace('name = "', 'name = "pilot: ', 1))
-    name = re.escape(load_protocol(PAPER).name)
+    name = re.escape(read_protocol(PAPER).name)
     with pytest.raises(InputError, match=rf"^--db: .* holds the sessions of the study '{name}', .*"
                        rf"is 'pilot: {name}': one database holds one study"):  # fmt: skip
         prepare(other, paper_set, db, "P02", INFO)
@@ -313,7 +313,7 @@ PLAYER = """
 import json, sys
 from dataclasses import replace
 from morphlab.errors import InputError
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.experiment.screens import movie
 from morphlab.experiment.screens.ui import Screen
 from morphlab.manifest import read_set
@@ -323,7 +323,7 @@ upload = movie._upload
 movie._upload = lambda image, frame, w, h: (uploads.append(len(frame)), upload(image, frame, w, h))
 sset = read_set(sys.argv[2])
 stim = sset.stimuli["loco_walk"]
-protocol = load_protocol(sys.argv[1])
+protocol = read_protocol(sys.argv[1])
 screen = Screen(protocol.display, protocol.texts)
 for name, change in [("ok", {}), ("width", {"width": 32}), ("fewer", {"frames": 12}), ("more", {"frames": 3})]:
     uploads.clear()

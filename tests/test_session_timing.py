@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from morphlab.experiment.database import ADDED_COLUMNS, SessionDB
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.experiment.timing import LATE, due_frame, held_frames, planned_refreshes
 from tests.session_harness import (
     REPO,
@@ -67,12 +67,12 @@ def test_schedule_keeps_the_duration(hz):
 PLAYER = """
 import json, sys, time
 from dataclasses import replace
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.experiment.screens import movie
 from morphlab.experiment.screens.ui import Screen
 from morphlab.manifest import read_set
 
-protocol = load_protocol(sys.argv[1])
+protocol = read_protocol(sys.argv[1])
 sset = read_set(sys.argv[2])
 stim = sset.stimuli["loco_walk"]
 screen = Screen(replace(protocol.display, fullscreen=False, size=(320, 240)), protocol.texts)
@@ -235,7 +235,7 @@ def test_resume_after_escape_shows_instructions_and_intros(xdisplay, tmp_path): 
     for run, escape_at in enumerate([1, 3, None]):
         proc = _start(cmd + ["--resume"] * (run > 0), xdisplay, log)
         events.wait("screen", after=after, proc=proc)
-        pages = plan_pages(inp, load_protocol(protocol), _trials(db), "P01", np.random.default_rng(run), {})
+        pages = plan_pages(inp, read_protocol(protocol), _trials(db), "P01", np.random.default_rng(run), {})
 
         def hook(kind, seq, step, step_kind, what, escape_at=escape_at):
             if kind == "rating" and seq == escape_at and step == -1:
@@ -271,12 +271,16 @@ def test_resume_after_escape_shows_instructions_and_intros(xdisplay, tmp_path): 
     [
         ("timing", '"fast"', "display.timing: expected one of keep-duration, refuse-nonmultiple, found 'fast'"),
         ("max_dropped_frames", "-1", "display.max_dropped_frames: expected a number of frames >= 0, found -1"),
-        ("max_duration_error_ms", '"16"', "display.max_duration_error_ms: expected int or float, found '16'"),
+        (
+            "max_duration_error_ms",
+            '"16"',
+            "display.max_duration_error_ms: expected milliseconds >= 0 and <= 10000, found text '16'",
+        ),
     ],
 )
 def test_timing_fields_are_checked(tmp_path, field, value, message):
     from morphlab.errors import InputError
 
     with pytest.raises(InputError) as exc:
-        load_protocol(_protocol(tmp_path, **{field: value}))
+        read_protocol(_protocol(tmp_path, **{field: value}))
     assert str(exc.value).endswith(message)

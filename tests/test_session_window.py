@@ -19,7 +19,7 @@ import pytest
 
 from morphlab.analysis.responses import read_responses
 from morphlab.experiment.database import SessionDB
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from tests.session_harness import (
     REPO,
     SCREEN,
@@ -70,7 +70,7 @@ def _done(db: Path, seq: int) -> bool:
 def test_whole_paper_session_scripted_input(xdisplay, tmp_path):  # noqa: F811
     stimuli = make_set(tmp_path / "set")
     db = tmp_path / "session.db"
-    protocol = load_protocol(PAPER)
+    protocol = read_protocol(PAPER)
     info = ["--info", "group=naive", "--info", "martial_arts=yes", "--info", "martial_arts_years=3"]
     info += ["--info", "age=29", "--info", "sex=female", "--info", "vision=corrected to normal"]
     cmd = session_command(PAPER, stimuli, db, "P01", *info)
@@ -199,11 +199,11 @@ def _analyze_round_trip(db: Path, tmp_path: Path, pages, tidy: pd.DataFrame) -> 
 SHOT = """
 import sys
 from dataclasses import replace
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.experiment.screens.rating import RatingPage
 from morphlab.experiment.screens.ui import Screen
 
-protocol = load_protocol(sys.argv[1])
+protocol = read_protocol(sys.argv[1])
 screen = Screen(replace(protocol.display, fullscreen=False, size=(1280, 1024)), protocol.texts)
 page = RatingPage(screen, protocol.block("kata"), {0: 4, 2: 2}, "rutscht, \u201eseltsam\u201c")
 page.draw()

@@ -19,6 +19,7 @@ from morphlab.analysis.simulate import (
     simulate_cells,
     simulate_study,
 )
+from morphlab.errors import InputError
 from morphlab.resources import protocol_file
 
 PAPER_PLAN = protocol_file("paper_analysis.toml")
@@ -188,3 +189,13 @@ def test_plan_power_covers_every_analysis_with_its_effects(plan):
     median = table.set_index(["analysis", "effect"])["median_F"]
     for key, f in paper.items():
         assert median[key] == pytest.approx(f, rel=0.25), key
+
+
+def test_plan_power_refuses_a_plan_it_has_no_model_for():
+    """A plan whose ANOVAs are all of blocks or scales the power model does not cover is refused by name."""
+    import dataclasses
+
+    plan = read_plan(protocol_file("paper_analysis.toml"))
+    other = dataclasses.replace(plan, anovas=tuple(dataclasses.replace(a, block="other") for a in plan.anovas))
+    with pytest.raises(InputError, match=r"paper_analysis.toml, anova: expected an ANOVA of a block and scale"):
+        plan_power(other, n_sims=10)

@@ -195,24 +195,6 @@ def test_a_rebuild_with_another_protocol_keeps_nothing_of_the_earlier_set(inputs
     assert sorted(p.name for p in out.iterdir()) == sorted([INDEX, MANIFEST, SHEET, "other_limp.mp4", "other_walk.mp4"])
 
 
-def test_a_killed_png_build_is_taken_up_again(inputs, tmp_path, capsys):
-    """The temporary folder of a PNG movie that a killed build left is the set's: the next build removes it."""
-    proto = _protocol(
-        inputs,
-        name="png.toml",
-        **{"fps = 20": 'fps = 20\nformat = "png"', 'prefix = "loco"': 'prefix = "loco"\nfile = "{id}"'},
-    )
-    out = tmp_path / "set"
-    assert main(_build(proto, out)) == 0
-    first = _state(out)
-    left = out / ".loco_walk.movie.part"  # as a build killed while drawing loco_walk again leaves it
-    left.mkdir()
-    (left / "frame_00000.png").write_bytes(b"half")
-    assert main(_build(proto, out)) == 0
-    assert not left.exists() and _state(out).keys() == first.keys()
-    assert read_set(out, verify=True).stimuli["loco_walk"].frames == 5
-
-
 def _wait_for(check, proc, what: str):
     deadline = time.monotonic() + 120
     while not check():
@@ -333,12 +315,14 @@ def test_a_movie_that_does_not_read_back_as_written_is_not_kept(tmp_path, monkey
     from morphlab.errors import InputError
     from morphlab.manifest import Probe
     from morphlab.stimuli.render import movie
-    from morphlab.stimuli.render.settings import render_settings
+    from morphlab.stimuli.render.settings import read_render_settings
 
     monkeypatch.setattr(movie, "probe", lambda path: Probe(64, 48, 20.0, 4))  # as if a frame had been lost
     walk = trim(builtin_prototypes()["walk"], 0, 30)
     with pytest.raises(InputError, match="reads back as 4 frames of 64x48, expected 5") as err:
-        movie.render_movie(walk, render_settings({"width": 64, "height": 48, "fps": 20}, "test"), tmp_path / "m.mp4")
+        movie.render_movie(
+            walk, read_render_settings({"width": 64, "height": 48, "fps": 20}, "test"), tmp_path / "m.mp4"
+        )
     assert str(tmp_path / "m.mp4") in str(err.value) and list(tmp_path.iterdir()) == []
 
 

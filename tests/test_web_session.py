@@ -1,27 +1,24 @@
 """The browser session (`morphlab session serve`): its API in-process (Starlette's TestClient) against a real SQLite
-database and a real built set; hostile requests refused with nothing stored; the server SIGKILLed mid-session; the
-demo protocol completed in headless Chromium through the real page."""
+database and a real built set; hostile requests refused with nothing stored; the demo protocol completed in headless
+Chromium through the real page. The server SIGKILLed mid-session: tests/test_web_faults.py."""
 
 from __future__ import annotations
 
 import json
-import random
 import re
 import shutil
 import sqlite3
-import threading
-import time
 
 import pytest
 
 from morphlab.analysis.responses import read_responses, timing_flags
 from morphlab.cli import main
 from morphlab.errors import InputError
-from morphlab.experiment.protocol import load_protocol
+from morphlab.experiment.protocol import read_protocol
 from morphlab.experiment.session import prepare
 from morphlab.experiment.stimuli import open_stimuli
 from morphlab.experiment.trials import assign_list, plan_trials
-from morphlab.experiment.web import app as webapp
+from morphlab.experiment.web import vendor
 from morphlab.experiment.web.app import create_app
 from tests.stimset import make_set
 from tests.web_harness import (
@@ -41,8 +38,8 @@ from tests.web_harness import (
 starlette = pytest.importorskip("starlette")
 from starlette.testclient import TestClient  # noqa: E402
 
-if not webapp.DEFAULT_NPM.joinpath("node_modules", "jspsych").is_dir():
-    pytest.skip(f"jsPsych not installed in {webapp.DEFAULT_NPM} (run scripts/setup.sh)", allow_module_level=True)
+if not vendor.DEFAULT_NPM.joinpath("node_modules", "jspsych").is_dir():
+    pytest.skip(f"jsPsych not installed in {vendor.DEFAULT_NPM} (run scripts/setup.sh)", allow_module_level=True)
 
 # (surrounding white space is stripped, as the lab's dialog does: "P07 " is P07)
 HOSTILE_IDS = ["'; DROP TABLE sessions; --", "%41", "P 07", " P07x", "../P07", "P\u00d607", "P07\x00", "", "A" * 300,
@@ -53,9 +50,6 @@ TRAVERSAL = ["/movies/../manifest.json", "/movies/..%2Fmanifest.json", "/movies/
              "/movies/loco_walk.mp4%00.txt", "/movies/movies%2Floco_walk.mp4", "/admin/status", "/admin/db",
              "/.web/node_modules/jspsych/package.json", "/manifest.json", "/api/",
              "/node_modules/jspsych/dist/index.browser.js"]  # fmt: skip
-
-
-KILLS = 3  # SIGKILLs of the server while participants answer
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +75,7 @@ def shared(demo_set, tmp_path_factory):
 
 def _plan(demo_set, participant: str) -> list[str]:
     """The trial order the lab session plans for this participant (practice first)."""
-    protocol = load_protocol(DEMO)
+    protocol = read_protocol(DEMO)
     trials = plan_trials(protocol, open_stimuli([demo_set], verify=False), assign_list(protocol, participant))
     return [t.stimulus.id for t in trials]
 
@@ -90,7 +84,7 @@ def test_a_session_through_the_api_stores_exactly_the_answers_given(web, demo_se
     client, db = web
     p = ApiParticipant(client_post(client), "P07")
     last = p.complete()
-    assert last["finished"] and last["end"] == load_protocol(DEMO).texts.end
+    assert last["finished"] and last["end"] == read_protocol(DEMO).texts.end
     assert stored_answers(db, "P07") == p.given  # ratings and reports, verbatim (commas, quotes, umlauts, markup)
     n = len(_plan(demo_set, "P07"))
     with sqlite3.connect(db) as con:
@@ -154,7 +148,7 @@ def test_a_completed_participant_cannot_start_again(demo_set, tmp_path):
         before = stored_answers(db, "P07")
         status, begun = post("/api/begin", {"params": {"participant": "P07"}, "run": "run-0003", "info": INFO})
         assert status == 200 and begun["state"] == "completed"
-        assert begun["text"] == load_protocol(DEMO).web.already_completed
+        assert begun["text"] == read_protocol(DEMO).web.already_completed
         status, refused = post("/api/answer", {"participant": "P07", "seq": 8, "answer": "answer-late-1",
                                                "scale": "naturalness", "part": "whole", "value": 1})  # fmt: skip
         assert status == 409
@@ -251,7 +245,7 @@ def test_reports_for_other_trials_and_participants_and_replays_are_refused(web):
     assert post("/api/answer", {**body, "scale": "skill", "answer": "answer-scale-1"})[0] == 400
     assert post("/api/answer", {**body, "answer": "short"})[0] == 400
     status, lacking = post("/api/done", {"participant": "P07", "seq": trial_a["seq"]})
-    assert status == 409 and lacking["error"] == load_protocol(DEMO).texts.missing
+    assert status == 409 and lacking["error"] == read_protocol(DEMO).texts.missing
     assert set(lacking["lacking"]) == {"naturalness/whole", "quality/whole", "walk_limp/whole"}
     assert stored_answers(db, "P07") == a.given and stored_answers(db, "P08") == {}
     assert count(db, "SELECT COUNT(*) FROM answer_history") == len(a.given)  # P07's first trial: 3 scales, 1 text
@@ -316,8 +310,8 @@ def test_missing_jspsych_says_how_to_install(demo_set, tmp_path):
                        r"--prefix .*jspsych@8\.3\.0"):  # fmt: skip
         create_app(DEMO, [demo_set], tmp_path / "web.db", npm=tmp_path / "none")
     wrong = tmp_path / "old"
-    for path in webapp.vendor_files(webapp.DEFAULT_NPM).values():
-        target = wrong / path.relative_to(webapp.DEFAULT_NPM)
+    for path in vendor.vendor_files(vendor.DEFAULT_NPM).values():
+        target = wrong / path.relative_to(vendor.DEFAULT_NPM)
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(path, target)
     (wrong / "node_modules/jspsych/package.json").write_text('{"version": "7.3.4"}')
@@ -336,7 +330,7 @@ WEB_BAD = [
     ('completion_code = "C0 DE"', "web.completion_code", "expected 1..64 letters"),
     ('completion_code = "C0DE"\ncompletion = "Thanks"', "web.completion", "expected a text with {code}"),
     ("min_window = [50, 600]", "web.min_window", "expected [width, height] in CSS pixels"),
-    ("fullscreen = 1", "web.fullscreen", "expected bool"),
+    ("fullscreen = 1", "web.fullscreen", "expected true or false, found 1"),
     ('connection_lost = " "', "web.connection_lost", "expected a non-empty text"),
     ("completion_cod = 1", "web.completion_cod", "did you mean 'completion_code'"),
 ]
@@ -347,7 +341,7 @@ def test_web_table_fields_are_checked(tmp_path, line, field, says):
     path = tmp_path / "p.toml"
     path.write_text(DEMO.read_text(encoding="utf-8") + f"\n[web]\n{line}\n", encoding="utf-8")
     with pytest.raises(InputError) as info:
-        load_protocol(path)
+        read_protocol(path)
     assert info.value.where == field and says in info.value.detail, str(info.value)
 
 
@@ -355,7 +349,7 @@ def test_the_lab_session_reads_a_protocol_with_a_web_table(tmp_path):
     """The lab ignores [web]: the protocol's lab fields read the same with and without it."""
     path = tmp_path / "p.toml"
     path.write_text(DEMO.read_text(encoding="utf-8") + '\n[web]\nparticipant_param = "PROLIFIC_PID"\n')
-    with_web, without = load_protocol(path), load_protocol(DEMO)
+    with_web, without = read_protocol(path), read_protocol(DEMO)
     assert with_web.web.participant_param == "PROLIFIC_PID" and without.web.participant_param == "participant"
     for field in ("display", "texts", "blocks", "fields", "order", "id_pattern", "repeats"):
         assert getattr(with_web, field) == getattr(without, field)
@@ -426,50 +420,6 @@ def test_serve_refuses_a_database_of_another_study(demo_set, tmp_path, capsys):
         ApiParticipant(client_post(client), "P07").complete(stop_after=0)
     with pytest.raises(InputError, match="holds the sessions of the study 'another study"):
         create_app(DEMO, [demo_set], db)
-
-
-def test_the_server_killed_mid_session_loses_and_duplicates_nothing(demo_set, tmp_path):
-    """SIGKILL at random moments while three participants answer over HTTP (each report retried until the server
-    confirms it, as the page does): every answer stored once, every participant continues at the right trial."""
-    db = tmp_path / "web.db"
-    server = Server(demo_set, db).start()
-    participants = [ApiParticipant(http_post(server.url, pause_s=0.05), f"P2{k}") for k in range(3)]
-    errors = []
-
-    def run(p: ApiParticipant) -> None:
-        try:
-            p.complete(f"run-of-{p.participant}")
-        except BaseException as exc:  # noqa: BLE001  (reported by the test)
-            errors.append(exc)
-
-    threads = [threading.Thread(target=run, args=(p,)) for p in participants]
-    rng = random.Random(21)
-    try:
-        for t in threads:
-            t.start()
-        kills = 0
-        while any(t.is_alive() for t in threads) and kills < KILLS:
-            time.sleep(rng.uniform(0.2, 1.0))
-            server.kill()
-            kills += 1
-            with sqlite3.connect(db) as con:
-                assert con.execute("PRAGMA integrity_check").fetchone() == ("ok",)
-            server.start()
-        for t in threads:
-            t.join(120)
-    finally:
-        server.stop()
-    assert not errors, errors
-    assert kills >= 2  # the sessions outlived the server at least twice
-    for p in participants:
-        assert stored_answers(db, p.participant) == p.given
-    with sqlite3.connect(db) as con:
-        assert con.execute("SELECT COUNT(*) FROM trials WHERE done IS NULL OR showings != 1").fetchone() == (0,)
-        assert con.execute("SELECT COUNT(DISTINCT status), MIN(status) FROM sessions").fetchone() == (1, "completed")
-        history = con.execute("SELECT COUNT(*), COUNT(DISTINCT answer_id) FROM answer_history "
-                              "WHERE answer_id IS NOT NULL").fetchone()  # fmt: skip
-    given = sum(1 for p in participants for (_, s, _), v in p.given.items() if s != "free_report" or v)
-    assert history == (given, given)
 
 
 def test_the_demo_session_in_headless_chromium(demo_set, tmp_path):

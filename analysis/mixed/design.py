@@ -57,7 +57,7 @@ def term_label(term: Term) -> str:
     return ":".join(term) if term else "(Intercept)"
 
 
-def _split_terms(text: str, source: str, where: str) -> list[Term]:
+def _split_terms(text: str, source: str, where: str | None) -> list[Term]:
     """Terms of one `a * b + c:d` expression, in written order (with `*` expanded)."""
     out: list[Term] = []
     for piece in (p.strip() for p in text.split("+")):
@@ -201,7 +201,7 @@ def _coding(k: int, contrast: bool) -> np.ndarray:
 def term_codings(terms: Sequence[Term], intercept: bool) -> list[list[bool]]:
     """For each term and factor: True = contrasts, False = indicators (R: contrasts when the term without
     the factor is among the terms before it, the intercept being the empty term)."""
-    present = {frozenset()} if intercept else set()
+    present: set[frozenset[str]] = {frozenset()} if intercept else set()
     out = []
     for term in terms:
         out.append([frozenset(term) - {f} in present for f in term])
@@ -230,6 +230,8 @@ def model_matrix(terms: Sequence[Term], intercept: bool, factors: Factors, rows=
     codes = factors.codes if rows is None else rows
     if codes:
         n = len(next(iter(codes.values())))
+    if n is None:
+        raise TypeError("model_matrix: n is needed where no factor gives the number of rows")
     blocks, names, assign = [], [], []
     if intercept:
         blocks.append(np.ones((n, 1)))

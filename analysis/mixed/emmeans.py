@@ -2,11 +2,14 @@
 
 The reference grid is every combination of the levels of the model's fixed factors; the marginal mean of a cell of
 `specs` (within a level of `by`) is the unweighted average of the grid predictions over the other factors
-(emmeans' default, weights = "equal"). Each mean and contrast is a linear combination l'beta with
-SE sqrt(l' cov(beta) l) and its own Satterthwaite df (emmeans with lmer.df = "satterthwaite", which calls
-lmerTest). Pairwise contrasts compare every two means of a family (one level of `by`), labelled "a - b" as
-emmeans labels them (levels of several factors joined by a space); Tukey p values come from the studentized
-range with as many means as the family has (|t| sqrt 2, the contrast's df), Holm's within the family.
+(emmeans' default, weights = "equal"). Each mean and contrast is a linear combination l'beta with its own SE and
+df: with `df="satterthwaite"` SE sqrt(l' cov(beta) l) and Satterthwaite df (emmeans' lmer.df = "satterthwaite",
+which calls lmerTest), with `df="kenward-roger"` SE sqrt(l' Phi_A l) from the Kenward-Roger adjusted covariance
+and pbkrtest's Lb_ddf df (lmer.df = "kenward-roger", emmeans' own default where pbkrtest is installed). Without
+`df` a fit's own method (`lmm(ddf=)`) is used. Pairwise contrasts compare every two means of a family (one level
+of `by`), labelled "a - b" as emmeans labels them (levels of several factors joined by a space); Tukey p values
+come from the studentized range with as many means as the family has (|t| sqrt 2, the contrast's df), Holm's
+within the family.
 """
 
 from __future__ import annotations
@@ -63,7 +66,18 @@ def _linear_functions(result, specs, by) -> tuple[pd.DataFrame, np.ndarray, list
     return levels, L, specs, by
 
 
-def emmeans(result, specs: str | Sequence[str], *, by: str | Sequence[str] | None = None, level: float = 0.95):
+def _tests(result, df):
+    return result.model.tests(result.ddf if df is None else df, "emmeans", "df")
+
+
+def emmeans(
+    result,
+    specs: str | Sequence[str],
+    *,
+    by: str | Sequence[str] | None = None,
+    level: float = 0.95,
+    df: str | None = None,
+):
     """Estimated marginal means of an LMM (emmeans' `emmeans(m, ~ specs | by)`).
 
     Parameters
@@ -76,19 +90,21 @@ def emmeans(result, specs: str | Sequence[str], *, by: str | Sequence[str] | Non
         Factor(s) whose levels each get their own set of means.
     level : float
         Confidence level of the intervals (t quantiles at each mean's df).
+    df : {"satterthwaite", "kenward-roger"}, optional
+        SE and df method (emmeans' lmer.df); default: the fit's `ddf`. Kenward-Roger needs a REML fit.
 
     Returns
     -------
     DataFrame
         One row per mean: the factor levels, emmean, se, df, lower, upper.
     """
+    tests = _tests(result, df)
     levels, L, _, _ = _linear_functions(result, specs, by)
-    fitted = result.model
-    est = L @ fitted.beta
-    se = np.sqrt(np.einsum("ip,pq,iq->i", L, fitted.vcov, L))
-    df = fitted.satterthwaite.df(L)
-    half = stats.t.ppf(0.5 + level / 2, df) * se
-    return levels.assign(emmean=est, se=se, df=df, lower=est - half, upper=est + half)
+    est = L @ result.model.beta
+    se = np.sqrt(np.einsum("ip,pq,iq->i", L, tests.vcov, L))
+    dfs = tests.df(L)
+    half = stats.t.ppf(0.5 + level / 2, dfs) * se
+    return levels.assign(emmean=est, se=se, df=dfs, lower=est - half, upper=est + half)
 
 
 def emm_contrasts(
@@ -97,6 +113,7 @@ def emm_contrasts(
     *,
     by: str | Sequence[str] | None = None,
     adjust: str = "tukey",
+    df: str | None = None,
 ) -> pd.DataFrame:
     """All pairwise contrasts of the marginal means (emmeans' `pairs(emmeans(m, ~ specs | by), adjust=)`).
 
@@ -107,6 +124,8 @@ def emm_contrasts(
         As in `emmeans`.
     adjust : {"tukey", "holm", "bonf", "none"}
         Multiplicity adjustment within each family (one level of `by`).
+    df : {"satterthwaite", "kenward-roger"}, optional
+        As in `emmeans`.
 
     Returns
     -------
@@ -115,8 +134,9 @@ def emm_contrasts(
     """
     if adjust not in ADJUST:
         raise InputError("emm_contrasts", "adjust", f"expected one of {', '.join(ADJUST)}, found {adjust!r}")
+    tests = _tests(result, df)
     levels, L, specs, by = _linear_functions(result, specs, by)
-    fitted = result.model
+    beta = result.model.beta
     labels = levels[specs].astype(str).agg(" ".join, axis=1).to_numpy()
     family = levels[by].astype(str).agg("\x00".join, axis=1).to_numpy() if by else np.zeros(len(levels), dtype=str)
     blocks = []
@@ -124,13 +144,13 @@ def emm_contrasts(
         idx = np.flatnonzero(family == fam)
         pairs = [(i, j) for a, i in enumerate(idx) for j in idx[a + 1 :]]
         C = np.array([L[i] - L[j] for i, j in pairs])
-        est = C @ fitted.beta
-        se = np.sqrt(np.einsum("ip,pq,iq->i", C, fitted.vcov, C))
-        df = fitted.satterthwaite.df(C)
+        est = C @ beta
+        se = np.sqrt(np.einsum("ip,pq,iq->i", C, tests.vcov, C))
+        dfs = tests.df(C)
         t = est / se
-        p_raw = 2.0 * stats.t.sf(np.abs(t), df)
+        p_raw = 2.0 * stats.t.sf(np.abs(t), dfs)
         if adjust == "tukey":
-            p = stats.studentized_range.sf(np.abs(t) * np.sqrt(2.0), idx.size, df)
+            p = stats.studentized_range.sf(np.abs(t) * np.sqrt(2.0), idx.size, dfs)
         else:
             p = adjust_p(p_raw, adjust)
         blocks.append(
@@ -140,7 +160,7 @@ def emm_contrasts(
                     "contrast": [f"{labels[i]} - {labels[j]}" for i, j in pairs],
                     "estimate": est,
                     "se": se,
-                    "df": df,
+                    "df": dfs,
                     "t": t,
                     "p": np.minimum(p, 1.0),
                     "p_unadjusted": p_raw,

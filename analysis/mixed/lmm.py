@@ -14,6 +14,9 @@ and y'y computed once, so an evaluation costs O(q³) whatever the number of rows
 relative covariance factor of each random term, column by column, as lme4's getME(m, "theta")) is optimised by
 L-BFGS-B from theta = 1 (diagonal) / 0 (off-diagonal), diagonal elements bounded below by 0. A fit whose theta
 has a diagonal element below 1e-4 is singular, as lme4's isSingular() says.
+
+The tests of the fixed effects use Satterthwaite df (satterthwaite.py, lmerTest's default) or, with
+`ddf="kenward-roger"`, Kenward-Roger's (kenward_roger.py; REML fits only, as lmerTest).
 """
 
 from __future__ import annotations
@@ -27,11 +30,13 @@ import pandas as pd
 from scipy import linalg, optimize, stats
 
 from morphlab.analysis.mixed import design as ds
+from morphlab.analysis.mixed.kenward_roger import KenwardRoger, require_reml
 from morphlab.analysis.mixed.satterthwaite import Satterthwaite, fixed_table, type3_table
 from morphlab.errors import InputError
 
 SINGULAR_TOL = 1e-4  # lme4's isSingular() tolerance on theta
 SINGULAR_MESSAGE = "boundary (singular) fit: see help('isSingular')"
+DDF = ("satterthwaite", "kenward-roger")  # denominator df methods (lmerTest's ddf, emmeans' lmer.df)
 
 
 class MixedModelWarning(UserWarning):
@@ -293,13 +298,16 @@ class LmmResult:
     Attributes
     ----------
     fixed : DataFrame
-        term, estimate, se, df (Satterthwaite), t, p: lmerTest's summary() table.
+        term, estimate, se, df, t, p: lmerTest's summary(m, ddf = ) table (Kenward-Roger: SEs from the adjusted
+        covariance).
     anova : DataFrame
-        effect, sum_sq, mean_sq, num_df, den_df, F, p: type III F tests with Satterthwaite df (lmerTest's anova()).
+        effect, sum_sq, mean_sq, num_df, den_df, F, p: type III F tests (lmerTest's anova(m, ddf = )).
     variance : DataFrame
         group, var1, var2, variance, sd_or_corr: lme4's as.data.frame(VarCorr()) (var2 set on covariance rows,
         whose sd_or_corr is the correlation).
     loglik, reml, sigma, n_obs, n_groups, singular, converged, warnings, contrasts, formula
+    ddf : str
+        "satterthwaite" or "kenward-roger": the denominator df of `fixed` and `anova`, and `emmeans`' default.
     """
 
     fixed: pd.DataFrame
@@ -316,6 +324,7 @@ class LmmResult:
     formula: str
     dropped_rows: int
     model: object = field(repr=False)  # the fitted internals, for emmeans()
+    ddf: str = "satterthwaite"
 
     @property
     def deviance(self) -> float:
@@ -333,9 +342,16 @@ class LmmResult:
         return f"LmmResult({self.formula}, {kind}, logLik {self.loglik:.2f}, {self.n_obs} obs{flags})"
 
 
+def ddf_method(value, function: str, argument: str) -> str:
+    """The denominator df method `value` names (one of DDF, any letter case), else InputError."""
+    if not isinstance(value, str) or value.lower() not in DDF:
+        raise InputError(function, argument, f"expected one of {', '.join(map(repr, DDF))}, found {value!r}")
+    return value.lower()
+
+
 @dataclass
 class FittedLmm:
-    """What emmeans() and the Satterthwaite tests need: beta, its covariance and the variance-parameter pieces."""
+    """What emmeans() and the df methods need: beta, its covariance and the variance-parameter pieces."""
 
     beta: np.ndarray
     vcov: np.ndarray
@@ -347,6 +363,21 @@ class FittedLmm:
     factors: ds.Factors
     xtx: np.ndarray
     satterthwaite: object  # satterthwaite.Satterthwaite
+    deviance: object = field(default=None, repr=False)  # the ProfiledDeviance, for Kenward-Roger
+    reml: bool = True
+    _kenward_roger: object = field(default=None, init=False, repr=False)
+
+    def tests(self, ddf: str, function: str = "lmm", argument: str = "ddf"):
+        """Satterthwaite or Kenward-Roger (computed on first use) tests of this fit: `vcov`, `df(L)`,
+        `f_test(L, beta)`. InputError naming `function` and `argument` for an unknown method, or
+        Kenward-Roger on an ML fit."""
+        method = ddf_method(ddf, function, argument)
+        if method == "satterthwaite":
+            return self.satterthwaite
+        require_reml(self.reml, function, argument)
+        if self._kenward_roger is None:
+            self._kenward_roger = KenwardRoger(self.deviance, self.theta, self.sigma)
+        return self._kenward_roger
 
 
 def lmm(
@@ -360,6 +391,7 @@ def lmm(
     random: str | Sequence[str] | None = None,
     reml: bool = True,
     source: str = "data",
+    ddf: str = "satterthwaite",
 ) -> LmmResult:
     """Linear mixed model with crossed random effects, as lme4's lmer() + lmerTest (sum-to-zero contrasts).
 
@@ -382,11 +414,15 @@ def lmm(
         REML (default, as lmer) or maximum likelihood.
     source : str
         Name of the data in error messages.
+    ddf : {"satterthwaite", "kenward-roger"}
+        Denominator df of the t and F tests, as lmerTest's `ddf`: Satterthwaite (default) or Kenward-Roger
+        (pbkrtest: adjusted covariance of the fixed effects, scaled F; REML fits only). Also the default of
+        `emmeans` and `emm_contrasts`.
 
     Returns
     -------
     LmmResult
-        Fixed effects with Satterthwaite t tests, type III F tests, variance components, log-likelihood,
+        Fixed effects with t tests, type III F tests, variance components, log-likelihood,
         singular-fit flag and warnings. `emmeans(result, ...)` gives marginal means and contrasts.
 
     Examples
@@ -401,6 +437,9 @@ def lmm(
     >>> fit.anova[["effect", "num_df"]].to_dict("records"), fit.singular
     ([{'effect': 'cond', 'num_df': 1.0}], False)
     """
+    method = ddf_method(ddf, "lmm", "ddf")
+    if method == "kenward-roger":
+        require_reml(reml, "lmm", "ddf")
     terms = ds.parse_fixed(fixed)
     rterms = _random_terms(random, subject, stimulus, slopes)
     cols = ds.model_columns(terms, rterms)
@@ -430,7 +469,8 @@ def lmm(
         notes.insert(0, SINGULAR_MESSAGE)
     satt = Satterthwaite(dev, theta, sigma)
     notes += satt.notes
-    fitted = FittedLmm(s["beta"], satt.vcov_beta, theta, sigma, names, assign, terms, factors, dev.XtX, satt)
+    fitted = FittedLmm(s["beta"], satt.vcov_beta, theta, sigma, names, assign, terms, factors, dev.XtX, satt, dev, reml)
+    tests = fitted.tests(method)
     formula = f"{dv} ~ {' + '.join(map(ds.term_label, terms)) or '1'} + " + " + ".join(
         f"({' + '.join((['1'] if r.intercept else ['0']) + [ds.term_label(t) for t in r.effects])} | {r.group_name})"
         for r in rterms
@@ -438,8 +478,8 @@ def lmm(
     for note in notes:
         warnings.warn(f"{formula}: {note}", MixedModelWarning, stacklevel=2)
     return LmmResult(
-        fixed=fixed_table(fitted),
-        anova=type3_table(fitted),
+        fixed=fixed_table(fitted, tests),
+        anova=type3_table(fitted, tests),
         variance=variance_table(re, theta, sigma),
         loglik=float(loglik),
         reml=reml,
@@ -452,6 +492,7 @@ def lmm(
         formula=formula,
         dropped_rows=dropped,
         model=fitted,
+        ddf=method,
     )
 
 

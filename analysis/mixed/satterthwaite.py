@@ -12,12 +12,14 @@ Here J is exact (cov(beta) = sigma² (X'V^-1 X)^-1 differentiated in closed form
 both agree with lmerTest to well beyond print precision. Type III hypotheses are lmerTest's: for each term, the
 Kronecker product over its factors of the treatment differences (level j - level 1) written in the sum-to-zero
 coefficients (lmerTest maps its contr.treatment type III contrasts to the model's coding); the F statistic does not
-depend on that choice of rows, the Satterthwaite df of a multi-df term does.
+depend on that choice of rows, the Satterthwaite df of a multi-df term does (Kenward-Roger's F and df do not).
+`type3_table` and `fixed_table` take the tests to use: these (`Satterthwaite`) or `kenward_roger.KenwardRoger`.
 """
 
 from __future__ import annotations
 
 import itertools
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -28,6 +30,18 @@ from morphlab.analysis.mixed.numdiff import jacobian
 from morphlab.errors import InputError
 
 EIGEN_TOL = 1e-8  # lmerTest's tolerance on the Hessian's eigenvalues
+
+
+class FTest(NamedTuple):
+    """An F test of L beta = 0: F, numerator df, denominator df and the Wald F before any scaling.
+
+    `wald` = (L beta)' (L C L')^-1 (L beta) / num_df with C the test's covariance of beta (`vcov`); the mean square
+    is wald * sigma². Satterthwaite's F is `wald`; Kenward-Roger's is `wald` times its scaling lambda."""
+
+    F: float
+    num_df: int
+    den_df: float
+    wald: float
 
 
 class Satterthwaite:
@@ -55,6 +69,11 @@ class Satterthwaite:
         self.vcov_varpar = 2.0 * (vectors[:, pos] / values[pos]) @ vectors[:, pos].T
         self.vcov_beta, self.jac = dev.covbeta_jacobian(varpar)
 
+    @property
+    def vcov(self) -> np.ndarray:
+        """The covariance of beta its tests use (the model's, unadjusted)."""
+        return self.vcov_beta
+
     def df(self, L: np.ndarray) -> np.ndarray:
         """Satterthwaite df of each row of L (m, p) as a one-dimensional contrast."""
         L = np.atleast_2d(L)
@@ -62,12 +81,13 @@ class Satterthwaite:
         g = np.einsum("ip,tpq,iq->it", L, self.jac, L)
         return 2.0 * var**2 / np.einsum("it,ts,is->i", g, self.vcov_varpar, g)
 
-    def f_test(self, L: np.ndarray, beta: np.ndarray) -> tuple[float, int, float]:
+    def f_test(self, L: np.ndarray, beta: np.ndarray) -> FTest:
         """F statistic, numerator df (rank of L cov(beta) L') and Satterthwaite denominator df of L beta = 0."""
         L = np.atleast_2d(L)
         if L.shape[0] == 1:
             est = float(L[0] @ beta)
-            return est**2 / float(L[0] @ self.vcov_beta @ L[0]), 1, float(self.df(L)[0])
+            F = est**2 / float(L[0] @ self.vcov_beta @ L[0])
+            return FTest(F, 1, float(self.df(L)[0]), F)
         values, vectors = np.linalg.eigh(L @ self.vcov_beta @ L.T)
         values, vectors = values[::-1], vectors[:, ::-1]  # decreasing, as R's eigen()
         keep = values > max(np.sqrt(np.finfo(float).eps) * values[0], 0.0)
@@ -76,7 +96,7 @@ class Satterthwaite:
         d = values[keep]
         F = float(np.sum((PtL @ beta) ** 2 / d)) / q
         nu = self.df(PtL)
-        return F, q, _f_ddf(nu)
+        return FTest(F, q, _f_ddf(nu), F)
 
 
 def _f_ddf(nu: np.ndarray) -> float:
@@ -135,21 +155,28 @@ def type3_contrasts(fitted) -> dict[str, np.ndarray]:
     return out
 
 
-def type3_table(fitted) -> pd.DataFrame:
-    """lmerTest's anova(m, type = 3): effect, sum_sq, mean_sq, num_df, den_df, F, p."""
+def type3_table(fitted, tests=None) -> pd.DataFrame:
+    """lmerTest's anova(m, type = 3): effect, sum_sq, mean_sq, num_df, den_df, F, p.
+
+    `tests` gives the F tests: `fitted.satterthwaite` (the default) or a `kenward_roger.KenwardRoger`
+    (lmerTest's ddf = "Kenward-Roger": the mean square from the adjusted covariance, F scaled)."""
+    tests = fitted.satterthwaite if tests is None else tests
     rows = []
     for label, L in type3_contrasts(fitted).items():
-        F, q, ddf = fitted.satterthwaite.f_test(L, fitted.beta)
-        ms = F * fitted.sigma**2
+        F, q, ddf, wald = tests.f_test(L, fitted.beta)
+        ms = wald * fitted.sigma**2
         rows.append((label, ms * q, ms, float(q), ddf, F, float(stats.f.sf(F, q, ddf))))
     return pd.DataFrame(rows, columns=["effect", "sum_sq", "mean_sq", "num_df", "den_df", "F", "p"])
 
 
-def fixed_table(fitted) -> pd.DataFrame:
-    """lmerTest's summary() coefficients: term, estimate, se, df, t, p (Satterthwaite df)."""
+def fixed_table(fitted, tests=None) -> pd.DataFrame:
+    """lmerTest's summary() coefficients: term, estimate, se, df, t, p.
+
+    `tests` as in `type3_table`: Satterthwaite df (default), or Kenward-Roger SEs (adjusted covariance) and df."""
+    tests = fitted.satterthwaite if tests is None else tests
     L = np.eye(fitted.beta.size)
-    se = np.sqrt(np.diag(fitted.vcov))
-    df = fitted.satterthwaite.df(L)
+    se = np.sqrt(np.diag(tests.vcov))
+    df = tests.df(L)
     t = fitted.beta / se
     return pd.DataFrame(
         {

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from morphlab.analysis.responses import SCALE_POINTS
+from morphlab.responses import SCALE_POINTS
 
 BOX = 0.055  # side of one answer box (at most: many scales or a narrow window make it smaller)
 DESIGN_WIDTH = 1.17  # content width the sizes are made for (1280x1024); a narrower window scales them down

@@ -20,6 +20,7 @@ import math
 import queue
 import sys
 import threading
+from pathlib import Path
 
 import imageio_ffmpeg
 import numpy as np
@@ -42,10 +43,12 @@ class _Decoder(threading.Thread):
     """Reads RGB frames of one movie into a bounded queue; None marks the end (or an error, kept in .error).
     ``size`` is the (width, height) the decoder reports; a size other than ``expected`` decodes nothing."""
 
-    def __init__(self, path, expected: tuple[int, int]):
+    def __init__(self, path: Path, expected: tuple[int, int]):
         super().__init__(daemon=True)
-        self.path, self.frames, self.stop, self.error = path, queue.Queue(_AHEAD), threading.Event(), None
-        self.expected, self.size = expected, None
+        self.path, self.stop, self.expected = path, threading.Event(), expected
+        self.frames: queue.Queue[bytes | None] = queue.Queue(_AHEAD)  # RGB24 frames
+        self.error: Exception | None = None
+        self.size: tuple[int, ...] | None = None
         self.ready = threading.Event()  # set once _PREFILL frames wait in the queue, or at the end
         self.start()
 

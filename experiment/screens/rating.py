@@ -17,10 +17,10 @@ from collections.abc import Callable
 
 from psychopy import core, visual
 
-from morphlab.analysis.responses import SCALE_POINTS
 from morphlab.experiment.protocol import Block
 from morphlab.experiment.screens.layout import BOX, layout
 from morphlab.experiment.screens.ui import Screen
+from morphlab.responses import SCALE_POINTS
 
 HIGHLIGHT = "gold"
 
@@ -244,40 +244,44 @@ class RatingPage:
         while True:
             now = core.getTime()
             while plan and now - onset >= plan[0][0]:
-                _, kind, arg = plan.pop(0)
-                if kind == "rate":
-                    rate(*arg, now)
-                elif kind == "text":
-                    self.textbox.text = arg
+                action = plan.pop(0)
+                if action[1] == "rate":
+                    rate(*action[2], now)
+                elif action[1] == "text":
+                    self.textbox.text = action[2]
                 elif self._try_continue():
                     return sync_text()
-            for t, kind, data in screen.take_inputs():
-                if kind == "press":
-                    hit = self.layout.hit(*data)
+            for event in screen.take_inputs():
+                t = event[0]
+                if event[1] == "press":
+                    x, y = event[2]
+                    hit = self.layout.hit(x, y)
                     if hit is not None:
                         rate(hit[0], hit[1], t)
                         self._set_focus(hit[0])
-                    elif self._inside(self.textbox.pos, self.textbox.size, *data):
+                    elif self._inside(self.textbox.pos, self.textbox.size, x, y):
                         self._set_focus(n)
-                    elif self._inside(self.button.pos, self.button.size, *data):
+                    elif self._inside(self.button.pos, self.button.size, x, y):
                         self._set_focus(n + 1)
                         if self._try_continue():
                             return sync_text()
-                elif data == "escape":
+                    continue
+                key = event[2]  # a key's name
+                if key == "escape":
                     screen.confirm_escape()
                     screen.clear_input()
                 elif self.focus == n:
                     continue  # typing: the text box has the keys (Tab is taken at once by tab())
-                elif data in [str(v) for v in range(1, SCALE_POINTS + 1)] and self.focus < n:
-                    rate(self.focus, int(data), t)
-                elif data in ("left", "right") and self.focus < n:
-                    old = self.values.get(self.focus, (SCALE_POINTS + 1) // 2 + (1 if data == "left" else -1))
-                    rate(self.focus, min(max(old + (1 if data == "right" else -1), 1), SCALE_POINTS), t)
-                elif data == "up":
+                elif key in [str(v) for v in range(1, SCALE_POINTS + 1)] and self.focus < n:
+                    rate(self.focus, int(key), t)
+                elif key in ("left", "right") and self.focus < n:
+                    old = self.values.get(self.focus, (SCALE_POINTS + 1) // 2 + (1 if key == "left" else -1))
+                    rate(self.focus, min(max(old + (1 if key == "right" else -1), 1), SCALE_POINTS), t)
+                elif key == "up":
                     self._set_focus(self.focus - 1)
-                elif data in ("down", "tab") or (data == "return" and self.focus < n):
+                elif key in ("down", "tab") or (key == "return" and self.focus < n):
                     self._set_focus(self.focus + 1)
-                elif data in ("return", "space") and self.focus == n + 1 and self._try_continue():
+                elif key in ("return", "space") and self.focus == n + 1 and self._try_continue():
                     return sync_text()
             sync_text()
             self.draw()

@@ -12,6 +12,9 @@ window cannot show are refused then: the movie's width (``movie_width_px``) and 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
 
 from psychopy import core, logging, prefs, visual
 
@@ -23,6 +26,12 @@ from pyglet.window import key as pyglet_key  # noqa: E402
 from morphlab.experiment import geometry  # noqa: E402
 from morphlab.experiment.protocol import Display, Texts  # noqa: E402
 from morphlab.experiment.screens.layout import MARGIN  # noqa: E402
+
+if TYPE_CHECKING:
+    from morphlab.experiment.simulate import SimulatedObserver
+
+# A press of the left mouse button at (x, y) in height units, or a key by name; each with its time (core.getTime)
+Input = tuple[float, Literal["press"], tuple[float, float]] | tuple[float, Literal["key"], str]
 
 MESSAGE = 0.03  # letter height of the messages (height units) where the protocol gives none in degrees
 MESSAGE_WRAP = 40  # their line width, in letter heights (1.2 at MESSAGE)
@@ -41,7 +50,7 @@ class Screen:
         The protocol's display settings.
     texts : Texts
         The protocol's texts (escape confirmation, keys).
-    observer : object or None
+    observer : SimulatedObserver or None
         A simulated observer (scripted mode); None for a participant.
     source : str or Path
         The protocol file, named in errors.
@@ -53,12 +62,17 @@ class Screen:
         than the window (`geometry.check_fits`; a session checks the movies' heights too, `geometry.check_session`).
     """
 
-    def __init__(self, display: Display, texts: Texts, observer=None, source="protocol"):
+    def __init__(
+        self, display: Display, texts: Texts, observer: SimulatedObserver | None = None, source: str | Path = "protocol"
+    ):
         self.display, self.texts, self.observer = display, texts, observer
         self.screen_px = geometry.screen_resolution()
-        self.geometry = geometry.resolve(display, source, self.screen_px)
-        geometry.check_fits(display, source, self.geometry, geometry.window_size(display, self.screen_px))
-        self.movie_width_px = None if display.movie_width_deg is None else self.geometry.pixels(display.movie_width_deg)
+        # the schema gives every protocol with a size in degrees the geometry (resolve returns it)
+        self.geometry = geo = geometry.resolve(display, source, self.screen_px)
+        geometry.check_fits(display, source, geo, geometry.window_size(display, self.screen_px))
+        self.movie_width_px = (
+            None if display.movie_width_deg is None or geo is None else geo.pixels(display.movie_width_deg)
+        )
         self.win = visual.Window(
             size=display.size,
             fullscr=display.fullscreen,
@@ -71,14 +85,14 @@ class Screen:
         self.win.mouseVisible = observer is None
         self.win.winHandle.activate()  # keyboard focus: without a window manager (Xvfb) nobody else gives it
         self.keyboard = keyboard.Keyboard()
-        # (time, "press", (x, y) in height units) and (time, "key", name), in the order they happened
-        self.inputs: list[tuple[float, str, object]] = []
-        self.on_key = None  # called at once with each key name; returns True when it consumed the key
+        self.inputs: list[Input] = []  # in the order they happened
+        # called at once with each key name; returns True when it consumed the key
+        self.on_key: Callable[[str], bool] | None = None
         self.win.winHandle.push_handlers(on_mouse_press=self._on_press, on_key_press=self._on_key)
         # every text's letter height in height units (the window's height in pixels), None: each its own
-        self.text_height = None
-        if display.text_height_deg is not None:
-            self.text_height = self.geometry.pixels(display.text_height_deg) / float(self.win.size[1])
+        self.text_height: float | None = None
+        if display.text_height_deg is not None and geo is not None:
+            self.text_height = geo.pixels(display.text_height_deg) / float(self.win.size[1])
 
     def _on_press(self, x, y, button, modifiers):
         if button == 1:  # left button
@@ -93,7 +107,7 @@ class Screen:
         if self.on_key is None or not self.on_key(name):
             self.inputs.append((core.getTime(), "key", name))
 
-    def take_inputs(self) -> list[tuple[float, str, object]]:
+    def take_inputs(self) -> list[Input]:
         """Mouse and key presses from the window's own events since the last call, in order.
 
         The rating page reads these rather than the psychtoolbox queue: they arrive in the same order as

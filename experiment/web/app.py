@@ -26,8 +26,6 @@ import asyncio
 import contextlib
 import hmac
 import json
-import os
-import re
 import shutil
 import sqlite3
 import tempfile
@@ -44,10 +42,9 @@ from starlette.routing import Route
 from morphlab import manifest
 from morphlab.errors import InputError
 from morphlab.experiment.web.study import Refused, Study
+from morphlab.experiment.web.vendor import check_vendor, npm_folder
 
 HERE = Path(__file__).resolve().parent
-PACKAGE_JSON = HERE / "package.json"
-DEFAULT_NPM = HERE.parents[1] / ".web"  # the checkout's .web/, where scripts/setup.sh installs jsPsych
 STATIC = {"session.js": "text/javascript", "session.css": "text/css"}
 MAX_BODY = 64 * 1024
 RATE = 600  # requests per client and minute
@@ -56,50 +53,6 @@ CSP = (
     "media-src 'self' blob:; connect-src 'self'; font-src 'self' data:; object-src 'none'; base-uri 'none'; "
     "form-action 'self'; frame-ancestors 'none'"
 )  # jsPsych's plugins set style attributes: 'unsafe-inline' for styles only, never for scripts
-_SOURCE_MAP = re.compile(rb"\n?//# sourceMappingURL=\S*\s*$")
-
-
-def vendor_files(npm: Path) -> dict[str, Path]:
-    """The jsPsych files the page loads (``/lib/NAME`` -> file in `npm`/node_modules), from package.json."""
-    packages = json.loads(PACKAGE_JSON.read_text(encoding="utf-8"))["dependencies"]
-    modules = npm / "node_modules"
-    files = {
-        "jspsych.js": modules / "jspsych/dist/index.browser.min.js",
-        "jspsych.css": modules / "jspsych/css/jspsych.css",
-    }
-    for name in packages:
-        if name.startswith("@jspsych/"):
-            files[name.removeprefix("@jspsych/") + ".js"] = modules / name / "dist/index.browser.min.js"
-    return files
-
-
-def install_command(npm: Path) -> str:
-    """The npm command that installs the pinned jsPsych packages into `npm`."""
-    packages = json.loads(PACKAGE_JSON.read_text(encoding="utf-8"))["dependencies"]
-    return f"npm install --prefix {npm} " + " ".join(f"{k}@{v}" for k, v in packages.items())
-
-
-def check_vendor(npm: Path) -> dict[str, bytes]:
-    """Read the jsPsych files (source-map comments removed: nothing points to another host).
-
-    Raises
-    ------
-    InputError
-        When the folder lacks a file or holds another version than package.json pins, saying how to install it.
-    """
-    packages = json.loads(PACKAGE_JSON.read_text(encoding="utf-8"))["dependencies"]
-    how = f"run scripts/setup.sh, or: {install_command(npm)}"
-    out = {}
-    for name, path in vendor_files(npm).items():
-        if not path.is_file():
-            raise InputError(npm, None, f"jsPsych 8 is not installed there ({path.relative_to(npm)} missing); {how}")
-        out[name] = _SOURCE_MAP.sub(b"\n", path.read_bytes())
-    for package, version in packages.items():
-        meta = npm / "node_modules" / package / "package.json"
-        found = json.loads(meta.read_text(encoding="utf-8")).get("version") if meta.is_file() else None
-        if found != version:
-            raise InputError(npm, None, f"{package} is {found or 'missing'}, the session needs {version}; {how}")
-    return out
 
 
 class _Guard:
@@ -197,7 +150,7 @@ def create_app(
         For a bad protocol or set, a database that cannot be used or holds another study, jsPsych not installed
         (saying how to install it), an admin token shorter than 16 characters.
     """
-    npm = Path(npm) if npm is not None else Path(os.environ.get("MORPHLAB_JSPSYCH", DEFAULT_NPM))
+    npm = npm_folder(npm)
     vendor = check_vendor(npm)
     if admin_token is not None and len(admin_token) < 16:
         raise InputError("--admin-token-file", None, "expected an admin token of at least 16 characters")

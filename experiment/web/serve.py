@@ -77,10 +77,15 @@ def serve(
         file=sys.stderr,
         flush=True,
     )
-    options = {"proxy_headers": forwarded_allow_ips is not None}
-    if forwarded_allow_ips is not None:
-        options["forwarded_allow_ips"] = forwarded_allow_ips
-    config = uvicorn.Config(application, host=host, port=port, access_log=False, log_level="warning", **options)
+    config = uvicorn.Config(
+        application,
+        host=host,
+        port=port,
+        access_log=False,
+        log_level="warning",
+        proxy_headers=forwarded_allow_ips is not None,
+        forwarded_allow_ips=forwarded_allow_ips,  # None: uvicorn's default
+    )
     uvicorn.Server(config).run(sockets=[listen(host, port)])
 
 

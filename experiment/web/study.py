@@ -2,7 +2,7 @@
 every answer stored, by the lab session's own pieces.
 
 One `Study` is one protocol with its stimulus sets and one session database. The protocol is read by
-`load_protocol`, the sets by `open_stimuli` (each checked by its manifest), a new participant's trials planned by
+`read_protocol`, the sets by `open_stimuli` (each checked by its manifest), a new participant's trials planned by
 `assign_list` / `plan_trials` (the list by the participant id: a participant gets the lab's order), ids and fields
 checked by `experiment.participant`, resume by `session.check_resume`, the text screens around each showing chosen
 by `session.screens`, a showing's timing flagged by `session.timing_flag`, and every answer stored by
@@ -29,11 +29,10 @@ from pathlib import Path
 import numpy as np
 
 import morphlab
-from morphlab.analysis.responses import FREE_REPORT, SCALE_POINTS
 from morphlab.errors import InputError
 from morphlab.experiment import participant as pt
 from morphlab.experiment.database import SessionDB, TrialRow
-from morphlab.experiment.protocol import Protocol, load_protocol
+from morphlab.experiment.protocol import Protocol, read_protocol
 from morphlab.experiment.session import (
     answer_base,
     break_due,
@@ -49,6 +48,7 @@ from morphlab.experiment.stimuli import SessionStimuli, open_stimuli
 from morphlab.experiment.timing import FrameStats
 from morphlab.experiment.trials import assign_list, plan_trials
 from morphlab.manifest import Entry
+from morphlab.responses import FREE_REPORT, SCALE_POINTS
 
 FRONT_END = "web"
 REQUEST_ID = re.compile(r"[A-Za-z0-9-]{8,64}")  # the page's ids of runs, showings and answers
@@ -120,7 +120,7 @@ class Study:
     """
 
     def __init__(self, protocol: str | Path, stimuli, db: str | Path, test: bool = False):
-        self.protocol: Protocol = load_protocol(protocol)
+        self.protocol: Protocol = read_protocol(protocol)
         self.stimuli: SessionStimuli = open_stimuli(stimuli, verify=True)
         plan_trials(self.protocol, self.stimuli, assign_list(self.protocol, ""))  # unknown ids, wrong blocks
         self.test = test
@@ -253,7 +253,7 @@ class Study:
         trials = plan_trials(self.protocol, self.stimuli, index)
         record = session_record(self.protocol, self.stimuli, index, trials, self.test, front_end=FRONT_END)
         try:
-            sid = self.db.create_session(participant, checked, False, record, trials)
+            sid = self.db.create_session(participant, checked, _automated(body), record, trials)
         except InputError:  # created since it was looked up (the same form sent again): go on with it
             return self._resume(participant, self._session(participant), run, params, body)
         self.db.begin_run(sid, run, self._environment(body, params))
@@ -324,6 +324,7 @@ class Study:
             "browser_version": text("browser_version"),
             "os": text("os"),
             "mobile": env.get("mobile") is True,
+            "automated": _automated(body),
             "panel": panel,
             "server": socket.gethostname(),
             "python": platform.python_version(),
@@ -475,11 +476,14 @@ class Study:
         else:
             known = ", ".join(f"{s.scale}/{s.part}" for s in block.scales)
             raise Refused(400, f"expected a scale of block {block.id} ({known}) or {FREE_REPORT}/whole")
-        base = answer_base(self.protocol, stored["participant"], self._info(stored), sid, row, False, self.test)
-        return {"stored": self.db.answer(base, part, scale, value, rt, text, answer_id)}
+        return {"stored": self.db.answer(self._base(stored, row), part, scale, value, rt, text, answer_id)}
 
-    def _info(self, stored: dict) -> dict[str, str]:
-        return self.db.participant_info(stored["participant"])
+    def _base(self, stored: dict, row: TrialRow) -> dict:
+        """What every answer row of this showing carries (`answer_base`); a participant whose browser was driven by
+        automation (Playwright, Selenium: navigator.webdriver) is a simulated observer, as the lab's are."""
+        who = stored["participant"]
+        info = self.db.participant_info(who)
+        return answer_base(self.protocol, who, info, stored["session"], row, self.db.is_simulated(who), self.test)
 
     def done(self, body: dict) -> dict:
         """The rating page of the current showing was left: every required scale (and a required free report)
@@ -500,10 +504,15 @@ class Study:
         if lacking:
             raise Refused(409, self.protocol.texts.missing, lacking=lacking)
         if (FREE_REPORT, "whole") not in answers:
-            base = answer_base(self.protocol, stored["participant"], self._info(stored), sid, row, False, self.test)
-            self.db.answer(base, "whole", FREE_REPORT, None, None, "")
+            self.db.answer(self._base(stored, row), "whole", FREE_REPORT, None, None, "")
         self.db.trial_done(sid, row.seq)
         return {"stored": True}
+
+
+def _automated(body: dict) -> bool:
+    """Whether the page said its browser is driven by automation (navigator.webdriver)."""
+    env = body.get("environment")
+    return isinstance(env, dict) and env.get("automated") is True
 
 
 def movie_type(path: Path) -> str:

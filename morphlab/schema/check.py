@@ -12,10 +12,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from morphlab.errors import InputError, load_toml
 from morphlab.schema import KINDS, document_model, kind_of
 from morphlab.schema.core import validate
+
+if TYPE_CHECKING:  # imported where used: checking one kind of file loads only what that kind needs
+    from morphlab.stimuli.morph.protocol import MorphJob
 
 MAX_FILE_BYTES = 4 * 2**20  # a study file is a few kB; a larger file is no protocol (and is not parsed)
 
@@ -66,7 +70,7 @@ def check_file(path: str | Path, stimuli: tuple[str, ...] = (), data: str | None
     return Checked(path, kind, f"{KINDS[kind].title.removeprefix('morphlab ')}: {summary}")
 
 
-def _morph(path: Path, doc: dict, stimuli: tuple[str, ...], data: str | None) -> str:
+def _morph(path: Path, doc: dict[str, Any], stimuli: tuple[str, ...], data: str | None) -> str:
     from morphlab.stimuli.morph.protocol import read_morph_protocol
 
     job = read_morph_protocol(path)
@@ -74,7 +78,7 @@ def _morph(path: Path, doc: dict, stimuli: tuple[str, ...], data: str | None) ->
     return f"{_inputs(job, path, doc)}, method {job.method}, {weights}"
 
 
-def _stimuli(path: Path, doc: dict, stimuli: tuple[str, ...], data: str | None) -> str:
+def _stimuli(path: Path, doc: dict[str, Any], stimuli: tuple[str, ...], data: str | None) -> str:
     from morphlab.stimuli.render.protocol import read_set_protocol
 
     protocol = read_set_protocol(path)
@@ -82,7 +86,7 @@ def _stimuli(path: Path, doc: dict, stimuli: tuple[str, ...], data: str | None) 
     return f"{count(len(protocol.stimuli), 'movie')} (block {', '.join(blocks)}), {_inputs(protocol.morph, path, doc)}"
 
 
-def _inputs(job, path: Path, doc: dict) -> str:
+def _inputs(job: MorphJob, path: Path, doc: dict[str, Any]) -> str:
     """The job's prototypes and segmentation files: each exists and loads, each segmentation file's frames match
     its prototype, every file has as many primitives, the weights fit. Returns them in words."""
     from morphlab.stimuli.core.motion import Motion
@@ -90,15 +94,15 @@ def _inputs(job, path: Path, doc: dict) -> str:
     from morphlab.stimuli.morph.segmentation_file import read_segmentation
 
     morph = doc["morph"]
-    for key, files in (("prototypes", job.prototypes), ("segmentation", job.segmentations)):
-        for i, f in enumerate(files):
+    for key, paths in (("prototypes", job.prototypes), ("segmentation", job.segmentations)):
+        for i, given in enumerate(paths):
             where = f"morph.{key}" + (f"[{i}]" if isinstance(morph.get(key), list) else "")
-            if not f.is_file():
-                raise InputError(path, where, f"expected a motion or segmentation file, found no file {str(f)!r}")
-    motions = []
+            if not given.is_file():
+                raise InputError(path, where, f"expected a motion or segmentation file, found no file {str(given)!r}")
+    motions: list[Motion] = []
     for i, p in enumerate(job.prototypes):
         try:
-            motions.append(m := load_motion(p))
+            m = load_motion(p)
         except InputError as exc:  # the motion's own message, said as the protocol's field
             raise InputError(path, f"morph.prototypes[{i}]", str(exc)) from None
         if not isinstance(m, Motion):
@@ -107,6 +111,7 @@ def _inputs(job, path: Path, doc: dict) -> str:
                 f"morph.prototypes[{i}]",
                 f"expected a skeletal motion (.bvh or .amc), found marker data in {str(p)!r}",
             )
+        motions.append(m)
     files = [read_segmentation(s) for s in job.segmentations]
     for i, (f, m, p) in enumerate(zip(files, motions, job.prototypes, strict=False)):  # one file: prototype 0's
         if Path(f.motion).name != p.name:
@@ -142,10 +147,10 @@ def _inputs(job, path: Path, doc: dict) -> str:
     return f"{count(n, 'prototype')} ({names}), {segmented}"
 
 
-def _session(path: Path, doc: dict, stimuli: tuple[str, ...], data: str | None) -> str:
-    from morphlab.experiment.protocol import load_protocol
+def _session(path: Path, doc: dict[str, Any], stimuli: tuple[str, ...], data: str | None) -> str:
+    from morphlab.experiment.protocol import read_protocol
 
-    protocol = load_protocol(path)
+    protocol = read_protocol(path)
     rated = sum(len(b.stimuli) for b in protocol.blocks)
     said = f"{count(len(protocol.blocks), 'block')}, {count(rated, 'rated movie')}, "
     said += count(len(protocol.fields), "participant field")
@@ -159,11 +164,18 @@ def _session(path: Path, doc: dict, stimuli: tuple[str, ...], data: str | None) 
     return said + f"; every stimulus id in {sets.manifests}"
 
 
-def _plan(path: Path, doc: dict, stimuli: tuple[str, ...], data: str | None) -> str:
+def _plan(path: Path, doc: dict[str, Any], stimuli: tuple[str, ...], data: str | None) -> str:
     from morphlab.analysis.plan import check_data, read_plan
 
     plan = read_plan(path)
-    said = f"{count(len(plan.anovas), 'ANOVA')}, {count(len(plan.posthocs), 'post hoc test')}"
+    said = ", ".join(
+        count(n, what)
+        for n, what in (
+            (len(plan.anovas), "ANOVA"),
+            (len(plan.models), "mixed model"),
+            (len(plan.posthocs), "post hoc test"),
+        )
+    )
     if data is None:
         return said + "; not checked against data (no --data)"
     from morphlab.analysis.responses import read_responses
@@ -172,7 +184,7 @@ def _plan(path: Path, doc: dict, stimuli: tuple[str, ...], data: str | None) -> 
     return said + f"; every column, block, scale and level in {data}"
 
 
-def _segmentation(path: Path, doc: dict, stimuli: tuple[str, ...], data: str | None) -> str:
+def _segmentation(path: Path, doc: dict[str, Any], stimuli: tuple[str, ...], data: str | None) -> str:
     from morphlab.resources import mocap_path
     from morphlab.stimuli.io.load import load_motion
     from morphlab.stimuli.morph.segmentation_file import read_segmentation

@@ -6,12 +6,19 @@ other commands, only its parser loads with `morphlab --help`.
 
 from __future__ import annotations
 
+import argparse
 import sys
+from typing import TYPE_CHECKING
 
 from morphlab.schema import KINDS  # the models load when a command runs
 
+if TYPE_CHECKING:
+    from argparse import _SubParsersAction
 
-def register(jobs) -> None:
+    from morphlab.cli import Parser
+
+
+def register(jobs: _SubParsersAction[Parser]) -> None:
     p = jobs.add_parser(
         "protocol",
         help="check study files against their schema and what they point at; print a format's JSON Schema",
@@ -51,7 +58,7 @@ def register(jobs) -> None:
     s.set_defaults(run=_schema)
 
 
-def _check(args) -> int:
+def _check(args: argparse.Namespace) -> int:
     from morphlab.errors import InputError
     from morphlab.schema.check import check_file
 
@@ -74,7 +81,7 @@ def _check(args) -> int:
     return 2 if failed else 0
 
 
-def _schema(args) -> int:
+def _schema(args: argparse.Namespace) -> int:
     from morphlab.schema import schema_text
 
     sys.stdout.write(schema_text(args.kind))

@@ -32,7 +32,7 @@ from pydantic import (
     ValidationError,
     model_validator,
 )
-from pydantic_core import PydanticCustomError, core_schema
+from pydantic_core import ErrorDetails, PydanticCustomError, core_schema
 
 from morphlab.errors import InputError
 
@@ -94,7 +94,7 @@ class OneOf:
 
         return core_schema.no_info_wrap_validator_function(check, inner)
 
-    def __get_pydantic_json_schema__(self, schema: core_schema.CoreSchema, handler: Any) -> dict:
+    def __get_pydantic_json_schema__(self, schema: core_schema.CoreSchema, handler: Any) -> dict[str, Any]:
         return {**handler(schema), "enum": list(self.values)}
 
 
@@ -130,8 +130,8 @@ class Range:
 
         return core_schema.no_info_wrap_validator_function(check, inner)
 
-    def __get_pydantic_json_schema__(self, schema: core_schema.CoreSchema, handler: Any) -> dict:
-        out = handler(schema)
+    def __get_pydantic_json_schema__(self, schema: core_schema.CoreSchema, handler: Any) -> dict[str, Any]:
+        out: dict[str, Any] = handler(schema)
         if self.lo > -math.inf:
             out["exclusiveMinimum" if self.open_lo else "minimum"] = self.lo
         if self.hi < math.inf:
@@ -159,7 +159,7 @@ class Distinct:
     """A field annotation for a list without repeats (compared as text); the second of two is named."""
 
     def __get_pydantic_core_schema__(self, source: Any, handler: Any) -> core_schema.CoreSchema:
-        def check(values: list) -> list:
+        def check(values: list[Any]) -> list[Any]:
             seen = [str(v) for v in values]
             for i, v in enumerate(seen):
                 if v in seen[:i]:
@@ -291,14 +291,14 @@ _KINDS = {"int_type": "an integer", "float_type": "a number", "string_type": "te
           "list_type": "a list", "dict_type": "a table", "finite_number": "a finite number"}  # fmt: skip
 
 
-def _detail(error: dict, path: str) -> str:
+def _detail(error: ErrorDetails, path: str) -> str:
     """The message of one pydantic error (what was expected, what was found)."""
     kind, ctx, value = error["type"], error.get("ctx") or {}, error.get("input")
     if kind == "expected":
         shown = repr(value) if ctx["bare"] and isinstance(value, str) else found(value)
         return f"expected {ctx['what']}, found {shown}{ctx['note']}"
     if kind == "rule":
-        return ctx["message"]
+        return str(ctx["message"])
     if kind == "unknown_field":
         near = f" (did you mean {ctx['near']!r}?)" if ctx["near"] else ""
         return f"unknown field{near}; expected one of {', '.join(ctx['known'])}"
@@ -369,7 +369,7 @@ def accepts(annotation: Any) -> Callable[[Any], bool]:
     return check
 
 
-def json_schema(model: type[BaseModel], title: str) -> dict:
+def json_schema(model: type[BaseModel], title: str) -> dict[str, Any]:
     """The JSON Schema (draft 2020-12) of a study file's model, as editors with TOML schema support read it.
 
     TOML has no null: a field that may be absent is written absent, so ``null`` alternatives are left out.

@@ -41,6 +41,15 @@ def memory_note(key: str, value: object) -> str:
     return ""
 
 
+def prototype_index(value: object, n: int, average: bool = False) -> str:
+    """What a prototype index (with ``average``: a reference) expects, or "" when ``value`` is one: an integer
+    0 .. n - 1, not a bool (with ``average``, "average" too). The check of [morph] reference, of a prototype
+    movie's index and of --reference."""
+    if (average and value == "average") or (type(value) is int and 0 <= value < n):
+        return ""
+    return ('"average" or ' if average else "") + f"a prototype index 0 .. {n - 1}"
+
+
 def gb(n: float) -> str:
     """Bytes in GB, for messages."""
     return f"{n / 1e9:.3g} GB"
@@ -97,12 +106,13 @@ class ScheduleFields(Table):
             fail(f"expected one weight schedule, found {', '.join(given)}", given[1])
         for key, rows in (
             ("per_primitive", self.per_primitive),
-            ("piecewise", self.piecewise and self.piecewise.values),
+            ("piecewise", self.piecewise.values if self.piecewise else None),
         ):
-            for i, row in enumerate(rows or ()):
-                if len(row) != len(rows[0]):
+            lists = rows or []
+            for i, row in enumerate(lists):
+                if len(row) != len(lists[0]):
                     at = (key, i) if key == "per_primitive" else (key, "values", i)
-                    fail(f"expected {len(rows[0])} weights, as in the first list, found {len(row)}", *at)
+                    fail(f"expected {len(lists[0])} weights, as in the first list, found {len(row)}", *at)
         return self
 
 
@@ -129,8 +139,9 @@ class MorphTable(ScheduleFields):
         segs = [self.segmentation] if isinstance(self.segmentation, str) else self.segmentation
         if len(segs) not in (0, 1, n):
             fail(f"expected one segmentation file or one per prototype ({n}), found {len(segs)} files", "segmentation")
-        if self.reference != "average" and not (isinstance(self.reference, int) and 0 <= self.reference < n):
-            fail(f'expected "average" or a prototype index 0 .. {n - 1}, found {self.reference!r}', "reference")
+        expected = prototype_index(self.reference, n, average=True)
+        if expected:
+            fail(f"expected {expected}, found {self.reference!r}", "reference")
         if self.out is not None and self.out.startswith("mocap:"):
             fail(f"expected a .bvh file name in the protocol's folder, found {self.out!r}", "out")
         return self

@@ -1,8 +1,10 @@
 """The analysis plan's schema (protocols/paper_analysis.toml; read by morphlab.analysis.plan.read_plan).
 
 Tables: [plan], [levels], [[anova]], [[posthoc]], [free_reports] with [free_reports.categories.<id>], [metrics],
-[exclude] with [[exclude.rules]]. The cross-field rules (a posthoc names an ANOVA and one of its within factors,
-ids are unique, a rule has one kind of condition) are the models' validators.
+[exclude] with [[exclude.rules]]. An [[anova]] entry is an ANOVA (model = "anova", the default) or a mixed model
+(model = "lmm" or "clmm", with its stimulus column and options). The cross-field rules (a posthoc names an ANOVA
+and one of its within factors, ids are unique, a mixed model names its stimulus column and only the options of its
+kind, a rule has one kind of condition) are the models' validators.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from typing import Annotated
 
 from pydantic import Field, model_validator
 
+from morphlab.analysis.mixed.clmm import LINKS
 from morphlab.analysis.posthoc import PADJUST
 from morphlab.schema.core import ArrayOfTables, Distinct, Expect, Names, OneOf, Table, Text, fail
 
@@ -26,7 +29,9 @@ FIGURE_METRICS = {
 }
 UNKNOWN_LEVELS = ("error", "drop", "keep")  # [plan].unknown_levels: what a level the plan does not know does
 RULE_LEVELS = ("row", "participant")  # exclude.rules[i].level: a matching row leaves out itself, or its participant
-MAX_FACTORS = 2  # within and between factors of one ANOVA, each
+MAX_FACTORS = 2  # within and between factors of one analysis, each
+MODELS = ("anova", "lmm", "clmm")  # [[anova]].model: ANOVA of cell means, linear or cumulative-link mixed model
+MIXED_OPTIONS = {"stimulus": ("lmm", "clmm"), "slopes": ("lmm",), "reml": ("lmm",), "link": ("clmm",)}
 # a cell value an exclusion rule matches
 Value = Annotated[Text | int | float, Expect("a value (non-empty text or a number)")]
 
@@ -43,14 +48,25 @@ class PlanTable(Table):
 
 
 class AnovaTable(Table):
-    """[[anova]]: one repeated-measures or mixed ANOVA of one block and scale."""
+    """[[anova]]: one analysis of one block and scale: an ANOVA of cell means, or a mixed model of every rating."""
 
     id: Text
     title: Text | None = Field(None, description="default: the id")
+    model: Annotated[str, OneOf(MODELS)] = Field(
+        "anova",
+        description="anova: repeated-measures or mixed ANOVA of the cell means; lmm: linear mixed model, clmm: "
+        "cumulative-link (ordinal) mixed model, both of every rating with participant and stimulus random intercepts",
+    )
     block: Text = Field(description="the block analysed (tidy column block)")
     scale: Text = Field(description="the scale analysed (tidy column scale)")
     within: Names = Field([], description="within-subject factors (columns), at most two")
     between: Names = Field([], description="between-subject factors (columns), at most two")
+    stimulus: Text | None = Field(
+        None, description="lmm, clmm: the column of the stimuli, a random factor (e.g. stimulus)"
+    )
+    slopes: Names = Field([], description="lmm: within factors with by-participant random slopes")
+    reml: bool | None = Field(None, description="lmm: REML (default true) or maximum likelihood (false)")
+    link: Annotated[str, OneOf(LINKS)] | None = Field(None, description="clmm: the link function (default logit)")
     paper: str = Field("", description="what the paper printed, shown next to the result")
 
     @model_validator(mode="after")
@@ -64,6 +80,19 @@ class AnovaTable(Table):
         both = sorted(set(self.within) & set(self.between))
         if both:
             fail(f"factor {both[0]!r} is also within-subject", "between")
+        for option, models in MIXED_OPTIONS.items():
+            if option in self.model_fields_set and self.model not in models:
+                fail(f"expected {option} only with model = {' or '.join(map(repr, models))}, found it with "
+                     f"model = {self.model!r}", option)  # fmt: skip
+        if self.model == "anova":
+            return self
+        if self.stimulus is None:
+            fail(f'expected the stimulus column of the {self.model} (stimulus = "stimulus"), found none', "stimulus")
+        if self.stimulus in (*self.within, *self.between):
+            fail(f"expected a random factor, found {self.stimulus!r}, which is also a fixed factor", "stimulus")
+        for i, slope in enumerate(self.slopes):
+            if slope not in self.within:
+                fail(f"expected a within factor ({', '.join(self.within) or 'none'}), found {slope!r}", "slopes", i)
         return self
 
 
@@ -158,15 +187,22 @@ class PlanDocument(Table):
 
     @model_validator(mode="after")
     def _references(self) -> PlanDocument:
+        for i, a in enumerate(self.anova):
+            if a.stimulus is not None and a.stimulus == self.plan.subject:
+                fail(f"expected a column other than the subject ({a.stimulus!r})", "anova", i, "stimulus")
         for key, specs in (("anova", self.anova), ("posthoc", self.posthoc)):
             ids = [s.id for s in specs]
             for i, sid in enumerate(ids):
                 if sid in ids[:i]:
                     fail(f"expected unique ids, found {sid!r} more than once", key, i, "id")
-        anovas = {a.id: a for a in self.anova}
+        anovas = {a.id: a for a in self.anova if a.model == "anova"}
+        models = {a.id: a.model for a in self.anova if a.model != "anova"}
         for i, p in enumerate(self.posthoc):
             if p.anova not in anovas:
-                fail(f"expected the id of an [[anova]] ({', '.join(anovas)}), found {p.anova!r}", "posthoc", i, "anova")
+                mixed = (f", a model = {models[p.anova]!r}: a mixed model's pairwise contrasts are in its own tables"
+                         if p.anova in models else "")  # fmt: skip
+                fail(f"expected the id of an [[anova]] ({', '.join(anovas)}), found {p.anova!r}{mixed}",
+                     "posthoc", i, "anova")  # fmt: skip
             within = anovas[p.anova].within
             if p.factor not in within:
                 fail(

@@ -3,11 +3,11 @@ morphlab.stimuli.morph.segmentation_file.read_segmentation): the primitive bound
 
 from __future__ import annotations
 
-import os
 from typing import Annotated
 
 from pydantic import Field, model_validator
 
+from morphlab.resources import inside_mocap
 from morphlab.schema.core import Expect, Table, Text, fail
 
 MIN_FRAMES = 2
@@ -37,8 +37,7 @@ class SegmentationTable(Table):
 
     @model_validator(mode="after")
     def _frames(self) -> SegmentationTable:
-        norm = os.path.normpath(self.motion)
-        if os.path.isabs(self.motion) or norm == ".." or norm.startswith(".." + os.sep):
+        if not inside_mocap(self.motion):
             fail(f"expected a path inside the motion-capture folder, found {self.motion!r}", "motion")
         bounds = self.boundaries
         for k, b in enumerate(bounds):

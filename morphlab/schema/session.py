@@ -1,41 +1,71 @@
-"""The session protocol's schema (protocols/session_*.toml; read by morphlab.experiment.protocol.load_protocol):
+"""The session protocol's schema (protocols/session_*.toml; read by morphlab.experiment.protocol.read_protocol):
 [session], [display], [participant] with [[participant.fields]], [texts], [[blocks]] with [[blocks.scales]] and
 [blocks.free_report], and the browser session's [web].
 
-The models hold every rule of the reader within the file (types, ranges, choices, ids once, the geometry that sizes
-in degrees need, the {code} and {k}/{n} placeholders); the reader is the session's own until it switches to them
-(the field constants are its own: experiment/protocol.py).
+The models hold every rule within the file (types, ranges, choices, ids once, the geometry that sizes in degrees
+need, the {code} and {k}/{n} placeholders) and every default; the reader builds the session's dataclasses from
+them. The stimulus ids are checked against the sets by experiment/trials.py.
 """
 
 from __future__ import annotations
 
 import re
-from typing import Annotated
+from dataclasses import dataclass
+from typing import Annotated, Any
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import AfterValidator, Field, field_validator, model_validator
+from pydantic_core import core_schema
 
-from morphlab.analysis.responses import FREE_REPORT, SCALE_POINTS
-from morphlab.experiment.protocol import (
-    COMPLETION_CODE,
-    DEGREES,
-    DEPRECATED_ORDERS,
-    FIELD_KINDS,
-    GEOMETRY,
-    MAX_REPEATS,
-    MOVIE_SIZES,
-    ORDERS,
-    PARTS,
-    QUERY_PARAM,
-    RESERVED_COLUMNS,
-    TIMINGS,
-    WINDOW_SIDE,
-    Display,
-    Web,
-)
+from morphlab.responses import FREE_REPORT, SCALE_POINTS
 from morphlab.schema.core import ArrayOfTables, Distinct, Expect, OneOf, Range, Table, Text, fail
 
-LOWER_NAME = r"^[a-z][a-z0-9_]*$"
+ORDERS = ("fixed", "random", "latin")  # of the movies in a block (experiment/trials.py)
 BLOCK_ORDERS = ("fixed", "latin")
+DEPRECATED_ORDERS = {"counterbalanced": "latin"}  # was a row per session in the database, now one per participant
+PARTS = ("whole", "beginning", "end")
+MOVIE_SIZES = ("native", "fullscreen")
+TIMINGS = ("keep-duration", "refuse-nonmultiple")  # [display] timing: see experiment/timing.py
+FIELD_KINDS = ("choice", "int", "text")
+MAX_REPEATS = 100  # showings of one movie to one participant
+GEOMETRY = {"screen_width_cm": (1.0, 2000.0), "viewing_distance_cm": (5.0, 5000.0)}  # bounds of a lab setup
+DEGREES = {"movie_width_deg": (0.1, 170.0), "text_height_deg": (0.05, 20.0)}
+WINDOW_SIDE = (100, 16384)  # pixels: a window side outside these is no lab display (nor a texture a GPU takes)
+QUERY_PARAM = r"[A-Za-z_][A-Za-z0-9_]{0,63}"  # a link's query parameter name ([web] *_param)
+COMPLETION_CODE = r"[A-Za-z0-9_-]{1,64}"
+# the response columns (morphlab.responses): a participant field may not fill one; other fields become extra
+# participant columns
+RESERVED_COLUMNS = ("participant", "block", "trial", "stimulus", "method", "part", "scale", "value", "rt_s", "text")
+LOWER_NAME = r"^[a-z][a-z0-9_]*$"
+
+
+@dataclass(frozen=True)
+class AtLeastOne:
+    """A list annotation: refused when empty, as "expected at least one <what>" (the JSON Schema's minItems)."""
+
+    what: str
+
+    def __get_pydantic_core_schema__(self, source: Any, handler: Any) -> core_schema.CoreSchema:
+        def check(values: list) -> list:
+            if not values:
+                fail(f"expected at least one {self.what}, found an empty list")
+            return values
+
+        return core_schema.no_info_after_validator_function(check, handler(source))
+
+    def __get_pydantic_json_schema__(self, schema: core_schema.CoreSchema, handler: Any) -> dict:
+        return {**handler(schema), "minItems": 1}
+
+
+def _order(allowed: tuple[str, ...]) -> Any:
+    """An order: one of ``allowed``, or a deprecated name, read as its successor so that a protocol and its
+    unfinished sessions keep working (a resumed session reads its stored order back)."""
+    return Annotated[str, OneOf((*allowed, *DEPRECATED_ORDERS)), AfterValidator(lambda v: DEPRECATED_ORDERS.get(v, v))]
+
+
+def _geometry(key: str) -> Range:
+    return Range(*GEOMETRY[key], what="centimetres") if key in GEOMETRY else Range(*DEGREES[key], what="degrees")
+
+
 Side = Annotated[int, Range(*WINDOW_SIDE)]
 WindowSize = Annotated[
     list[Side],
@@ -44,25 +74,25 @@ WindowSize = Annotated[
 ]
 StimulusId = Annotated[str, Field(pattern=r"\S"), Expect("a stimulus id")]
 Code = Annotated[str, Field(pattern=f"^({COMPLETION_CODE})?$"), Expect("1..64 letters, digits, _ or -")]
-Param = Annotated[str, Field(pattern=f"^({QUERY_PARAM})?$"), Expect("a query parameter name (letters, digits, _)")]
-
-
-def _geometry(key: str) -> Range:
-    return Range(*GEOMETRY[key], what="centimetres from") if key in GEOMETRY else Range(*DEGREES[key], what="degrees")
+Param = Annotated[
+    str, Field(pattern=f"^({QUERY_PARAM})?$"), Expect("a query parameter name (letters, digits, _; e.g. STUDY_ID)")
+]
+Order = _order(ORDERS)
+BlockOrder = _order(BLOCK_ORDERS)
 
 
 class SessionTable(Table):
     """[session]: the session's name, the orders of movies and blocks, their seed, showings and breaks."""
 
     name: Text
-    order: Annotated[str, OneOf((*ORDERS, *DEPRECATED_ORDERS))] = Field(
-        "fixed", description="of the movies within a block (counterbalanced: the former name of latin)"
+    order: Order = Field(
+        "fixed", description="of the movies within a block (counterbalanced: the former name of latin, read as latin)"
     )
-    block_order: Annotated[str, OneOf((*BLOCK_ORDERS, *DEPRECATED_ORDERS))] = "fixed"
+    block_order: BlockOrder = "fixed"
     seed: int = 0
     repeats: Annotated[int, Range(1, MAX_REPEATS, what="showings of each movie")] = 1
     break_every_trials: Annotated[int, Range(0, 10**6, what="rated showings")] = 0
-    break_every_minutes: Annotated[float, Range(0, 24 * 60, what="minutes")] = 0
+    break_every_minutes: Annotated[float, Range(0, 24 * 60, what="minutes")] = 0.0
 
 
 class FieldTable(Table):
@@ -81,12 +111,16 @@ class FieldTable(Table):
     def _kind(self) -> FieldTable:
         if self.kind == "choice" and not self.choices:
             fail("expected a list of non-empty texts for a choice field", "choices")
-        column = self.name if self.column is None else self.column
-        if column in RESERVED_COLUMNS:
-            fail(f"expected a participant column, found the response column {column!r}", "column")
+        if self.tidy_column in RESERVED_COLUMNS:
+            fail(f"expected a participant column, found the response column {self.tidy_column!r}", "column")
         if self.kind == "int" and self.min > self.max:
             fail(f"expected max >= min ({self.min}), found {self.max}", "max")
         return self
+
+    @property
+    def tidy_column(self) -> str:
+        """The column the answer fills: ``column``, else the name."""
+        return self.name if self.column is None else self.column
 
 
 class ParticipantTable(Table):
@@ -111,7 +145,7 @@ class ParticipantTable(Table):
         for i, name in enumerate(names):
             if name in names[:i]:
                 fail(f"field {name!r} appears twice", "fields", i, "name")
-        if "group" not in [f.column or f.name for f in self.fields]:
+        if "group" not in [f.tidy_column for f in self.fields]:
             fail("expected a field for the tidy column 'group' (e.g. naive / expert)", "fields")
         return self
 
@@ -122,15 +156,19 @@ class DisplayTable(Table):
     fullscreen: bool = True
     size: WindowSize = [1280, 1024]
     movie_size: Annotated[str, OneOf(MOVIE_SIZES)] = "native"
-    refresh_hz: Annotated[float, Range(20, 500, what="a refresh rate in Hz")] = 60
+    refresh_hz: Annotated[float, Range(20, 500, what="a refresh rate in Hz")] = 60.0
     background: str = "black"
     foreground: str = "white"
     font: str = "DejaVu Sans"
-    timing: Annotated[str, OneOf(TIMINGS)] = Display.timing
+    timing: Annotated[str, OneOf(TIMINGS)] = Field(
+        "keep-duration", description="refuse-nonmultiple: no session when a movie's rate does not divide refresh_hz"
+    )
     max_duration_error_ms: Annotated[float, Range(0, 10_000, what="milliseconds")] | None = Field(
         None, description="a showing off by more is flagged (default: one refresh period)"
     )
-    max_dropped_frames: Annotated[int, Range(0, what="a number of frames")] = Display.max_dropped_frames
+    max_dropped_frames: Annotated[int, Range(0, what="a number of frames")] = Field(
+        1, description="a showing that skips more movie frames is flagged"
+    )
     screen_width_cm: Annotated[float, _geometry("screen_width_cm")] | None = None
     viewing_distance_cm: Annotated[float, _geometry("viewing_distance_cm")] | None = None
     monitor: str = Field("", description="a PsychoPy Monitor Center profile (instead of the width and distance)")
@@ -190,8 +228,8 @@ class ScaleTable(Table):
     scale: Annotated[str, Field(pattern=LOWER_NAME), Expect(f"a lower-case scale name other than {FREE_REPORT!r}")]
     part: Annotated[str, OneOf(PARTS)] = "whole"
     question: Text
-    low: Text = Field(description="the label of 1")
-    high: Text = Field(description=f"the label of {SCALE_POINTS}")
+    low: Text = Field(description=f"the label of 1 (every scale labels both ends, 1 and {SCALE_POINTS})")
+    high: Text = Field(description=f"the label of {SCALE_POINTS} (every scale labels both ends, 1 and {SCALE_POINTS})")
     required: bool = True
 
     @model_validator(mode="after")
@@ -213,9 +251,9 @@ class BlockTable(Table):
 
     id: Text
     intro: str = ""
-    stimuli: Annotated[list[StimulusId], Field(min_length=1), Distinct()]
+    stimuli: Annotated[list[StimulusId], AtLeastOne("stimulus id (a block without trials)"), Distinct()]
     practice: list[StimulusId] = []
-    scales: Annotated[list[ScaleTable], ArrayOfTables("scale"), Field(min_length=1)]
+    scales: Annotated[list[ScaleTable], ArrayOfTables("scale"), AtLeastOne("[[blocks.scales]] table")]
     free_report: FreeReportTable
 
     @model_validator(mode="after")
@@ -230,25 +268,37 @@ class BlockTable(Table):
 class WebTable(Table):
     """[web]: the browser session's settings (the lab session ignores them)."""
 
-    participant_param: Annotated[str, Field(pattern=f"^{QUERY_PARAM}$"), Expect("a query parameter name")] = (
-        Web.participant_param
-    )
-    study_param: Param = ""
-    session_param: Param = ""
+    participant_param: Annotated[
+        str,
+        Field(pattern=f"^{QUERY_PARAM}$"),
+        Expect("a query parameter name (letters, digits, _; e.g. participant or PROLIFIC_PID)"),
+    ] = Field("participant", description="the link's query parameter holding the id (Prolific: PROLIFIC_PID)")
+    study_param: Param = Field("", description="recorded with the session (Prolific: STUDY_ID)")
+    session_param: Param = Field("", description="recorded with the session (Prolific: SESSION_ID)")
     completion_code: Code = Field("", description="shown on the completion page")
     completion_url: Annotated[
         str, Field(pattern=r"^(https://[^\s\"'<>\\]{1,2000})?$"), Expect("an https:// address without spaces or quotes")
-    ] = ""
+    ] = Field("", description="where the completion page sends the browser ({code}: the code)")
     min_window: Annotated[
-        list[Side], Field(min_length=2, max_length=2), Expect("[width, height] in CSS pixels, each 100..16384")
-    ] = list(Web.min_window)
-    fullscreen: bool = False
-    connection_lost: Text = Web.connection_lost
-    window_too_small: Text = Web.window_too_small
-    browser_refused: Text = Web.browser_refused
-    already_completed: Text = Web.already_completed
-    completion: Text = Web.completion
-    fullscreen_text: Text = Web.fullscreen_text
+        list[Side],
+        Field(min_length=2, max_length=2),
+        Expect(f"[width, height] in CSS pixels, each {WINDOW_SIDE[0]}..{WINDOW_SIDE[1]}"),
+    ] = Field([800, 600], description="a smaller window is asked to grow, else refused")
+    fullscreen: bool = Field(False, description="ask for full screen before the session")
+    connection_lost: Text = (
+        "The connection to the server is lost. Your answers so far are saved; the page keeps trying. Please do not "
+        "close it."
+    )
+    window_too_small: Text = (
+        "Your browser window is too small for this study. Please enlarge it (or use a larger screen)."
+    )
+    browser_refused: Text = (
+        "This browser cannot play the study's movies. Please open the link in a current Chrome, Edge, Firefox or "
+        "Safari."
+    )
+    already_completed: Text = "You have already completed this study. Thank you!"
+    completion: Text = Field("Your completion code is {code}.", description="the completion page's line with the code")
+    fullscreen_text: Text = "The study runs in full screen. Press the button to switch to it."
 
     @model_validator(mode="after")
     def _links(self) -> WebTable:
@@ -270,7 +320,7 @@ class SessionDocument(Table):
     display: DisplayTable | None = None
     participant: ParticipantTable
     texts: TextsTable
-    blocks: Annotated[list[BlockTable], ArrayOfTables("block"), Field(min_length=1)]
+    blocks: Annotated[list[BlockTable], ArrayOfTables("block"), AtLeastOne("[[blocks]] table")]
     web: WebTable | None = None
 
     @model_validator(mode="after")

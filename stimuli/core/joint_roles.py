@@ -144,7 +144,7 @@ class _Tree:
 
     def furthest(self, j: int) -> tuple[tuple[int, int | None], float]:
         """The point of j's subtree (joints and end sites) furthest from j, and its distance."""
-        pts = [(k, None) for k in self.subtree(j)]
+        pts: list[tuple[int, int | None]] = [(k, None) for k in self.subtree(j)]
         pts += [(k, e) for k in self.subtree(j) for e in range(int(np.sum(self.sk.end_parents == k)))]
         dist = [float(np.linalg.norm(self.point(p) - self.pos[j])) for p in pts]
         best = int(np.argmax(dist))
@@ -226,22 +226,23 @@ def _limbs(tree: _Tree, cands: dict, roles, limb: str, left_axis=None):
             f"{limb}s: expected a left and a right joint named like {'/'.join(ROLE_KEYS[roles[2]])} "
             f"(or {'/'.join(ROLE_KEYS[roles[1]])}), found {found}"
         ]
-    chains = []
+    unsided = []
     for a in anchors:  # resolve each chain from its own anchor, the other's joints excluded
         own = {
             k: [(j, r) for j, r in v if j == a or j in tree.ancestors(a) or a in tree.ancestors(j)]
             for k, v in cands.items()
         }
-        chains.append(_chain(tree, own, roles, None))
-    errors = [f"{limb}: {c}" for c in chains if isinstance(c, str)]
+        unsided.append(_chain(tree, own, roles, None))
+    errors = [f"{limb}: {c}" for c in unsided if isinstance(c, str)]
     if errors:
         return {}, errors
-    left = left_axis(chains)
-    side_of = [float(tree.pos[c[0]] @ left) for c in chains]
+    found_chains = [c for c in unsided if not isinstance(c, str)]  # every one: no message among them
+    left = left_axis(found_chains)
+    side_of = [float(tree.pos[c[0]] @ left) for c in found_chains]
     if abs(side_of[0] - side_of[1]) < MIN_BONE:
         return {}, [f"{limb}s: names carry no side and the rest pose does not tell left from right"]
     first = "l" if side_of[0] > side_of[1] else "r"
-    return {first: chains[0], ("r" if first == "l" else "l"): chains[1]}, []
+    return {first: found_chains[0], ("r" if first == "l" else "l"): found_chains[1]}, []
 
 
 def _foot(tree: _Tree, cands: dict, hip: int, knee: int, ankle: int) -> Leg | str:
@@ -315,11 +316,12 @@ def find_roles(sk: Skeleton) -> Roles:
 
     head = _best(tree, cands.get((None, "head"), []))
     neck_named = cands.get((None, "neck"), [])
-    if head is None and neck_named:
-        head = tree.first_below(_best(tree, neck_named))
+    named_neck = _best(tree, neck_named)  # None when no joint is named like it
+    if head is None and named_neck is not None:
+        head = tree.first_below(named_neck)
     if head is None:
         errors.append("head: no joint named like head (or neck with one above it)")
-    if errors:
+    if errors or head is None:
         raise InputError("skeleton", "joints", "; ".join(errors))
     neck = _best(tree, neck_named, tree.ancestors(head))
     neck = tree.nearest_ancestor(head) if neck is None else neck

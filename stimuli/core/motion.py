@@ -40,12 +40,12 @@ def rate_problem(fps) -> str | None:
     """Why fps (Hz) is no frame rate (not a real number, not finite, outside MIN_FPS..MAX_FPS); None if it is one."""
     if isinstance(fps, bool) or not isinstance(fps, Real):
         return f"expected a frame rate in Hz (a number), found {type(fps).__name__} {fps!r}"
-    if not (math.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS):
+    if not (math.isfinite(fps) and MIN_FPS <= float(fps) <= MAX_FPS):
         return f"expected a frame rate of {MIN_FPS:g} to {MAX_FPS:g} Hz, found {fps!r}"
     return None
 
 
-def check_rate(fps, source, where: str = "fps", error: type[InputError] = MotionFormatError) -> float:
+def check_rate(fps, source, where: str | int | None = "fps", error: type[InputError] = MotionFormatError) -> float:
     """fps as a float if it is a frame rate (see rate_problem); ``error`` naming source and where otherwise."""
     problem = rate_problem(fps)
     if problem:

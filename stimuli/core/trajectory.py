@@ -125,9 +125,10 @@ def to_trajectory(motion: Motion, references: np.ndarray | None = None) -> tuple
     unturn = yaw_quat(np.full(motion.n_frames, -heading0))
     root = quat_rotate(unturn, motion.root_positions - origin)
     parts = [root, (heading - heading0)[:, None], log_map(rel).reshape(motion.n_frames, -1)]
-    animated = motion.joint_translations is not None
-    if animated:
-        parts.append(motion.joint_translations[:, 1:].reshape(motion.n_frames, -1))
+    translations = motion.joint_translations
+    animated = translations is not None
+    if translations is not None:
+        parts.append(translations[:, 1:].reshape(motion.n_frames, -1))
     layout = TrajectoryLayout(motion.skeleton, references, origin, heading0, animated)
     return np.concatenate(parts, axis=1), layout
 

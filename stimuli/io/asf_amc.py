@@ -27,6 +27,7 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -112,7 +113,7 @@ def _asf_lines(text: str) -> list[tuple[int, list[str]]]:
     return out
 
 
-def _float(tok: str, source, line: int, what: str, allow_inf: bool = False) -> float:
+def _float(tok: str, source, line: int | None, what: str, allow_inf: bool = False) -> float:
     value = finite(tok)
     if value is None and allow_inf:
         value = _INFINITE.get(tok.lower())
@@ -121,13 +122,13 @@ def _float(tok: str, source, line: int, what: str, allow_inf: bool = False) -> f
     return value
 
 
-def _floats(toks: list[str], n: int, source, line: int, what: str) -> np.ndarray:
+def _floats(toks: list[str], n: int, source, line: int | None, what: str) -> np.ndarray:
     if len(toks) < n:
         raise MotionFormatError(source, line, f"expected {n} numbers for {what}, found {len(toks)}")
     return np.array([_float(t, source, line, what) for t in toks[:n]])
 
 
-def _axis_order(tok: str, source, line: int) -> str:
+def _axis_order(tok: str, source, line: int | None) -> str:
     order = tok.upper()
     if sorted(order) != ["X", "Y", "Z"]:
         raise MotionFormatError(source, line, f"expected an axis order such as XYZ, found {tok!r}")
@@ -166,9 +167,10 @@ def _parse_asf(text: str, source, units: str) -> AsfSkeleton:
                 if length_factor <= 0:
                     raise MotionFormatError(source, line, f"expected a positive length multiplier, found {value!r}")
             elif key.lower() == "angle":
-                angle_unit = _ANGLE_UNITS.get(value.lower())
-                if angle_unit is None:
+                unit = _ANGLE_UNITS.get(value.lower())
+                if unit is None:
                     raise MotionFormatError(source, line, f"expected angle deg or rad, found {value!r}")
+                angle_unit = unit
     to_deg = 1.0 if angle_unit == "deg" else 180.0 / np.pi
 
     root = {
@@ -270,8 +272,10 @@ def _scale_limits(dof: tuple[str, ...], limits: np.ndarray, m_per_raw: float) ->
     return out
 
 
-def _parse_bonedata(entries: list[tuple[int, list[str]]], source, to_deg: float) -> list[dict]:
-    bones, bone, key = [], None, None
+def _parse_bonedata(entries: list[tuple[int, list[str]]], source, to_deg: float) -> list[dict[str, Any]]:
+    bones: list[dict[str, Any]] = []
+    bone: dict[str, Any] | None = None  # the bone being read: its fields as read so far
+    key = None
     for line, toks in entries[1:]:
         word = toks[0].lower()
         if word == "begin":
@@ -326,7 +330,7 @@ def _parse_bonedata(entries: list[tuple[int, list[str]]], source, to_deg: float)
     return bones
 
 
-def _finish_bone(bone: dict, source, line: int, to_deg: float) -> dict:
+def _finish_bone(bone: dict[str, Any], source, line: int, to_deg: float) -> dict[str, Any]:
     for key in ("name", "direction", "length"):
         if key not in bone:
             raise MotionFormatError(source, bone["line"], f"expected a '{key}' in the bone starting here, found none")
@@ -559,10 +563,11 @@ def _frames_line_by_line(lines: list[str], start: int, dof_count: dict[str, int]
                 source, i + 1, f"expected {dof_count[bone]} values for {bone!r} (its dof), found {len(toks) - 1}"
             )
         vals = [finite(tok) for tok in toks[1:]]
-        if None in vals:
+        numbers = [v for v in vals if v is not None]
+        if len(numbers) < len(vals):
             bad = toks[1 + vals.index(None)]
             raise MotionFormatError(source, i + 1, f"expected a finite number for {bone!r}, found {bad!r}")
-        frames[-1][bone] = vals
+        frames[-1][bone] = numbers
     if not frames:
         raise MotionFormatError(source, len(lines), "expected frames (a frame number line), found none")
     close_frame()

@@ -127,7 +127,8 @@ def _rate_from_frame_time(token: str) -> tuple[float, str]:
     """
     frame_time = float(token)
     rate, whole = 1.0 / frame_time, round(1.0 / frame_time)
-    printed = whole >= 1 and abs(frame_time - 1.0 / whole) <= 10.0 ** Decimal(token).as_tuple().exponent
+    exponent = Decimal(token).as_tuple().exponent  # a letter only for NaN and infinities, never printed as whole
+    printed = whole >= 1 and isinstance(exponent, int) and abs(frame_time - 1.0 / whole) <= 10.0**exponent
     if printed and abs(frame_time * whole - 1.0) < 1e-3:
         return float(whole), f"rate: {whole} Hz (Frame Time {token} s, rounded as printed)"
     hint = f"; if {whole} Hz was meant, read it with load_motion(..., fps={whole})" if printed else ""
@@ -165,14 +166,13 @@ class _Tokens:
 
     def name(self, what: str) -> tuple[str, int]:
         """Tokens up to the next '{' joined by spaces (some exporters put spaces in names)."""
-        parts, line = [], None
+        parts: list[tuple[str, int]] = []  # (token, line)
         while self.peek() not in ("{", "}", None):
-            tok, line = self.next(what)
-            parts.append(tok)
+            parts.append(self.next(what))
         if not parts:
             tok, line = self.next(what)
             raise MotionFormatError(self.source, line, f"expected {what}, found {tok!r}")
-        return " ".join(parts), line
+        return " ".join(tok for tok, _ in parts), parts[-1][1]
 
     def number(self, what: str) -> float:
         tok, line = self.next(what)
@@ -432,7 +432,7 @@ def format_bvh(motion: Motion, units: str = "cm", function: str = "format_bvh") 
 
 
 def _depth_first(sk: Skeleton) -> list[int]:
-    children = [[] for _ in range(sk.n_joints)]
+    children: list[list[int]] = [[] for _ in range(sk.n_joints)]
     for j in range(1, sk.n_joints):
         children[sk.parents[j]].append(j)
     order, stack = [], [0]
@@ -445,10 +445,10 @@ def _depth_first(sk: Skeleton) -> list[int]:
 
 def _write_hierarchy(sk: Skeleton, layouts: dict, per_unit: float, out: list[str]) -> None:
     """The joints depth-first, as _depth_first orders them; a stack instead of recursion, so any depth works."""
-    children = [[] for _ in range(sk.n_joints)]
+    children: list[list[int]] = [[] for _ in range(sk.n_joints)]
     for j in range(1, sk.n_joints):
         children[sk.parents[j]].append(j)
-    ends = [[] for _ in range(sk.n_joints)]
+    ends: list[list[int]] = [[] for _ in range(sk.n_joints)]
     for e, p in enumerate(sk.end_parents):
         ends[p].append(e)
     stack: list[tuple[int, int, bool]] = [(0, 0, False)]  # (joint, depth, its children are written)
@@ -492,19 +492,25 @@ def _joint_channels(
     if angles is None:
         rotations = _FULL_ROTATION
         layout = positions + rotations
-        angles = _euler_angles(quats, "".join(c[0] for c in rotations))
+        angles = _euler(quats, "".join(c[0] for c in rotations))
     values = [
         translation[:, AXES.index(c[0])] if c.endswith("position") else angles[:, rotations.index(c)] for c in layout
     ]
     return layout, np.stack(values, axis=1) if values else np.zeros((len(quats), 0))
 
 
-def _euler_angles(quats: np.ndarray, order: str) -> np.ndarray | None:
-    """Intrinsic Euler angles (F, len(order)) in degrees, or None if rotations need axes outside order."""
+def _euler(quats: np.ndarray, order: str) -> np.ndarray:
+    """Intrinsic Euler angles (F, 3) in degrees, in ``order`` and then the axes it lacks."""
     full = order + "".join(a for a in "ZXY" if a not in order)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # gimbal lock: scipy still returns angles that give the rotation
-        angles = Rotation.from_quat(quats).as_euler(full, degrees=True)
+        # scipy-stubs takes the order as a literal of the 24 axis sequences; this one is built at run time
+        return Rotation.from_quat(quats).as_euler(full, degrees=True)  # type: ignore[call-overload]
+
+
+def _euler_angles(quats: np.ndarray, order: str) -> np.ndarray | None:
+    """Intrinsic Euler angles (F, len(order)) in degrees, or None if rotations need axes outside order."""
+    angles = _euler(quats, order)
     if len(order) < 3 and not np.allclose(angles[:, len(order) :], 0.0, atol=1e-9):
         return None
     return angles[:, : len(order)]

@@ -85,13 +85,14 @@ def read_c3d(path: str | Path, units: str = "auto", up: str = "auto") -> MarkerM
     elif not written:
         unit, unit_note = "mm", "lengths: mm (no POINT:UNITS; the C3D default) -> m"
     else:
-        unit = unit_named(written)
-        if unit is None:
+        named = unit_named(written)
+        if named is None:
             raise MotionFormatError(
                 path,
                 "POINT:UNITS",
                 f"expected one of {', '.join(METRES_PER_UNIT)}, found {written!r} (load_motion(..., units=) sets it)",
             )
+        unit = named
         unit_note = f"lengths: {unit} (POINT:UNITS {written!r}) -> m"
     if up == "auto":
         up = str(_first(point, "Y_SCREEN", "")).strip()

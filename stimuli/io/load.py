@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 from morphlab.errors import ArgumentError
@@ -13,7 +14,7 @@ from morphlab.stimuli.io.bvh import read_bvh
 from morphlab.stimuli.io.c3d import read_c3d
 from morphlab.stimuli.io.units import check_units
 
-READERS = {".bvh": read_bvh, ".amc": read_amc, ".c3d": read_c3d}
+READERS: dict[str, Callable[..., Motion | MarkerMotion]] = {".bvh": read_bvh, ".amc": read_amc, ".c3d": read_c3d}
 
 
 def load_motion(path: str | Path, **opts) -> Motion | MarkerMotion:

@@ -142,7 +142,7 @@ def _pass(motion: Motion, blend_s: float, root: bool) -> tuple[Motion, CleanupRe
     targets = np.stack([pose.positions[:, c[2]] for c in chains]) + shifts  # (2, F, 3) world ankle targets
     lowered = 0.0
     if root:
-        delta = _root_adjustment(pose, chains, targets, moved.any(axis=0), blend)
+        delta = _root_adjustment(pose, chains, targets, np.asarray(moved.any(axis=0)), blend)
         lowered = float(np.linalg.norm(delta, axis=1).max())
         if lowered > 1e-9:
             motion = replace(motion, root_positions=motion.root_positions + delta)

@@ -27,6 +27,7 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
+from typing import TypedDict
 
 import numpy as np
 from scipy.interpolate import make_interp_spline
@@ -75,6 +76,15 @@ def keyword_options(fn: Callable) -> tuple[str, ...]:
     return tuple(p.name for p in inspect.signature(fn).parameters.values() if p.kind is p.KEYWORD_ONLY)
 
 
+class DPOptions(TypedDict):
+    """The dynamic-programming keywords of correspond() that CorrespondenceOptions sets."""
+
+    lam: float
+    substeps: int
+    max_slope: float
+    smooth: float
+
+
 @dataclass(frozen=True, kw_only=True)
 class CorrespondenceOptions:
     """How build_model corresponds the primitives (see build_model for each field)."""
@@ -89,9 +99,9 @@ class CorrespondenceOptions:
     contact_weight: float = DEFAULT_CONTACT_WEIGHT
     contact_events: bool = DEFAULT_CONTACT_EVENTS
 
-    def dp(self) -> dict:
+    def dp(self) -> DPOptions:
         """correspond()'s keywords (weights are added per model: they cover the contact columns)."""
-        return dict(lam=self.lam, substeps=self.substeps, max_slope=self.max_slope, smooth=self.smooth)
+        return DPOptions(lam=self.lam, substeps=self.substeps, max_slope=self.max_slope, smooth=self.smooth)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -131,10 +141,10 @@ class MorphModel:
     uniform: np.ndarray  # (P, n, N, d) prototypes on the steps grid, not normalised
     durations: np.ndarray  # (P, n) primitive durations, s
     fps: float  # output frame rate
+    columns: dict[str, np.ndarray]  # INTEGRATE_GROUPS -> column indices (where root and heading live)
     interpolation: str = "cubic"
     options: CorrespondenceOptions = CorrespondenceOptions()
     contacts: np.ndarray | None = None  # (P, n, N, 6) contact features on the steps grid (contact_events)
-    columns: dict | None = None  # INTEGRATE_GROUPS -> column indices (where root and heading live)
     notes: tuple[str, ...] = ()  # what build_model changed or assumed; every morph carries them
 
     def __repr__(self) -> str:
@@ -188,36 +198,44 @@ class MorphModel:
         normalised = self.uniform - line.reshape(self.uniform.shape)  # eq. 5 on the steps grid
         d = normalised.shape[-1]
         weights = np.ones(d) if opts.dim_weights is None else opts.dim_weights
-        if self.contacts is not None:  # the contact columns join the cost; the reference's flags follow them
-            normalised = np.concatenate([normalised, self.contacts], axis=-1)
-            weights = np.concatenate([weights, np.full(self.contacts.shape[-1], opts.contact_weight)])
-        dp = opts.dp() | {"weights": weights}
+        contacts = self.contacts
+        if contacts is not None:  # the contact columns join the cost; the reference's flags follow them
+            normalised = np.concatenate([normalised, contacts], axis=-1)
+            weights = np.concatenate([weights, np.full(contacts.shape[-1], opts.contact_weight)])
+        dp = opts.dp()
         flags = slice(d, d + N_FLAGS)  # contact flag columns of the augmented trajectories
-        refs, warps = [], []
+        refs: list[np.ndarray] = []
+        warped: list[list[np.ndarray]] = []  # per primitive, each prototype's warp
+        anchors: Callable[[int, np.ndarray], np.ndarray | None] | None  # prototype k's anchors against a reference
         for i in range(n):
             segs = normalised[:, i]
-            if self.contacts is not None and opts.contact_events:
+            anchors = None
+            if contacts is not None and opts.contact_events:
                 if opts.reference == "average":  # matched across the prototypes, at their mean time
 
-                    def anchors(k, ref, groups=self._event_groups(i)):
+                    def grouped(
+                        k: int, ref: np.ndarray, groups: list[np.ndarray] = self._event_groups(contacts, i)
+                    ) -> np.ndarray:
                         return groups[k]
+
+                    anchors = grouped
                 else:
 
-                    def anchors(k, ref, segs=segs):
+                    def flagged(k: int, ref: np.ndarray, segs: np.ndarray = segs) -> np.ndarray:
                         return event_anchors(segs[k][:, flags], ref[:, flags])
-            else:
-                anchors = None
+
+                    anchors = flagged
             if opts.reference == "average":
-                ref, corrs = average_reference(segs, iterations=opts.iterations, anchors=anchors, **dp)
+                ref, corrs = average_reference(segs, iterations=opts.iterations, anchors=anchors, weights=weights, **dp)
             else:
                 ref = segs[int(opts.reference)]
                 corrs = [
-                    correspond(s, ref, anchors=None if anchors is None else anchors(k, ref), **dp)
+                    correspond(s, ref, anchors=None if anchors is None else anchors(k, ref), weights=weights, **dp)
                     for k, s in enumerate(segs)
                 ]
             refs.append(ref[:, :d])
-            warps.append([c.warp for c in corrs])
-        warps = np.stack(warps, axis=1)  # (P, n, N)
+            warped.append([c.warp for c in corrs])
+        warps = np.stack(warped, axis=1)  # (P, n, N)
         share, frames = self._misalignment(warps, refs)
         flat = (warps + steps * np.arange(n)[:, None]).reshape(n_p, -1)
         at = self.primitive * steps + (self.clock - self.primitive) * (steps - 1)
@@ -230,27 +248,28 @@ class MorphModel:
         """(P, n) largest misalignment of matched contact events (share of the primitive, and frames); warns."""
         n_p, n, steps = warps.shape
         share = np.full((n_p, n), np.nan)
-        if self.contacts is None:
+        contacts = self.contacts
+        if contacts is None:
             return share, share.copy()
         # events of the reference: its prototype's, or (average) each event matched in every prototype, at the
         # prototypes' mean time (the average's flags are no events: where the prototypes disagree they hover
         # about 1/2 and cross it at random, and a real event matched to such a crossing reads as misaligned)
         for i in range(n):
             if self.options.reference == "average":
-                for p, pairs in enumerate(self._event_groups(i)):
+                for p, pairs in enumerate(self._event_groups(contacts, i)):
                     if len(pairs):
                         gap = np.abs(np.interp(pairs[:, 0], np.arange(steps), warps[p, i]) - pairs[:, 1])
                         share[p, i] = gap.max() / (steps - 1)
                 continue
-            ref_flags = self.contacts[int(self.options.reference), i, :, :N_FLAGS]
+            ref_flags = contacts[int(self.options.reference), i, :, :N_FLAGS]
             for p in range(n_p):
-                gap = event_misalignment(self.contacts[p, i, :, :N_FLAGS], ref_flags, warps[p, i])
+                gap = event_misalignment(contacts[p, i, :, :N_FLAGS], ref_flags, warps[p, i])
                 if len(gap):
                     share[p, i] = gap.max() / (steps - 1)
         frames = share * np.diff(np.stack([s.boundaries for s in self.segmentations]), axis=1)
         worst = np.nan_to_num(share, nan=0.0)
         if worst.max() > MISALIGNMENT_WARNING:
-            p, i = np.unravel_index(np.argmax(worst), worst.shape)
+            p, i = (int(k) for k in np.unravel_index(np.argmax(worst), worst.shape))
             a, b = self.segmentations[p].boundaries[i : i + 2]
             opts = self.options
             remedy = (
@@ -270,10 +289,11 @@ class MorphModel:
             )
         return share, frames
 
-    def _event_groups(self, i: int) -> list[np.ndarray]:
+    @staticmethod
+    def _event_groups(contacts: np.ndarray, i: int) -> list[np.ndarray]:
         """Per prototype, (K, 2) pairs (its event's sample, the average reference's) for primitive i: the contact
         events of prototype 0 matched in every prototype (contact_events.anchors), placed at their mean time."""
-        flags = self.contacts[:, i, :, :N_FLAGS]
+        flags = contacts[:, i, :, :N_FLAGS]
         pairs = [event_anchors(f, flags[0]) for f in flags]  # (K_p, 2): (prototype p's, prototype 0's)
         common = np.array(sorted(set.intersection(*(set(p[:, 1].tolist()) for p in pairs))))
         if not len(common):
@@ -430,10 +450,12 @@ def build_model(
     check_options("build_model", unknown, keyword_options(build_model))
     protos = check_prototypes(prototypes)
     labels = [_label(m, k) for k, m in enumerate(protos)]
-    check_topology([replace(m.skeleton, end_parents=[], end_offsets=np.zeros((0, 3))) for m in protos], labels)
+    check_topology(
+        [replace(m.skeleton, end_parents=np.zeros(0, int), end_offsets=np.zeros((0, 3))) for m in protos], labels
+    )
     skeletons, note = common_end_sites([m.skeleton for m in protos])
     protos = tuple(replace(m, skeleton=sk) for m, sk in zip(protos, skeletons, strict=True))
-    notes = (note,) if note else ()
+    notes: tuple[str, ...] = (note,) if note else ()
     if interpolation not in INTERPOLATIONS:
         raise ArgumentError(
             "build_model", "interpolation", f"expected one of {', '.join(INTERPOLATIONS)}, found {interpolation!r}"
@@ -571,13 +593,14 @@ def _check_number(function: str, argument: str, value, low: float) -> None:
 
 def _pelvis(protos: Sequence[Motion]) -> int:
     """Index of the joint that carries the body's path when the root stands still (0: the root carries it)."""
-    m = protos[0]
-    if any(np.ptp(p.root_positions, axis=0).max() > STATIC_ROOT for p in protos) or m.joint_translations is None:
+    # every prototype animates joint translations or none does (build_model checks)
+    moving = [p.joint_translations for p in protos if p.joint_translations is not None]
+    if any(np.ptp(p.root_positions, axis=0).max() > STATIC_ROOT for p in protos) or len(moving) < len(protos):
         return 0
-    children = m.skeleton.children(0)
+    children = protos[0].skeleton.children(0)
     if not len(children):
         return 0
-    reach = [min(np.ptp(p.joint_translations[:, c][:, [0, 2]], axis=0).max() for p in protos) for c in children]
+    reach = [min(np.ptp(t[:, c][:, [0, 2]], axis=0).max() for t in moving) for c in children]
     best = int(np.argmax(reach))
     return int(children[best]) if reach[best] > MOVING_PELVIS else 0
 
@@ -590,7 +613,7 @@ def _pelvis_path(motion: Motion, layout: TrajectoryLayout, pelvis: int) -> tuple
     return quat_rotate(unturn, pose.positions[:, pelvis] - layout.origin), heading - layout.heading0
 
 
-def _columns(layout: TrajectoryLayout, pelvis: int) -> dict:
+def _columns(layout: TrajectoryLayout, pelvis: int) -> dict[str, np.ndarray]:
     """INTEGRATE_GROUPS -> column indices: the root's (or, for a static root, also the pelvis's) path columns."""
     groups = {"root_horizontal": [0, 2], "root_height": [1], "heading": [3]}
     if pelvis:

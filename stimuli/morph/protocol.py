@@ -26,6 +26,7 @@ The table's schema (every field's type, range and rules): morphlab.schema.morph.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -47,7 +48,6 @@ from morphlab.schema.morph import (
     ScheduleFields,
     Steps,
     gb,
-    memory_note,  # noqa: F401 (the command line's checks of --steps and --fps say it too)
 )
 from morphlab.stimuli.core.motion import Motion
 from morphlab.stimuli.morph.defaults import DEFAULT_LAMBDA, DEFAULT_METHOD, DEFAULT_REFERENCE, DEFAULT_STEPS
@@ -134,16 +134,6 @@ def _detail(exc: ValueError) -> str:
     return exc.detail if isinstance(exc, InputError) else str(exc)
 
 
-def schedule_from_table(table: dict, source, prefix: str = "morph") -> Schedule | None:
-    """The one schedule field of a table (see module docstring); None when there is none.
-
-    Only the schedule's fields of ``table`` are read (weights, per_primitive, ramp, piecewise, extrapolate), so
-    that a set protocol's [[stimulus]] tables, which hold more, use it too; ``prefix`` names the table in errors.
-    """
-    fields = {k: table[k] for k in (*SCHEDULES, "extrapolate") if k in table}
-    return schedule_of(validate(ScheduleFields, fields, source, prefix), source, prefix)
-
-
 def schedule_of(fields: ScheduleFields, source, prefix: str = "morph") -> Schedule | None:
     """The engine's schedule of a checked table; the engine's check of the weights names the field."""
     key = next((k for k in SCHEDULES if getattr(fields, k) is not None), None)
@@ -160,6 +150,22 @@ def schedule_of(fields: ScheduleFields, source, prefix: str = "morph") -> Schedu
     except ArgumentError as exc:  # an ArgumentError is also a TypeError
         raise InputError(source, f"{prefix}.{key}", extrapolate_hint(exc.detail, False)) from None
     return None
+
+
+def schedule_key(schedule: Schedule) -> str:
+    """The protocol field of a schedule's kind (a constant schedule is written as ``weights``)."""
+    return {"constant": "weights"}.get(schedule.kind, schedule.kind)
+
+
+def check_weight_count(schedule: Schedule | None, n: int, source: str | Path, where: Callable[[str], str]) -> None:
+    """InputError unless the schedule's weight vectors have one weight for each of the ``n`` prototypes (None,
+    equal weights, always fits); ``where`` names the schedule's field (or option) by its key."""
+    if schedule is not None and schedule.n_prototypes != n:
+        raise InputError(
+            source,
+            where(schedule_key(schedule)),
+            f"expected {n} weights per vector (one per prototype), found {schedule.n_prototypes}",
+        )
 
 
 def parse_weights(text: str, source: str = "--weights") -> list[float]:
@@ -180,7 +186,11 @@ def read_morph_protocol(path: str | Path) -> MorphJob:
     motion-capture folder), ``out`` is confined to the protocol's folder.
     """
     path = Path(path)
-    spec = validate(MorphTable, load_toml(path).get("morph"), path, "morph")
+    return morph_job(validate(MorphTable, load_toml(path).get("morph"), path, "morph"), path)
+
+
+def morph_job(spec: MorphTable, path: Path) -> MorphJob:
+    """The job of the checked [morph] table of the protocol ``path`` (see read_morph_protocol)."""
     base = path.parent
     return MorphJob(
         prototypes=tuple(resolve_path(p, base, str(path)) for p in spec.prototypes),
@@ -256,13 +266,8 @@ def run_job(job: MorphJob, prepared: PreparedJob | None = None) -> Motion:
         check_output_file(job.out, job.where("out"), inputs, (".bvh",))
     n = len(job.prototypes)
     schedule = job.schedule or constant(np.full(n, 1.0 / n))
-    key = {"constant": "weights"}.get(schedule.kind, schedule.kind)
-    if schedule.n_prototypes != n:
-        raise InputError(
-            job.source,
-            job.where(key),
-            f"expected {n} weights per vector (one per prototype), found {schedule.n_prototypes}",
-        )
+    check_weight_count(schedule, n, job.source, job.where)
+    key = schedule_key(schedule)
     prepared = prepared or prepare_job(job)
     model = prepared.model
     if schedule.kind == "per_primitive" and len(schedule.values) != model.n_primitives:

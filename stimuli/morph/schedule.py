@@ -41,7 +41,7 @@ def check_weights(
         raise ArgumentError(function, argument, f"weights must be finite numbers, one per prototype, got {w!r}")
     rows = w.reshape(-1, w.shape[-1])
     off = np.flatnonzero(np.abs(rows.sum(axis=1) - 1.0) > tol)
-    out = np.flatnonzero(np.any((rows < -tol) | (rows > 1 + tol), axis=1)) if not extrapolate else []
+    out = np.flatnonzero(np.any((rows < -tol) | (rows > 1 + tol), axis=1)) if not extrapolate else np.zeros(0, int)
     for bad, rule in (
         (off, "must sum to 1 (convex combination)"),
         (out, "must lie in [0, 1] (pass extrapolate=True to allow extrapolation)"),
@@ -103,7 +103,7 @@ class Schedule:
                     f"per-primitive schedule has {len(self.values)} weight vectors for {n} primitives",
                 )
             return self.values[np.clip(np.floor(s).astype(int), 0, n - 1)]
-        knots = np.array([0.0, float(n)]) if self.kind == "ramp" else self.knots
+        knots = self.knots if self.kind == "piecewise" and self.knots is not None else np.array([0.0, float(n)])
         return np.stack([np.interp(s, knots, self.values[:, p]) for p in range(self.n_prototypes)], axis=-1)
 
     def per_primitive_weights(self, n: int) -> np.ndarray:

@@ -26,7 +26,7 @@ import numpy as np
 from morphlab.errors import InputError, load_toml
 from morphlab.schema.core import validate
 from morphlab.schema.segmentation import SegmentationDocument
-from morphlab.stimuli.core.motion import Motion
+from morphlab.stimuli.core.motion import MarkerMotion, Motion
 from morphlab.stimuli.morph.segmentation import Segmentation
 
 
@@ -43,7 +43,7 @@ class SegmentationFile:
     joints: tuple[str, ...] = ()  # key-event joints for segment_like; () = its default
     source: str = ""
 
-    def check_motion(self, motion: Motion) -> None:
+    def check_motion(self, motion: Motion | MarkerMotion) -> None:
         """Raise InputError when motion is not the one the frames refer to (frame count and rate)."""
         for key, mine, theirs in (("frames", self.frames, motion.n_frames), ("fps", self.fps, motion.fps)):
             if abs(mine - theirs) > 1e-6 * mine:

@@ -259,7 +259,10 @@ def generic_mapping(sk: Skeleton) -> Mapping:
     legs = {}
     for s, g in roles.legs.items():
         ball = None if g.ball is None else joint(g.ball)
-        toe = (Ref(name[g.ball], "extend", TOE_BEYOND_BALL),) if g.toe_extends_ball else site(g.toe)
+        if g.toe_extends_ball and g.ball is not None:  # (a toe that extends the ball has one)
+            toe = (Ref(name[g.ball], "extend", TOE_BEYOND_BALL),)
+        else:
+            toe = site(g.toe)
         legs[s] = (joint(g.hip), joint(g.knee), joint(g.ankle), ball, toe)
     return _mapping((top, joint(roles.head)), ((neck, xiphoid), (xiphoid, navel), (navel, mid_hip)), arms, legs)
 
@@ -286,7 +289,7 @@ class BodyModel:
     height: float
     mass: float
     segments: tuple[str, ...]
-    points: tuple[tuple[tuple[_Term, ...], tuple[_Term, ...]], ...]  # per segment (origin, other); foot: ()
+    points: tuple[tuple[tuple[_Term, ...], tuple[_Term, ...]] | tuple[()], ...]  # per segment (origin, other); foot: ()
     carriers: np.ndarray  # (S,) joint whose world orientation the segment rotates with
     masses: np.ndarray  # (S,) kg, summing to mass
     com_fraction: np.ndarray  # (S,) CoM from the origin endpoint, fraction of the endpoint distance
@@ -295,7 +298,7 @@ class BodyModel:
     r_trans: np.ndarray  # (S,)
     r_long: np.ndarray  # (S,)
     radii: np.ndarray  # (S,) capsule radius for collision checks, m
-    feet: dict  # side -> (ankle, ball or None, toe) compiled points
+    feet: dict[str, tuple[tuple[_Term, ...] | None, ...]]  # side -> (ankle, ball or None, toe) compiled points
     ankles: np.ndarray  # (2,) ankle joint index per side
 
     @property
@@ -368,7 +371,7 @@ def _compile(mapping: Mapping, sk: Skeleton, height: float):
 
 
 def _detect(skeleton: Skeleton) -> tuple[str, Mapping]:
-    best = None
+    best: tuple[str, dict[str, list[str]]] | None = None  # the family that lacks the fewest segments, what they lack
     for family, mapping in FAMILIES.items():
         missing = _compile(mapping, skeleton, 1.75)[2]
         if not missing:
@@ -378,9 +381,9 @@ def _detect(skeleton: Skeleton) -> tuple[str, Mapping]:
     try:
         return GENERIC, generic_mapping(skeleton)
     except InputError as exc:
-        family, missing = best
         near = ""
-        if len(missing) <= 4:  # a named family nearly fits (say, both feet): say what it lacks as well
+        if best is not None and len(best[1]) <= 4:  # a named family nearly fits (say, both feet): say what it lacks
+            family, missing = best
             detail = "; ".join(f"{seg} needs {', '.join(dict.fromkeys(m))}" for seg, m in missing.items())
             near = f"; the nearest named family, {family!r}, lacks: {detail}"
         raise InputError(
@@ -449,7 +452,8 @@ def body_model(
     fractions /= fractions.sum()  # the female table sums to 99.99 %
     lengths = np.array([r.length for r in rows]) * scale
     masses = fractions * mass
-    carriers, points = [], []
+    carriers: list[int] = []
+    points: list[tuple[tuple[_Term, ...], tuple[_Term, ...]] | tuple[()]] = []
     for seg in SEGMENTS:
         if seg.startswith("foot"):
             carriers.append(_term_joints(feet[seg[-1]][0], skeleton)[0])
@@ -494,7 +498,7 @@ class BodyState:
 
 def _evaluate(terms, pose: Pose, sk: Skeleton, mats: np.ndarray) -> np.ndarray:
     """(F, 3) weighted mean of the terms' world positions."""
-    acc = 0.0
+    acc = np.zeros((pose.positions.shape[0], 3))
     for t in terms:
         if t.kind == "joint":
             p = pose.positions[:, t.index]
@@ -560,12 +564,12 @@ def body_state(model: BodyModel, motion: Motion, pose: Pose | None = None) -> Bo
     feet = foot_points(model, pose, sk, motion.fps, mats)
     origin = np.empty((f, len(model.segments), 3))
     other = np.empty_like(origin)
-    for i, seg in enumerate(model.segments):
-        if seg.startswith("foot"):
+    for i, (seg, ends) in enumerate(zip(model.segments, model.points, strict=True)):
+        if ends:
+            origin[:, i] = _evaluate(ends[0], pose, sk, mats)
+            other[:, i] = _evaluate(ends[1], pose, sk, mats)
+        else:  # a foot
             side = SIDES.index(seg[-1])
             origin[:, i], other[:, i] = feet[:, side, 0], feet[:, side, 2]  # de Leva: heel -> toe tip
-        else:
-            origin[:, i] = _evaluate(model.points[i][0], pose, sk, mats)
-            other[:, i] = _evaluate(model.points[i][1], pose, sk, mats)
     com = origin + model.com_fraction[None, :, None] * (other - origin)
     return BodyState(origin, other, com, pose.orientations[:, model.carriers], feet)

@@ -58,12 +58,12 @@ class Contacts:
     @property
     def flight(self) -> np.ndarray:
         """(F,) True where no point touches the floor."""
-        return ~self.in_contact.any(axis=(1, 2))
+        return ~np.asarray(self.in_contact.any(axis=(1, 2)))  # (numpy's stubs: any over an axis may be a scalar)
 
     @property
     def foot_contact(self) -> np.ndarray:
         """(F, 2) True where a foot has any point in contact."""
-        return self.in_contact.any(axis=2)
+        return np.asarray(self.in_contact.any(axis=2))
 
 
 def floor_height(

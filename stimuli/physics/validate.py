@@ -180,7 +180,7 @@ def _arguments(motion, prototypes, height, mass, sex, cutoff_hz) -> tuple:
         if not isinstance(p, (Motion, MarkerMotion)):
             raise ArgumentError("validate", f"prototypes[{k}]", f"expected a Motion, found {type(p).__name__}")
     for name, value in (("height", height), ("mass", mass), ("cutoff_hz", cutoff_hz)):
-        if isinstance(value, bool) or not isinstance(value, Real) or not (math.isfinite(value) and value > 0):
+        if isinstance(value, bool) or not isinstance(value, Real) or not (math.isfinite(value) and float(value) > 0):
             raise ArgumentError("validate", name, f"expected a positive finite number, found {value!r}")
     if sex not in ("male", "female"):
         raise ArgumentError("validate", "sex", f"expected 'male' or 'female', found {sex!r}")
@@ -390,7 +390,7 @@ def _marker_index(motion: MarkerMotion) -> dict[str, int]:
 def _validate_markers(motion: MarkerMotion, source: str, with_prototypes: bool) -> Validation:
     idx = _marker_index(motion)
     fps, pos = motion.fps, motion.positions
-    feet = []
+    per_foot = []
     for s in "LR":
         heel = idx.get(f"{s}HEE", idx.get(f"{s}ANK"))
         toe = idx.get(f"{s}TOE")
@@ -401,8 +401,8 @@ def _validate_markers(motion: MarkerMotion, source: str, with_prototypes: bool) 
                 f"expected heel (or ankle) and toe markers {s}HEE/{s}ANK and "
                 f"{s}TOE for the foot contacts, found (seen) {', '.join(idx)}",
             )
-        feet.append(np.stack([pos[:, heel], 0.5 * (pos[:, heel] + pos[:, toe]), pos[:, toe]], axis=1))
-    feet = np.stack(feet, axis=1)
+        per_foot.append(np.stack([pos[:, heel], 0.5 * (pos[:, heel] + pos[:, toe]), pos[:, toe]], axis=1))
+    feet = np.stack(per_foot, axis=1)
     contacts = detect_contacts(feet, fps)
     nan = np.nan
     metrics = {k: nan for k in METRICS} | {"frames": float(motion.n_frames), "duration": motion.n_frames / fps}

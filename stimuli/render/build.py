@@ -9,7 +9,7 @@ whichever way ran it.
 manifest.json follows the set contract of morphlab.manifest (format "morphlab.stimulus-set/1"; its
 content_hash covers the entries' content hashes, files, movie sha256 and renderers), written atomically after
 every finished stimulus, complete once all are: one entry per stimulus in protocol order: id, block, method,
-file, sha256 (of the mp4; of the PNG names and hashes for a PNG folder), content_hash (of every input: the
+file, sha256 (of the mp4), content_hash (of every input: the
 protocol's fields for it, the source and segmentation files' SHA-256, the morph options, the render
 parameters, the software versions and morphlab's own stimulus code), fps, frames, duration_s, width, height,
 schedule, sources [{path, sha256}], segmentations [{path, sha256}], render (the render parameters, anti-aliasing
@@ -38,32 +38,43 @@ import os
 import sys
 import tempfile
 import traceback
+from collections.abc import Generator
 from contextlib import closing
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypedDict, cast
 
 from morphlab import manifest
 from morphlab.errors import InputError
 from morphlab.extras import require
 from morphlab.manifest import FORMAT, MANIFEST, SHEET, movie_digest, sha256_file
 from morphlab.output import RunFolder, os_errors, write_bytes
-from morphlab.stimuli.render.files import part_path, remove
 from morphlab.stimuli.render.protocol import SetProtocol, Stimulus, read_set_protocol
+
+if TYPE_CHECKING:  # imported where used: a build's main process loads neither the morph code nor the renderer
+    from multiprocessing.connection import Connection
+    from multiprocessing.process import BaseProcess
+
+    from morphlab.stimuli.core.motion import Motion
+    from morphlab.stimuli.morph.protocol import MorphJob, PreparedJob
+    from morphlab.stimuli.render.movie import MovieInfo
+    from morphlab.stimuli.render.renderer import RenderContext
+    from morphlab.stimuli.render.settings import RenderSettings
 
 KIND = "stimuli-build"  # the set folder's run kind
 _PACKAGES = ("numpy", "scipy", "pyrender", "PyOpenGL", "trimesh", "imageio", "imageio-ffmpeg")
 
 
-def software() -> dict:
+def software() -> dict[str, str | None]:
     """Versions of morphlab, Python, the packages that shape a movie, and ffmpeg (read anew on each call: a build
     reads them once)."""
     import platform
 
     import imageio_ffmpeg
 
-    out = {"morphlab": metadata.version("morphlab"), "python": platform.python_version()}
+    out: dict[str, str | None] = {"morphlab": metadata.version("morphlab"), "python": platform.python_version()}
     for name in _PACKAGES:
         try:
             out[name] = metadata.version(name)
@@ -85,8 +96,18 @@ def code_hash() -> str:
     return h.hexdigest()
 
 
-def _canonical(doc) -> bytes:
+def _canonical(doc: object) -> bytes:
     return json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+
+
+class FileDigest(TypedDict):
+    """An input file as a manifest entry's ``sources`` and ``segmentations`` list it."""
+
+    path: str
+    sha256: str
+
+
+Inputs = dict[str, list[FileDigest]]  # "sources", "segmentations"
 
 
 @dataclass(frozen=True)
@@ -94,19 +115,19 @@ class Task:
     """What a worker needs for one stimulus (small and picklable)."""
 
     stimulus: Stimulus
-    morph: object  # MorphJob
+    morph: MorphJob
     content_hash: str
-    inputs: dict  # sources, segmentations: [{path, sha256}]
+    inputs: Inputs
 
 
-def _inputs(sset: SetProtocol) -> dict:
+def _inputs(sset: SetProtocol) -> Inputs:
     return {
         "sources": [{"path": str(p), "sha256": sha256_file(p)} for p in sset.morph.prototypes],
         "segmentations": [{"path": str(p), "sha256": sha256_file(p)} for p in sset.morph.segmentations],
     }
 
 
-def _content_hash(s: Stimulus, sset: SetProtocol, inputs: dict, sw: dict, code: str) -> str:
+def _content_hash(s: Stimulus, sset: SetProtocol, inputs: Inputs, sw: dict[str, str | None], code: str) -> str:
     m = sset.morph
     doc = {
         "format": FORMAT,
@@ -147,7 +168,7 @@ def _plain(x):
     return x
 
 
-def _motion(task: Task, worker: Worker):
+def _motion(task: Task, worker: Worker) -> tuple[Motion, dict[str, Any]]:
     """The stimulus' motion (its duration applied) and its validation metrics."""
     from morphlab.stimuli.core.ops import trim
     from morphlab.stimuli.morph.protocol import run_job
@@ -181,10 +202,10 @@ class Worker:
     """
 
     def __init__(self) -> None:
-        self.context = None  # RenderContext | None
-        self.preparation: tuple | None = None  # (key, morph.protocol.PreparedJob)
+        self.context: RenderContext | None = None
+        self.preparation: tuple[tuple[object, ...], PreparedJob] | None = None  # (key, preparation)
 
-    def prepared_for(self, task: Task):
+    def prepared_for(self, task: Task) -> PreparedJob:
         """prepare_job's result for the task's morph inputs: the kept one when the task has the same files (by
         SHA-256) and morph options, else a new one (kept instead)."""
         from morphlab.stimuli.morph.protocol import prepare_job
@@ -196,7 +217,7 @@ class Worker:
             self.preparation = (key, prepare_job(m))
         return self.preparation[1]
 
-    def context_for(self, settings):
+    def context_for(self, settings: RenderSettings) -> RenderContext:
         """An open RenderContext for these render settings: the kept one when it was made for them
         (renderer.context_key), else a new one (kept instead; the old one is closed first)."""
         from morphlab.stimuli.render.renderer import RenderContext, context_key
@@ -220,7 +241,7 @@ class Worker:
     def __enter__(self) -> Worker:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
@@ -232,9 +253,9 @@ class Done:
     worker process's task raised (an interrupt, a bug), with the worker's traceback as a note, for the build to
     raise."""
 
-    entry: dict | None = None
-    data: bytes | dict | None = None
-    error: tuple | None = None
+    entry: dict[str, Any] | None = None
+    data: bytes | None = None
+    error: tuple[str, str | int | None, str] | None = None
     exception: BaseException | None = None
 
 
@@ -260,12 +281,12 @@ def run_task(task: Task, out: str | None, worker: Worker, position: int | None =
 
         bar = tqdm(total=None, desc=s.id, position=position, leave=False, unit="frame")
 
-    def progress(done, total):
+    def progress(done: int, total: int) -> None:
         if bar is not None:
             bar.total = total
             bar.update(done - bar.n)
 
-    def render(target):
+    def render(target: str | Path) -> MovieInfo:
         try:
             return render_movie(motion, s.render, target, progress, worker.context_for(s.render))
         except BaseException:
@@ -277,7 +298,7 @@ def run_task(task: Task, out: str | None, worker: Worker, position: int | None =
             with tempfile.TemporaryDirectory() as tmp:
                 target = Path(tmp) / Path(s.file).name
                 info = render(target)
-                data = target.read_bytes() if target.is_file() else {p.name: p.read_bytes() for p in target.iterdir()}
+                data = target.read_bytes()
         else:
             info = render(out)
             data = None
@@ -321,7 +342,7 @@ def dask_task(task: Task) -> Done:
         return task_entry(task, None, worker)
 
 
-def _old_entries(folder: Path) -> dict:
+def _old_entries(folder: Path) -> dict[str, dict[str, Any]]:
     """The earlier build's entries by id, when the folder holds a set whose manifest checks (else none: all
     are built again)."""
     if not manifest.is_set(folder):
@@ -330,19 +351,6 @@ def _old_entries(folder: Path) -> dict:
         return {i: e.data for i, e in manifest.read_set(folder, verify=False, complete=False).stimuli.items()}
     except InputError:
         return {}
-
-
-def _store(target: Path, data: bytes | dict) -> None:
-    """Write a movie a distributed worker returned (atomically; a PNG folder frame by frame, then renamed)."""
-    if isinstance(data, bytes):
-        write_bytes(target, data)
-        return
-    part = part_path(target)
-    remove(part)
-    part.mkdir(parents=True)
-    for name, blob in data.items():
-        (part / name).write_bytes(blob)
-    os.replace(part, target)
 
 
 def build_set(
@@ -387,7 +395,7 @@ def build_set(
     require("render", "building a stimulus set")
     from tqdm import tqdm
 
-    from morphlab.stimuli.render.settings import render_settings
+    from morphlab.stimuli.render.settings import read_render_settings
 
     sset = read_set_protocol(protocol, out)
     if overrides:
@@ -395,10 +403,12 @@ def build_set(
             sset.source,
             sset.morph,
             tuple(
-                replace(s, render=render_settings(overrides, "overrides", "render", base=s.render))
+                replace(s, render=read_render_settings(overrides, "overrides", "render", base=s.render))
                 for s in sset.stimuli
             ),
         )
+    for s in sset.stimuli:  # a set is built to be shown: PNG frames are for `stimuli render` only
+        manifest.check_session_format(s.render.format, sset.source, "render.format", f" for stimulus {s.id!r}")
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise InputError("--jobs", None, f"expected a number of processes >= 1, found {jobs!r}")
     inputs = [sset.source, *sset.morph.prototypes, *sset.morph.segmentations]
@@ -409,7 +419,7 @@ def build_set(
         folder = run.folder
         sw, code, given = software(), code_hash(), _inputs(sset)  # once: every stimulus sees the same
         old = {} if force else _old_entries(folder)
-        entries: dict[str, dict] = {}
+        entries: dict[str, dict[str, Any]] = {}
         tasks = []
         for s in sset.stimuli:
             h = _content_hash(s, sset, given, sw, code)
@@ -423,7 +433,7 @@ def build_set(
         created = datetime.now(UTC).replace(microsecond=0).isoformat()
         protocol_sha256 = sha256_file(sset.source)
 
-        def save(complete: bool) -> dict:
+        def save(complete: bool) -> dict[str, Any]:
             done = [entries[s.id] for s in sset.stimuli if s.id in entries]
             doc = manifest.document(created=created, protocol=sset.source.name, protocol_sha256=protocol_sha256,
                                     software=sw, entries=done, complete=complete)  # fmt: skip
@@ -441,11 +451,13 @@ def build_set(
                 for done in results:
                     if done.error is not None:
                         raise InputError(*done.error)
-                    file = done.entry["file"]
+                    entry = done.entry
+                    assert entry is not None  # a task without an error has its entry
+                    file = entry["file"]
                     if done.data is not None:
                         with os_errors(folder / file):
-                            _store(folder / file, done.data)
-                    entries[done.entry["id"]] = done.entry
+                            write_bytes(folder / file, done.data)  # a distributed worker's movie
+                    entries[entry["id"]] = entry
                     saved = save(complete=len(entries) == len(sset.stimuli))
                     bar.update(1)
         finally:
@@ -465,7 +477,7 @@ def _die_with(parent: int) -> bool:
     return os.getppid() == parent
 
 
-def _attempt(job: tuple, worker: Worker) -> Done:
+def _attempt(job: tuple[Task, str, int | None], worker: Worker) -> Done:
     """task_entry for a worker process: any exception comes back as Done.exception (picklable, with the worker's
     traceback as a note)."""
     import pickle
@@ -483,7 +495,7 @@ def _attempt(job: tuple, worker: Worker) -> Done:
         return Done(exception=exc)
 
 
-def _worker_main(conn, raster_threads: int, parent: int) -> None:
+def _worker_main(conn: Connection, raster_threads: int, parent: int) -> None:
     """A worker process of a ``jobs`` build: runs the tasks the build sends over ``conn`` ((task, movie path, bar
     position); None: no more) with one Worker, sends each Done back, and ends normally."""
     import gc
@@ -507,7 +519,7 @@ def _worker_main(conn, raster_threads: int, parent: int) -> None:
     gc.freeze()
 
 
-def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, progress: bool):
+def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, progress: bool) -> Generator[Done]:
     """Manifest entries as the tasks finish (any order)."""
     if not tasks:
         return
@@ -521,7 +533,7 @@ def _run(tasks: list[Task], folder: Path, jobs: int, scheduler: str | None, prog
         yield from _in_processes(tasks, folder, jobs, progress)
 
 
-def _on_dask(tasks: list[Task], scheduler: str):
+def _on_dask(tasks: list[Task], scheduler: str) -> Generator[Done]:
     from distributed import Client
     from distributed import as_completed as dask_completed
 
@@ -535,7 +547,7 @@ def _on_dask(tasks: list[Task], scheduler: str):
             yield fut.result()
 
 
-def _in_processes(tasks: list[Task], folder: Path, jobs: int, progress: bool):
+def _in_processes(tasks: list[Task], folder: Path, jobs: int, progress: bool) -> Generator[Done]:
     """The tasks on ``jobs`` worker processes (_worker_main), each given its next task as it returns one; a worker
     with none left is told to end at once, so that it ends while the others finish theirs."""
     import multiprocessing
@@ -547,11 +559,11 @@ def _in_processes(tasks: list[Task], folder: Path, jobs: int, progress: bool):
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     threads = cores // jobs if cores >= 2 * jobs else 0  # "0": draw in the worker's thread
     waiting = list(reversed(tasks))  # the next one last
-    workers: dict = {}  # the build's end of each worker's pipe -> (its process, its progress bar's position)
-    busy: dict = {}  # the pipes of the workers with a task -> its stimulus id
-    told: set = set()  # the pipes of the workers told to end
+    workers: dict[Connection, tuple[BaseProcess, int]] = {}  # each worker's pipe -> its process, its bar's position
+    busy: dict[Connection, str] = {}  # the pipes of the workers with a task -> its stimulus id
+    told: set[Connection] = set()  # the pipes of the workers told to end
 
-    def give(conn) -> None:
+    def give(conn: Connection) -> None:
         """Send the worker its next task, or tell it to end."""
         if waiting:
             t = waiting.pop()
@@ -561,7 +573,7 @@ def _in_processes(tasks: list[Task], folder: Path, jobs: int, progress: bool):
             told.add(conn)
             conn.send(None)
 
-    def receive(conn) -> Done:
+    def receive(conn: Connection) -> Done:
         stimulus = busy.pop(conn)
         try:
             return conn.recv()
@@ -574,13 +586,13 @@ def _in_processes(tasks: list[Task], folder: Path, jobs: int, progress: bool):
     try:
         for k in range(jobs):
             ours, theirs = spawn.Pipe()
-            proc = spawn.Process(target=_worker_main, args=(theirs, threads, os.getpid()), daemon=True)
+            proc: BaseProcess = spawn.Process(target=_worker_main, args=(theirs, threads, os.getpid()), daemon=True)
             proc.start()
             theirs.close()  # the worker's end is the worker's alone: its exit reads as EOF here
             workers[ours] = (proc, 1 + k)
             give(ours)
         while busy:
-            for conn in wait(list(busy)):
+            for conn in cast("list[Connection]", wait(list(busy))):  # the pipes it was given, those ready
                 done = receive(conn)
                 if done.exception is not None:
                     raise done.exception

@@ -99,6 +99,9 @@ def framing(figure: Figure, cam: Camera, aspect: float) -> tuple[float, float]:
     (float, float)
         The distance (m) and the target height (m above the floor), rounded to 0.1 mm.
     """
+    fill = cam.fill
+    if fill is None:
+        raise ValueError("framing: the camera has no fill to frame the figure for")
     view = direction(reference_direction(figure, cam.reference), cam.azimuth, cam.elevation)
     ex = _unit(np.cross(UP, view))
     ey = np.cross(view, ex)
@@ -128,8 +131,8 @@ def framing(figure: Figure, cam: Camera, aspect: float) -> tuple[float, float]:
     far, s = 1e3, float(np.median(qy))
     for _ in range(50):  # two or three rounds: a walk's and a kata's s moved by 2e-6 m in the second
         last = s
-        d = nearest if share(nearest, s) <= cam.fill else brentq(lambda d: share(d, s) - cam.fill, nearest, far,
-                                                                 xtol=1e-7)  # fmt: skip
+        d = nearest if share(nearest, s) <= fill else brentq(lambda d: share(d, s) - fill, nearest, far,
+                                                             xtol=1e-7)  # fmt: skip
         if overrun(d, s) > 0:  # back off until nothing comes near a border
             d = brentq(lambda d: overrun(d, s), d, far, xtol=1e-7)
         s = centred(d)

@@ -101,17 +101,19 @@ class _Mp4Writer:
                "+faststart", "-fflags", "+bitexact", "-map_metadata", "-1", "-f", "mp4", str(path)]  # fmt: skip
         self._log = tempfile.TemporaryFile()
         self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._log)
+        assert self._proc.stdin is not None  # stdin=PIPE
+        self._stdin = self._proc.stdin
 
     def send(self, frame: np.ndarray) -> None:
         try:
-            self._proc.stdin.write(np.ascontiguousarray(frame, np.uint8))
+            self._stdin.write(np.ascontiguousarray(frame, np.uint8).data)
         except BrokenPipeError:  # ffmpeg stopped: say why
             self.close()
             raise InputError(self.name, None, "cannot write the movie: ffmpeg stopped early") from None
 
     def close(self) -> None:
         try:
-            self._proc.stdin.close()
+            self._stdin.close()
         except BrokenPipeError:
             pass
         code = self._proc.wait()
@@ -184,7 +186,7 @@ def render_movie(
     run = out if isinstance(out, RunFolder) else None
     if run is not None and settings.format != "png":
         raise ValueError("render_movie: a RunFolder takes PNG frames only")
-    out = run.folder if run is not None else Path(out)
+    out = out.folder if isinstance(out, RunFolder) else Path(out)
     figure = figure_for(motion, settings)
     n = figure.n_frames
     part = part_path(out)
@@ -206,6 +208,7 @@ def render_movie(
                 writer.close()
             else:
                 names = [f"frame_{k:05d}.png" for k in range(n)]
+                write: Callable[[Path, bytes], object]
                 if run is None:  # the whole folder is renamed when complete
                     part.mkdir(parents=True)
                     targets, write = [part / name for name in names], Path.write_bytes

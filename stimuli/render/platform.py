@@ -62,7 +62,8 @@ def load_pyrender(platform: str = "egl"):
     import numpy as np
 
     if not hasattr(np, "infty"):
-        np.infty = np.inf  # pyrender 0.1.45 (mesh.py) still spells it so
+        # pyrender 0.1.45 (mesh.py) still spells it so; numpy 2 (and its stubs) dropped the name
+        np.infty = np.inf  # type: ignore[attr-defined]
     try:
         import pyrender
     except ImportError as exc:

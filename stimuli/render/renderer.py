@@ -3,8 +3,8 @@ a renderer with its compiled shaders) that the movie opens, or that a build's wo
 
 The scene is built once (meshes uploaded once); each frame replaces the figure's vertices (render/skin.py:
 the parts merged into one mesh, so one draw per pass instead of one per part), moves the camera and the
-shadow square, and draws. Per-frame cost on a software renderer was measured, not guessed (benchmarks/
-bench_render.py), and pyrender 0.1.45's offscreen path is changed where it spends time without benefit here:
+shadow square, and draws. pyrender 0.1.45's offscreen path is changed where it spends time without benefit here
+(benchmarks/bench_render.py measures each row; README, "Measured figures"):
 
 - its shader is a PBR shader with a 3x3 percentage-closer filter of 36 shadow-map reads per pixel; morphlab's
   matte shader (render/shaders) makes one filtered depth comparison (four texels, GL_TEXTURE_COMPARE_MODE);
@@ -22,10 +22,8 @@ at ``samples`` points, shaded once, averaged when the frame is read) where the O
 count for colour and depth renderbuffers; else, or when asked, supersampling: the frame drawn at k times the
 width and height and box-filtered down in numpy (k x k samples, every one shaded). Mesa's llvmpipe (EGL and
 OSMesa alike) offers 4 samples only: samples = 4 multisamples there, 2, 8 and 16 supersample on 2x2, 3x3 and
-4x4 grids; NVIDIA's drivers commonly offer 2 to 16 or more, so there every count would multisample (not
-checked here: no GPU at hand; the manifest's renderer says which path was taken). On llvmpipe at 640x480 (the
-shared 2-core machine, benchmarks/bench_render.py), a 4x MSAA frame took 1.6-2.5x the time of one without (23
-against 9-16 ms in one thread), a 2x2 supersampled one about 3.5x (48 ms, 10 of them filtering).
+4x4 grids; NVIDIA's drivers commonly offer 2 to 16 or more, so there every count would multisample (the
+manifest's renderer says which path was taken). What each costs is printed by benchmarks/bench_render.py.
 The floor's pattern is box-filtered in the shader and shadows by their filtered lookup whatever the setting;
 anti-aliasing is for the edges of the geometry (the figure's outline and parts, the horizon). Both paths average
 the shader's gamma-encoded output, as a display's pixels would be averaged.
@@ -64,7 +62,8 @@ def linear(srgb) -> np.ndarray:
 def _renderer_class(platform: str):
     """pyrender.Renderer with the changes listed in the module docstring (pyrender imported for ``platform``): a
     class made for each RenderContext (a few class statements; a context serves many movies)."""
-    pyrender = load_pyrender(platform)
+    load_pyrender(platform)  # pyrender imported for the platform: the imports below find it
+    import pyrender
     from OpenGL import GL
     from pyrender.shader_program import ShaderProgram, ShaderProgramCache
 
@@ -231,7 +230,7 @@ def _renderer_class(platform: str):
 
 def box_downsample(image: np.ndarray, k: int) -> np.ndarray:
     """(k h, k w, c) uint8 -> (h, w, c) uint8: the mean of each k x k block, rounded half up (the supersampled
-    frame's filter; slices added in uint16, 10 ms for 1280x960 -> 640x480, a fifth of a reshaped sum's time)."""
+    frame's filter; slices added in uint16, which is faster than a reshaped sum)."""
     big_h, big_w, c = image.shape
     h, w = big_h // k, big_w // k
     rows = image.reshape(h, k, big_w, c)
@@ -301,7 +300,7 @@ def context_key(settings: RenderSettings) -> tuple:
 
 class RenderContext:
     """An OpenGL context and a renderer with its compiled shaders, for the settings of context_key: the movies of a
-    build reuse one (opening EGL and compiling the shaders took about 0.1 s per movie). Its owner closes it.
+    build reuse one (opening EGL and compiling the shaders is a fixed cost per context). Its owner closes it.
     renderer_name: the OpenGL renderer, its version and the anti-aliasing taken (e.g. "llvmpipe (LLVM 15.0.6, 256
     bits); 4.5 (Core Profile) Mesa 22.3.6; MSAA 4x"), which a manifest records, since frames drawn by different
     renderers may differ; ``samples`` and ``grid``: the anti-aliasing (antialiasing)."""
@@ -368,7 +367,10 @@ class MovieRenderer:
                                 "(platform, size, anti-aliasing, shadow map, floor), found one made for "
                                 "others")  # fmt: skip
         self._own = context is None
-        ctx = self._context = RenderContext(settings) if context is None else context
+        ctx = RenderContext(settings) if context is None else context
+        if ctx.renderer is None:
+            raise ArgumentError("MovieRenderer", "context", "expected an open RenderContext, found a closed one")
+        self._context: RenderContext | None = ctx
         self._platform, self._pyrender, self._renderer = ctx.platform, ctx.pyrender, ctx.renderer
         self.renderer_name = ctx.renderer_name
         try:
@@ -414,9 +416,8 @@ class MovieRenderer:
             self._flags |= pr.RenderFlags.SHADOWS_DIRECTIONAL
         self._towards = towards
         self.scene.add(light, pose=look_at(towards, np.zeros(3)))
-        ext = self._shadow_extent = (
-            shadow_extent(fig, towards) if st.light.shadow_extent == "auto" else st.light.shadow_extent
-        )
+        given = st.light.shadow_extent  # a half-width in m, or "auto"
+        ext = self._shadow_extent = shadow_extent(fig, towards) if isinstance(given, str) else given
         self._shadow_p = pr.OrthographicCamera(
             xmag=ext, ymag=ext, znear=0.1, zfar=4 * ext + 20.0
         ).get_projection_matrix()
@@ -478,7 +479,7 @@ def shadow_extent(fig: Figure, towards: np.ndarray) -> float:
     part of the figure in every frame, seen from the light (towards it: ``towards``): each part's bounding sphere,
     projected on the light's view plane, plus SHADOW_MARGIN. One value per movie, so that the shadow's texel size
     does not change from frame to frame. A walk needs about 1 m, a third of a fixed 3 m square: 512 texels over it
-    are finer (3.7 mm) than 1024 over 3 m (5.9 mm), and cost 1 ms less per 640x480 frame on a CPU."""
+    are finer (3.7 mm) than 1024 over 3 m (5.9 mm), and fewer to draw."""
     spheres = []
     for mesh in fig.meshes:
         v = np.asarray(mesh.vertices, float)

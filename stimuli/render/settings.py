@@ -52,91 +52,97 @@
     shadow_extent = "auto"     # m: half-width of the shadowed square around the figure, or "auto": the
                                # smallest that holds the whole figure in every frame, seen from the light
 
-Defaults depend on the style: the points style has a black background, no floor and no shadows unless set.
+Defaults depend on the style: the points style has a black background, no floor and no shadows unless set. The
+table's schema (every field's type, range and default): morphlab.schema.stimuli.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
 
 from morphlab.errors import InputError
-from morphlab.manifest import FPS_RANGE
-
-STYLES = ("avatar", "points")
-FORMATS = ("mp4", "png")
-CAMERA_MODES = ("follow", "fixed")
-REFERENCES = ("facing", "travel", "world")
-PATTERNS = ("checker", "grid", "none")
-POINT_SETS = ("body", "joints")
-ANTIALIAS = ("auto", "msaa", "supersample")
-MSAA_SAMPLES = (2, 4, 8, 16)  # what GL drivers offer (llvmpipe: 4 only, NVIDIA: up to 32)
-GRID_SAMPLES = (4, 9, 16)  # supersampling: k x k samples per pixel
-MAX_FILL = 0.95  # a fuller frame leaves no room for the framing margin (render/camera.py)
-PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
+from morphlab.schema.core import validate
+from morphlab.schema.stimuli import (
+    GRID_SAMPLES,
+    MSAA_SAMPLES,
+    CameraTable,
+    ColorsTable,
+    FloorTable,
+    LightTable,
+    RenderTable,
+)
 
 Color = tuple[float, float, float]
+GROUPS = ("camera", "floor", "light", "colors")  # the sub-tables of [render]
+# the defaults, as the schema gives them
+_CAMERA, _FLOOR, _LIGHT, _COLORS, _RENDER = CameraTable(), FloorTable(), LightTable(), ColorsTable(), RenderTable()
+
+
+def _color(values: list[float]) -> Color:
+    return (values[0], values[1], values[2])
 
 
 @dataclass(frozen=True)
 class Camera:
-    mode: str = "follow"
-    reference: str = "facing"
-    azimuth: float = 25.0
-    elevation: float = 8.0
-    distance: float = 4.5
-    target_height: float = 0.9
-    fov: float = 35.0
-    smoothing: float = 0.5
-    fill: float | None = None
+    mode: str = _CAMERA.mode
+    reference: str = _CAMERA.reference
+    azimuth: float = _CAMERA.azimuth
+    elevation: float = _CAMERA.elevation
+    distance: float = _CAMERA.distance
+    target_height: float = _CAMERA.target_height
+    fov: float = _CAMERA.fov
+    smoothing: float = _CAMERA.smoothing
+    fill: float | None = _CAMERA.fill
 
 
 @dataclass(frozen=True)
 class Floor:
-    pattern: str = "checker"
-    tile: float = 0.5
-    colors: tuple[Color, Color] = ((0.78, 0.78, 0.76), (0.52, 0.52, 0.50))
-    height: float | str = "auto"
+    pattern: str = _FLOOR.pattern
+    tile: float = _FLOOR.tile
+    colors: tuple[Color, Color] = (_color(_FLOOR.colors[0]), _color(_FLOOR.colors[1]))
+    height: float | str = _FLOOR.height
 
 
 @dataclass(frozen=True)
 class Light:
-    azimuth: float = 40.0
-    elevation: float = 55.0
-    intensity: float = 1.2
-    ambient: float = 0.45
-    shadows: bool = True
-    shadow_size: int = 512
-    shadow_extent: float | str = "auto"
+    azimuth: float = _LIGHT.azimuth
+    elevation: float = _LIGHT.elevation
+    intensity: float = _LIGHT.intensity
+    ambient: float = _LIGHT.ambient
+    shadows: bool = _LIGHT.shadows
+    shadow_size: int = _LIGHT.shadow_size
+    shadow_extent: float | str = _LIGHT.shadow_extent
 
 
 @dataclass(frozen=True)
 class Colors:
-    shirt: Color = (0.42, 0.55, 0.72)
-    trousers: Color = (0.22, 0.26, 0.36)
-    skin: Color = (0.86, 0.69, 0.57)
-    shoes: Color = (0.16, 0.15, 0.15)
-    dots: Color = (1.0, 1.0, 1.0)
+    shirt: Color = _color(_COLORS.shirt)
+    trousers: Color = _color(_COLORS.trousers)
+    skin: Color = _color(_COLORS.skin)
+    shoes: Color = _color(_COLORS.shoes)
+    dots: Color = _color(_COLORS.dots)
 
 
 @dataclass(frozen=True)
 class RenderSettings:
     """All rendering parameters of one movie (see the module docstring)."""
 
-    style: str = "avatar"
-    width: int = 640
-    height: int = 480
-    fps: float = 60.0
-    format: str = "mp4"
-    crf: int = 18
-    preset: str = "superfast"
-    platform: str = "egl"
-    samples: int = 4
-    antialias: str = "auto"
-    background: Color = (0.62, 0.72, 0.82)
+    style: str = _RENDER.style
+    width: int = _RENDER.width
+    height: int = _RENDER.height
+    fps: float = _RENDER.fps
+    format: str = _RENDER.format
+    crf: int = _RENDER.crf
+    preset: str = _RENDER.preset
+    platform: str = _RENDER.platform
+    samples: int = _RENDER.samples
+    antialias: str = _RENDER.antialias
+    background: Color = (0.62, 0.72, 0.82)  # the avatar style's light blue
     colors: Colors = field(default_factory=Colors)
-    points: str = "body"
-    dot_size: float = 0.035
+    points: str = _RENDER.points
+    dot_size: float = _RENDER.dot_size
     camera: Camera = field(default_factory=Camera)
     floor: Floor = field(default_factory=Floor)
     light: Light = field(default_factory=Light)
@@ -146,128 +152,15 @@ class RenderSettings:
         return asdict(self)
 
 
-_POINTS_DEFAULTS = {"background": (0.0, 0.0, 0.0)}
+# the points style's defaults where they differ: a black background, no floor, no shadows
+POINTS = RenderSettings(style="points", background=(0.0, 0.0, 0.0), floor=Floor(pattern="none"),
+                        light=Light(shadows=False))  # fmt: skip
 
 
-def _number(lo: float, hi: float = math.inf, integer: bool = False, open_lo: bool = False):
-    def check(v):
-        if isinstance(v, bool) or not isinstance(v, int if integer else (int, float)) or not math.isfinite(v):
-            return None
-        ok = (v > lo if open_lo else v >= lo) and v <= hi
-        return (int(v) if integer else float(v)) if ok else None
-
-    kind = "an integer" if integer else "a number"
-    bound = f"> {lo:g}" if open_lo else f">= {lo:g}"
-    return check, f"{kind} {bound}" + (f" and <= {hi:g}" if hi < math.inf else "")
-
-
-def _choice(options):
-    return (lambda v: v if v in options else None), f"one of {', '.join(map(repr, options))}"
-
-
-def _count(options):
-    """An integer among ``options`` (not a bool or a float, which ``in`` would let through: False == 0)."""
-    return (
-        lambda v: v if isinstance(v, int) and not isinstance(v, bool) and v in options else None
-    ), f"one of {', '.join(map(str, options))}"
-
-
-def _color():
-    def check(v):
-        if (
-            isinstance(v, list)
-            and len(v) == 3
-            and all(isinstance(c, (int, float)) and not isinstance(c, bool) and 0 <= c <= 1 for c in v)
-        ):
-            return tuple(float(c) for c in v)
-        return None
-
-    return check, "an sRGB colour [r, g, b] with values in 0 .. 1"
-
-
-def _even():
-    def check(v):
-        return v if isinstance(v, int) and not isinstance(v, bool) and v >= 2 and v % 2 == 0 and v <= 8192 else None
-
-    return check, "an even number of pixels >= 2 (H.264 yuv420p needs even sizes)"
-
-
-def _power_of_two():
-    def check(v):
-        return v if isinstance(v, int) and not isinstance(v, bool) and 64 <= v <= 8192 and v & (v - 1) == 0 else None
-
-    return check, "a power of two between 64 and 8192"
-
-
-def _bool():
-    return (lambda v: v if isinstance(v, bool) else None), "true or false"
-
-
-def _auto(number, what: str):
-    """A number check that also accepts "auto"."""
-    return (lambda v: v if v == "auto" else number[0](v)), f'"auto" or {what} ({number[1]})'
-
-
-def _floor_colors():
-    col = _color()[0]
-
-    def check(v):
-        if isinstance(v, list) and len(v) == 2 and all(col(c) is not None for c in v):
-            return tuple(col(c) for c in v)
-        return None
-
-    return check, "two sRGB colours [[r, g, b], [r, g, b]]"
-
-
-CHECKS = {
-    None: {
-        "style": _choice(STYLES),
-        "width": _even(),
-        "height": _even(),
-        "fps": _number(*FPS_RANGE),  # what a set's manifest accepts
-        "format": _choice(FORMATS),
-        "crf": _number(0, 51, integer=True),
-        "preset": _choice(PRESETS),
-        "platform": _choice(("egl", "osmesa")),
-        "samples": _count((0, *sorted({*MSAA_SAMPLES, *GRID_SAMPLES}))),
-        "antialias": _choice(ANTIALIAS),
-        "background": _color(),
-        "points": _choice(POINT_SETS),
-        "dot_size": _number(0, 1, open_lo=True),
-    },
-    "camera": {
-        "mode": _choice(CAMERA_MODES),
-        "reference": _choice(REFERENCES),
-        "azimuth": _number(-360, 360),
-        "elevation": _number(-89, 89),
-        "distance": _number(0, 1000, open_lo=True),
-        "target_height": _number(-100, 100),
-        "fov": _number(1, 170),
-        "smoothing": _number(0, 60),
-        "fill": _number(0, MAX_FILL, open_lo=True),
-    },
-    "floor": {
-        "pattern": _choice(PATTERNS),
-        "tile": _number(0, 100, open_lo=True),
-        "colors": _floor_colors(),
-        "height": _auto(_number(-100, 100), "a height in m"),
-    },
-    "light": {
-        "azimuth": _number(-360, 360),
-        "elevation": _number(1, 90),
-        "intensity": _number(0, 100),
-        "ambient": _number(0, 10),
-        "shadows": _bool(),
-        "shadow_size": _power_of_two(),
-        "shadow_extent": _auto(_number(0, 1000, open_lo=True), "a half-width in m"),
-    },
-    "colors": {name: _color() for name in ("shirt", "trousers", "skin", "shoes", "dots")},
-}
-_TYPES = {"camera": Camera, "floor": Floor, "light": Light, "colors": Colors}
-
-
-def render_settings(table: dict | None, source, prefix: str = "render", base: RenderSettings | None = None):
-    """RenderSettings from a [render] table (None: the defaults), each field checked.
+def read_render_settings(
+    table: Any, source: str | Path, prefix: str = "render", base: RenderSettings | None = None
+) -> RenderSettings:
+    """RenderSettings from a [render] table (None: the defaults), checked by the schema.
 
     Parameters
     ----------
@@ -289,61 +182,42 @@ def render_settings(table: dict | None, source, prefix: str = "render", base: Re
     InputError
         Naming the file and field, with what was expected and found.
     """
-    table = {} if table is None else table
-    if not isinstance(table, dict):
-        raise InputError(source, prefix, f"expected a table, found {table!r}")
-    style = table.get("style", base.style if base else "avatar")
-    if base is None and style == "points":
-        base = RenderSettings(
-            style="points",
-            background=_POINTS_DEFAULTS["background"],
-            floor=Floor(pattern="none"),
-            light=Light(shadows=False),
-        )
-    out = base or RenderSettings()
-    for group, checks in CHECKS.items():
-        values = table if group is None else table.get(group, {})
-        where = prefix if group is None else f"{prefix}.{group}"
-        if not isinstance(values, dict):
-            raise InputError(source, where, f"expected a table, found {values!r}")
-        known = set(checks) | (set(_TYPES) if group is None else set())
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise InputError(
-                source, f"{where}.{unknown[0]}", f"unknown field; expected one of {', '.join(sorted(known))}"
-            )
-        changes = {}
-        for key, (check, what) in checks.items():
-            if key in values:
-                value = check(values[key])
-                if value is None:
-                    raise InputError(source, f"{where}.{key}", f"expected {what}, found {values[key]!r}")
-                changes[key] = value
-        if group == "camera":
-            _framing(values, changes, source, where)
-        if group is None:
-            out = replace(out, **changes)
-        elif changes:
-            out = replace(out, **{group: replace(getattr(out, group), **changes)})
-    _check_samples(out, table, source, prefix)
+    return settings_of(validate(RenderTable, {} if table is None else table, source, prefix), source, prefix, base)
+
+
+def settings_of(
+    spec: RenderTable, source: str | Path, prefix: str = "render", base: RenderSettings | None = None
+) -> RenderSettings:
+    """The settings of a checked [render] table: the fields it sets over ``base`` (None: its style's defaults).
+
+    A camera table that sets distance or target_height without fill turns ``base``'s framing off. InputError
+    (naming ``source`` and the field under ``prefix``) when the sample count does not suit the anti-aliasing
+    method the table and ``base`` give together.
+    """
+    if base is None:
+        base = POINTS if spec.style == "points" else RenderSettings()
+    given = spec.model_fields_set
+    out = replace(base, **{k: _value(getattr(spec, k)) for k in given - set(GROUPS)})
+    for group in (g for g in GROUPS if g in given):
+        table = getattr(spec, group)
+        changes = {k: _value(getattr(table, k)) for k in table.model_fields_set}
+        if group == "camera" and {"distance", "target_height"} & table.model_fields_set:
+            changes["fill"] = None
+        out = replace(out, **{group: replace(getattr(out, group), **changes)})
+    _check_samples(out, given, source, prefix)
     return out
 
 
-def _framing(values: dict, changes: dict, source, where: str) -> None:
-    """fill decides the distance and the aim's height: not both in one table; either without fill turns it off."""
-    placed = sorted({"distance", "target_height"} & set(values))
-    if "fill" in values and placed:
-        raise InputError(source, f"{where}.fill", f"expected either fill or {' and '.join(placed)} (fill chooses "
-                         f"the distance and the target height), found both")  # fmt: skip
-    if placed:
-        changes["fill"] = None
+def _value(value: Any) -> Any:
+    """A table's value as the settings hold it: lists (colours, pairs of colours) as tuples."""
+    return tuple(_value(v) for v in value) if isinstance(value, list) else value
 
 
-def _check_samples(settings: RenderSettings, table: dict, source, prefix: str) -> None:
+def _check_samples(settings: RenderSettings, given: set[str], source: str | Path, prefix: str) -> None:
     """The sample count must suit the anti-aliasing method: a square grid to supersample, a power of two else."""
     n, method = settings.samples, settings.antialias
     allowed = GRID_SAMPLES if method == "supersample" else MSAA_SAMPLES
     if n and n not in allowed:
-        field = "samples" if "samples" in table else "antialias"
-        raise InputError(source, f"{prefix}.{field}", f"expected samples = 0 or one of {', '.join(map(str, allowed))} "
+        key = "samples" if "samples" in given else "antialias"
+        raise InputError(source, f"{prefix}.{key}", f"expected samples = 0 or one of {', '.join(map(str, allowed))} "
                          f"with antialias = {method!r}, found samples = {n}")  # fmt: skip

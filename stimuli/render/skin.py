@@ -1,9 +1,8 @@
 """A Figure's rigid parts merged into one vertex array per shading kind, posed per frame in numpy.
 
-A renderer pays a fixed cost for every draw (pyrender's Python bookkeeping, about 0.3 ms per primitive and pass
-on a CPU), so the 17 parts of an avatar drawn one by one cost more than their pixels. Merged, the whole
-figure is one draw per pass; each frame its vertices are moved here (one gather and one matrix product, about
-0.4 ms for the avatar's 4,800 vertices) and uploaded once. A part not seen in a frame collapses to a point,
+A renderer pays a fixed cost for every draw (pyrender's Python bookkeeping per primitive and pass), so the 17
+parts of an avatar drawn one by one cost more than their pixels. Merged, the whole figure is one draw per pass;
+each frame its vertices are moved here (one gather and one matrix product) and uploaded once. A part not seen in a frame collapses to a point,
 which draws nothing.
 """
 

@@ -1,5 +1,10 @@
-/* morphlab browser session (experiment/web): jsPsych 8 shows the protocol's pages, the server plans the trials
-   and stores every answer before the next page shows.
+/* morphlab browser session (experiment/web): jsPsych 8 shows the protocol's pages; its study (the backend) plans
+   the trials and stores every answer before the next page shows.
+
+   Two backends answer the same calls (start, begin, next, movie, answer, done, finish) with the same replies:
+   the server's API (session serve, below), or the one a page loaded before this script puts in
+   window.morphlabBackend (session-jatos.js: JATOS, session export-web), a function of this script's helpers.
+   Everything else (the pages, the movies' preloading and timing, the rating pages, the keys) is this script's.
 
    Safety: the page never builds markup from what a participant typed (answers are read from form fields, sent as
    JSON and put back with .value); the protocol's texts are escaped (esc) before they become markup. Every request
@@ -10,9 +15,9 @@
 (() => {
   const display = document.getElementById("ml-display");
   const banner = document.getElementById("ml-banner");
-  const params = Object.fromEntries(new URLSearchParams(window.location.search));
   const KEYS = { space: " ", return: "Enter", enter: "Enter" }; // PsychoPy key names -> jsPsych's
   let config = null;
+  let params = {}; // the link's query parameters
   let jsPsych = null;
 
   const esc = (text) =>
@@ -30,26 +35,20 @@
     }
   }
 
-  // One request until the server answers it: a lost connection, a 5xx or a 429 is tried again (the banner says
-  // so); another 4xx is the server's refusal.
-  async function request(path, options, read) {
+  // attempt() until it succeeds: a failure is tried again (the banner says the connection is lost), a Refusal is
+  // the study's answer and ends the tries.
+  async function persist(attempt) {
     let wait = 500;
     for (;;) {
-      let response = null;
       try {
-        response = await fetch(path, { cache: "no-store", credentials: "same-origin", ...options });
-        if (response.ok) {
-          const value = await read(response);
-          banner.hidden = true;
-          return value;
-        }
-      } catch (err) {
-        response = null; // the connection broke, also while the body was read
-      }
-      if (response && response.status < 500 && response.status !== 429 && response.status !== 408) {
+        const value = await attempt();
         banner.hidden = true;
-        const body = await response.json().catch(() => ({}));
-        throw new Refusal(response.status, body);
+        return value;
+      } catch (err) {
+        if (err instanceof Refusal) {
+          banner.hidden = true;
+          throw err;
+        }
       }
       banner.textContent = lost();
       banner.hidden = false;
@@ -58,13 +57,41 @@
     }
   }
 
-  const post = (path, body) =>
-    request(path, { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body) }, (r) => r.json());
+  // One request until the server answers it: a lost connection (also while the body is read), a 5xx, a 408 or a
+  // 429 is tried again; another 4xx is the server's refusal.
+  const request = (path, options, read) =>
+    persist(async () => {
+      const response = await fetch(path, { cache: "no-store", credentials: "same-origin", ...options });
+      if (response.ok) return read(response);
+      if (response.status < 500 && response.status !== 429 && response.status !== 408) {
+        throw new Refusal(response.status, await response.json().catch(() => ({})));
+      }
+      throw new Error(`HTTP ${response.status}`);
+    });
+
+  // session serve: the server plans, checks and stores (experiment/web/study.py)
+  function serverBackend() {
+    const post = (path) => (body) =>
+      request(path, { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body) }, (r) => r.json());
+    return {
+      start: async () => ({
+        config: await request("api/protocol", {}, (r) => r.json()),
+        params: Object.fromEntries(new URLSearchParams(window.location.search)),
+      }),
+      begin: post("api/begin"),
+      next: post("api/next"),
+      movie: post("api/movie"),
+      answer: post("api/answer"),
+      done: post("api/done"),
+      finish: async () => undefined,
+    };
+  }
+  const backend = (window.morphlabBackend ?? serverBackend)({ persist, request, Refusal, config: () => config });
 
   // Reports are sent one after the other, in the order given: a retried one never overtakes a later one.
   let queue = Promise.resolve();
-  function save(path, body) {
-    const sent = queue.then(() => post(path, body));
+  function save(kind, body) {
+    const sent = queue.then(() => backend[kind](body));
     queue = sent.catch(() => undefined);
     return sent;
   }
@@ -117,6 +144,7 @@
       browser_version: data.browser_version,
       os: data.os,
       mobile: data.mobile === true,
+      automated: navigator.webdriver === true, // a scripted browser (Playwright, Selenium): a simulated observer
       fullscreen: document.fullscreenElement != null,
     };
   }
@@ -127,6 +155,7 @@
       state.end = answer;
       state.finished = true;
       jsPsych.abortExperiment(endHtml(answer.text, answer.line));
+      backend.finish().catch(fatal);
       return;
     }
     if (answer.state === "new") {
@@ -139,7 +168,7 @@
   }
 
   function begin(extra) {
-    return post("api/begin", { params, run: state.run, environment: state.env, ...extra }).then(started);
+    return backend.begin({ params, run: state.run, environment: state.env, ...extra }).then(started);
   }
 
   function formHtml() {
@@ -208,7 +237,7 @@
       since: state.since,
       elapsed_s: (performance.now() - state.rest) / 1000,
     };
-    post("api/next", body).then((step) => {
+    backend.next(body).then((step) => {
       state.step = step;
       if (step.finished) {
         state.finished = true;
@@ -311,7 +340,7 @@
   function movieSent(done) {
     const trial = state.step.trial;
     const body = { participant: state.participant, seq: trial.seq, showing: newId(), ...state.timing };
-    save("api/movie", body).then(() => done(), fatal);
+    save("movie", body).then(() => done(), fatal);
   }
 
   // --- the rating page ---------------------------------------------------------------------------------------
@@ -375,7 +404,7 @@
           value,
           rt_s: (performance.now() - onset) / 1000,
         };
-        save("api/answer", body).catch(fatal);
+        save("answer", body).catch(fatal);
       }
       if (answered()) missing.hidden = true; // the warning clears once every required answer is given
     });
@@ -412,10 +441,10 @@
     const who = { participant: state.participant, seq: trial.seq };
     if (state.text !== (trial.text ?? "")) {
       const body = { ...who, answer: newId(), scale: "free_report", part: "whole", text: state.text, rt_s: state.textRt };
-      save("api/answer", body).catch(fatal);
+      save("answer", body).catch(fatal);
       trial.text = state.text;
     }
-    save("api/done", who).then(
+    save("done", who).then(
       () => {
         state.rated = true;
         if (!trial.practice) state.since += 1;
@@ -528,15 +557,16 @@
       type: jsPsychHtmlKeyboardResponse,
       stimulus: () => endHtml(state.end.end, state.end.line),
       choices: "NO_KEYS",
-      on_load: () => {
-        if (state.end.url) setTimeout(() => window.location.assign(state.end.url), 3000);
-      },
+      on_load: () =>
+        backend.finish().then(() => {
+          if (state.end.url) setTimeout(() => window.location.assign(state.end.url), 3000);
+        }, fatal),
     });
     return steps;
   }
 
   async function main() {
-    config = await request("api/protocol", {}, (r) => r.json());
+    ({ config, params } = await backend.start());
     document.title = config.name;
     document.body.style.background = config.colors.background;
     document.body.style.color = config.colors.foreground;

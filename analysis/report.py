@@ -23,7 +23,7 @@ from matplotlib.ticker import MaxNLocator
 
 from morphlab.analysis.engine import format_effect, format_p
 from morphlab.analysis.plan import FIGURE_METRICS, AnovaOutcome, MetricsOutcome, ModelOutcome, PlanResult
-from morphlab.analysis.plan.models import effects
+from morphlab.analysis.plan.models import ddf_name, effects
 from morphlab.responses import SCALE_POINTS
 
 SIMULATED = "SIMULATED DATA: these responses come from simulated observers (analysis/simulate.py), not from people."
@@ -155,7 +155,8 @@ def variance_rows(o: ModelOutcome) -> list[str]:
 
 
 def tests_text(o: ModelOutcome) -> list[str]:
-    """Each effect's test in APA style: F with Satterthwaite df (lmm) or the likelihood-ratio chi-square (clmm)."""
+    """Each effect's test in APA style: F with the fit's denominator df (lmm) or the likelihood-ratio chi-square
+    (clmm)."""
     if o.spec.model == "clmm":
         return [f"χ²({r.df}) = {r.chisq:.2f}, {format_p(r.p)}" for r in o.result.lrt.itertuples()]
     return [f"F({r.num_df:.0f}, {r.den_df:.2f}) = {r.F:.2f}, {format_p(r.p)}" for r in o.result.anova.itertuples()]
@@ -176,14 +177,14 @@ def model_text(o: ModelOutcome) -> str:
         lines.append(f"  paper: {o.spec.paper}")
     lines += [f"  warning: {w}" for w in r.warnings]
     if o.spec.model == "lmm":
-        lines.append("  type III F tests, Satterthwaite df:")
+        lines.append(f"  type III F tests, {ddf_name(r.ddf)} df:")
     else:
         lines.append("  likelihood-ratio tests (each term against the model without it):")
     tests = o.result.anova if o.spec.model == "lmm" else o.result.lrt
     lines += [f"    {e}: {t}" for e, t in zip(tests["effect"], tests_text(o), strict=True)]
     lines += ["  variance components:"] + [f"    {v}" for v in variance_rows(o)]
     if o.spec.model == "lmm":
-        lines.append("  estimated marginal means (SE, Satterthwaite df, 95% CI):")
+        lines.append(f"  estimated marginal means (SE, {ddf_name(r.ddf)} df, 95% CI):")
         lines += [
             f"    {m['effect']} {_levels_text(m, factors)}: {m['emmean']:.2f} (SE {m['se']:.3f}, df {m['df']:.1f}) "
             f"[{m['lower']:.2f}, {m['upper']:.2f}]"
@@ -603,12 +604,12 @@ def _model_section(o: ModelOutcome, png: bytes) -> str:
         parts.append(f"<p class='note' id='warnings-{sid}'>Fit: no warnings ({fine}).</p>")
     if o.spec.model == "lmm":
         parts += [
-            "<p><b>Type III F tests</b> (Satterthwaite denominator df)</p>",
+            f"<p><b>Type III F tests</b> ({ddf_name(r.ddf)} denominator df)</p>",
             _table(_tests_table(o), f"table-model-{sid}"),
             "<p><b>Variance components</b></p>",
             _table(r.variance.fillna(""), f"table-variance-{sid}"),
             _img(png, f"estimated marginal means of {sid}"),
-            "<p><b>Estimated marginal means</b> (95% CI, Satterthwaite df; averaged over the other factors with "
+            f"<p><b>Estimated marginal means</b> (95% CI, {ddf_name(r.ddf)} df; averaged over the other factors with "
             "equal weights)</p>",
             _table(o.emmeans.fillna(""), f"table-emmeans-{sid}"),
             "<p><b>Pairwise contrasts</b> of each factor's means (Holm-adjusted within the factor)</p>",

@@ -42,6 +42,7 @@ import platform
 import socket
 import sys
 import time
+import typing
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -435,8 +436,18 @@ def break_due(protocol: Protocol, since: int, elapsed_s: float) -> bool:
     return bool(every and since >= every) or bool(minutes and elapsed_s >= 60 * minutes)
 
 
+class Showing(typing.Protocol):
+    """What `screens` reads of a showing: a stored TrialRow, or a PlannedTrial (the browser study plans them)."""
+
+    @property
+    def block(self) -> str: ...
+
+    @property
+    def practice(self) -> bool: ...
+
+
 def screens(
-    protocol: Protocol, before: TrialRow | None, row: TrialRow, after: TrialRow | None, due: bool
+    protocol: Protocol, before: Showing | None, row: Showing, after: Showing | None, due: bool
 ) -> tuple[list[str], list[str]]:
     """The text screens around one showing: (before it, after it), as names for `screen_text`.
 

@@ -6,7 +6,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import pytest
+# one BLAS thread per process, set before numpy loads: the suite's matrices are small, and on a 2-core machine the
+# BLAS threads of one fit compete with those of the build workers and servers the tests start (a mixed-model test
+# took 26 s with them, 0.3 s without)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import pytest  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "mocap"

@@ -27,6 +27,8 @@ from morphlab.cli import main
 from morphlab.output import INDEX, LOCK
 from morphlab.resources import protocol_file
 
+pytestmark = pytest.mark.slow  # fuzzed analyses (not in the quick lane)
+
 # one analysis, one figure: fast enough for many examples
 PLAN = """
 [plan]

@@ -22,6 +22,8 @@ from morphlab.errors import InputError
 from morphlab.output import INDEX, from_spreadsheet
 from morphlab.resources import protocol_file
 
+pytestmark = pytest.mark.slow  # whole analyses run into folders (not in the quick lane)
+
 PLAN = protocol_file("paper_analysis.toml")
 
 

@@ -13,6 +13,8 @@ from morphlab.cli import main
 from morphlab.demo import demo_analysis
 from morphlab.resources import protocol_file
 
+pytestmark = pytest.mark.slow  # whole analyses from the command line (not in the quick lane)
+
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):

@@ -37,6 +37,8 @@ from morphlab.experiment.database import SessionDB
 from morphlab.output import INDEX, LOCK
 from morphlab.resources import protocol_file
 
+pytestmark = pytest.mark.slow  # whole analyses run over many files (not in the quick lane)
+
 METHODS = ["pca", "hstmm-continuous", "hstmm-constant", "hstmm-continuous-notw", "hstmm-constant-notw"]  # not sorted
 GROUPS = ["naive", "expert"]
 PLAN = f"""

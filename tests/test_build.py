@@ -21,6 +21,8 @@ from morphlab.stimuli.render.build import build_set
 from morphlab.stimuli.render.protocol import read_set_protocol
 from tests.writers_support import SET_PROTOCOL_TEMPLATE as PROTOCOL
 
+pytestmark = pytest.mark.slow  # stimulus sets built with the renderer (not in the quick lane)
+
 KEYS = {"id", "block", "method", "file", "sha256", "content_hash", "fps", "frames", "duration_s", "width", "height",
         "schedule", "sources", "render", "renderer", "metrics"}  # fmt: skip
 

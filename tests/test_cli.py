@@ -48,6 +48,7 @@ def test_help_says_what_and_shows_an_example(argv, capsys):
     assert "example: morphlab" in capsys.readouterr().out
 
 
+@pytest.mark.slow  # the whole demo, movies included
 def test_demo_runs_the_chain_and_its_bvh_loads_back(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path)]) == 0
     walk = builtin_prototypes()["walk"]

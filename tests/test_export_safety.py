@@ -22,6 +22,8 @@ from morphlab.experiment.export import wide_names
 from morphlab.output import from_spreadsheet
 from morphlab.resources import protocol_file
 
+pytestmark = pytest.mark.slow  # writers run on hostile paths (not in the quick lane)
+
 PROTOCOL = protocol_file("session_demo.toml")
 FIELDS = ("group", "martial_arts", "martial_arts_years", "age", "sex", "vision")
 STIMULI = (("loco_walk", "prototype"), ("loco_limp", "prototype"), ("loco_pca", "pca"))

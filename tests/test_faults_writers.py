@@ -29,6 +29,8 @@ from morphlab.output import INDEX, is_complete
 from tests.session_harness import Events, xdisplay  # noqa: F401  (a fixture)
 from tests.writers_support import MORPHLAB, SET_IDS, check_outcome, db_rows, run_main, write_inputs
 
+pytestmark = pytest.mark.slow  # SIGKILL fault injection of every writer (not in the quick lane)
+
 LONG_SET = "duration = 0.25"  # the set protocol's movie length, made longer for the kill test
 
 

@@ -24,6 +24,8 @@ from packaging.utils import canonicalize_name
 from morphlab import extras
 from morphlab.extras import MissingExtra
 
+pytestmark = pytest.mark.slow  # virtual environments built (not in the quick lane)
+
 REPO = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))["project"]
 # import names of packages in each extra that must not import in the install without extras

@@ -15,6 +15,8 @@ from tests.test_io_asfamc import TOY_AMC, TOY_ASF
 from tests.test_io_bvh import ODD_BVH
 from tests.test_io_variants import figure_bvh
 
+pytestmark = pytest.mark.slow  # fuzzed motion files (not in the quick lane)
+
 # any channel order and position channels; a CRLF file with a byte-order mark, a root without positions,
 # a joint without channels and scientific notation
 BVH_BASES = [

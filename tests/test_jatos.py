@@ -34,6 +34,8 @@ from tests.session_harness import REPO
 from tests.stimset import make_set
 from tests.web_harness import DEMO, DEMO_IDS, INFO, TEXTS, ApiParticipant, count, stored_answers, value
 
+pytestmark = pytest.mark.slow  # exported studies run in Chromium and imported (not in the quick lane)
+
 if not vendor.DEFAULT_NPM.joinpath("node_modules", "jspsych").is_dir():
     pytest.skip(f"jsPsych not installed in {vendor.DEFAULT_NPM} (run scripts/setup.sh)", allow_module_level=True)
 

@@ -18,6 +18,8 @@ from morphlab.errors import InputError
 from morphlab.resources import protocol_file
 from tests.stimset import PAPER_IDS, make_set
 
+pytestmark = pytest.mark.slow  # stimulus sets built with metrics (not in the quick lane)
+
 
 @pytest.fixture(scope="module")
 def study():

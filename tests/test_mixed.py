@@ -145,6 +145,13 @@ def lmm_values(m, emm_specs) -> dict:
     }
     for _, r in m.anova.iterrows():
         out.update({("anova", r.effect, q): r[c] for q, c in names.items()})
+    out.update(emm_values(m, emm_specs))
+    return out
+
+
+def emm_values(m, emm_specs) -> dict:
+    """Our emmeans and pairwise contrasts (Tukey and Holm) of a fit, keyed as the reference CSVs key R's."""
+    out = {}
     for spec in emm_specs:
         specs, by = spec_parts(spec)
         names = {"emmean": "emmean", "SE": "se", "df": "df", "lower.CL": "lower", "upper.CL": "upper"}
@@ -263,6 +270,7 @@ def r_ready(packages: tuple[str, ...] = ("lme4", "lmerTest", "emmeans", "ordinal
     return None
 
 
+@pytest.mark.slow  # R refits every design
 def test_reference_script_reproduces_the_stored_values(tmp_path):
     """Where R is installed, make_reference.R re-run on the stored designs gives the stored reference values."""
     reason = r_ready()

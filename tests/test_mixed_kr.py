@@ -36,7 +36,7 @@ import morphlab.analysis as ma
 from morphlab.analysis.mixed import design as ds
 from morphlab.analysis.mixed.satterthwaite import type3_contrasts
 from morphlab.errors import InputError
-from tests.test_mixed import r_ready
+from tests.test_mixed import emm_values, load, r_ready
 
 DATA = Path(__file__).parent / "data" / "mixed"
 DESIGNS = pd.read_csv(DATA / "designs.csv", keep_default_na=False).set_index("name")
@@ -72,15 +72,6 @@ KR_TOL = {
 }
 
 
-def load(name: str) -> pd.DataFrame:
-    return pd.read_csv(DATA / f"{name}.csv")
-
-
-def spec_parts(spec: str) -> tuple[list[str], list[str]]:
-    specs, _, by = spec.partition("|")
-    return specs.split(":"), by.split(":") if by else []
-
-
 @cache
 def fit_kr(name: str):
     d = DESIGNS.loc[name]
@@ -103,19 +94,7 @@ def kr_values(m, emm_specs) -> dict:
     for label, L in type3_contrasts(m.model).items():
         test = kr.f_test(L, m.model.beta)
         out["kr", label, "F.scaling"], out["kr", label, "FstatU"] = test.F / test.wald, test.wald
-    for spec in emm_specs:
-        specs, by = spec_parts(spec)
-        names = {"emmean": "emmean", "SE": "se", "df": "df", "lower.CL": "lower", "upper.CL": "upper"}
-        for _, r in ma.emmeans(m, specs, by=by or None).iterrows():
-            key = spec + "|" + ",".join(f"{f}={r[f]}" for f in specs + by)
-            out.update({("emmeans", key, q): r[c] for q, c in names.items()})
-        for adjust in ("tukey", "holm"):
-            for _, r in ma.emm_contrasts(m, specs, by=by or None, adjust=adjust).iterrows():
-                key = spec + "|" + ",".join(f"{f}={r[f]}" for f in by) + "|" + r.contrast
-                if adjust == "tukey":
-                    names = {"estimate": "estimate", "SE": "se", "df": "df", "t.ratio": "t"}
-                    out.update({("contrast", key, q): r[c] for q, c in names.items()})
-                out["contrast", key, f"p.{adjust}"] = r.p
+    out.update(emm_values(m, emm_specs))
     return out
 
 

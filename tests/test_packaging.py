@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # wheels built and every module imported in its own interpreter (not in the quick lane)
+
 REPO = Path(__file__).resolve().parents[1]
 # where each installed package's source lives in the checkout (pyproject.toml's package-dir)
 SOURCES = {

@@ -134,6 +134,24 @@ def test_the_plan_lmm_is_a_direct_lmm_fit_of_every_rating_row(data, res):
     assert len(res.anovas[0].cells) == 15 * 3
 
 
+def test_the_plan_lmm_with_kenward_roger_df_is_the_direct_fit(tmp_path, data):
+    """ddf = "kenward-roger" gives the F tests, means and contrasts of lmm(..., ddf="kenward-roger") (checked
+    against pbkrtest in test_mixed_kr.py), and the reports name the method."""
+    res = run_plan(read_plan(_edit(tmp_path, LMM_ID, LMM_ID + 'ddf = "kenward-roger"\n')), data, "responses.csv")
+    o = {m.spec.id: m for m in res.models}["naturalness_lmm"]
+    rows = model_rows(data, "naturalness", {"method": list(METHODS), "group": GROUPS})
+    fit = direct(ma.lmm, rows, fixed="method * group", ddf="kenward-roger")
+    for table in ("anova", "fixed"):
+        pd.testing.assert_frame_equal(getattr(o.result, table), getattr(fit, table))
+    satterthwaite = direct(ma.lmm, rows, fixed="method * group")
+    assert not np.allclose(o.result.anova["den_df"], satterthwaite.anova["den_df"])  # the option took effect
+    mine = o.emmeans[o.emmeans["effect"] == "method"].dropna(axis=1).drop(columns="effect").reset_index(drop=True)
+    pd.testing.assert_frame_equal(mine, ma.emmeans(fit, "method"))
+    text = report.text_report(res)
+    assert "type III F tests, Kenward-Roger df:" in text and "marginal means (SE, Kenward-Roger df, 95% CI)" in text
+    assert "Kenward-Roger denominator df" in report.html_report(res)
+
+
 def test_the_plan_lmm_with_slopes_and_ml_is_the_direct_fit(data, res):
     o = {m.spec.id: m for m in res.models}["skill_lmm"]
     rows = model_rows(data, "skill", {"method": list(METHODS), "part": PARTS})
@@ -256,6 +274,24 @@ BAD_FIELDS = [
     ),
     (CLMM_ID, CLMM_ID + "reml = false\n", "anova[2] (naturalness_clmm).reml", "expected reml only with model = 'lmm'"),
     (LMM_ID, LMM_ID + 'link = "probit"\n', "anova[1] (naturalness_lmm).link", "expected link only with model = 'clmm'"),
+    (
+        CLMM_ID,
+        CLMM_ID + 'ddf = "kenward-roger"\n',
+        "anova[2] (naturalness_clmm).ddf",
+        "expected ddf only with model = 'lmm'",
+    ),
+    (
+        LMM_ID,
+        LMM_ID + 'ddf = "kr"\n',
+        "anova[1] (naturalness_lmm).ddf",
+        "expected one of satterthwaite, kenward-roger, found 'kr'",
+    ),
+    (
+        "reml = false",
+        'reml = false\nddf = "kenward-roger"',
+        "anova[3] (skill_lmm).ddf",
+        "expected reml = true with ddf = 'kenward-roger'",
+    ),
     (
         'link = "logit"',
         'link = "cauchit"',

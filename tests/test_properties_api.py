@@ -22,6 +22,8 @@ from morphlab.stimuli.io.bvh import read_bvh, write_bvh
 from morphlab.stimuli.io.load import load_motion
 from morphlab.stimuli.physics.validate import Validation, validate
 
+pytestmark = pytest.mark.slow  # property-based runs of the API (not in the quick lane)
+
 SETTINGS = settings(
     max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture], derandomize=True
 )

@@ -24,6 +24,8 @@ from morphlab.stimuli.core.ops import trim
 from morphlab.stimuli.example import builtin_prototypes
 from morphlab.stimuli.io.bvh import read_bvh, write_bvh
 
+pytestmark = pytest.mark.slow  # property-based runs of the commands (not in the quick lane)
+
 SETTINGS = settings(
     max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture], derandomize=True
 )

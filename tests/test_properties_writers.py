@@ -40,6 +40,8 @@ from tests.writers_support import (
     write_inputs,
 )
 
+pytestmark = pytest.mark.slow  # property-based runs of the writers (not in the quick lane)
+
 TALLY = Tally()
 FAILURES: dict[str, list[str]] = {}
 

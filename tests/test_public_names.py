@@ -12,6 +12,8 @@ import pytest
 
 import morphlab.stimuli as ms
 
+pytestmark = pytest.mark.slow  # fresh interpreters importing in every order (not in the quick lane)
+
 # argv: the order (a JSON list of ["name", x] / ["module", x] steps) and the table; all checks after all steps
 SCRIPT = r"""
 import importlib, json, sys, types

@@ -18,6 +18,8 @@ from PIL import Image
 from morphlab.experiment.screens.layout import layout
 from tests.session_harness import REPO, xdisplay  # noqa: F401  (a fixture)
 
+pytestmark = pytest.mark.slow  # rating pages in PsychoPy windows (not in the quick lane)
+
 PAPER = REPO / "protocols" / "session_paper.toml"
 
 PAGE = """

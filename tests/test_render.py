@@ -22,6 +22,8 @@ from morphlab.stimuli.render.renderer import MovieRenderer, RenderContext
 from morphlab.stimuli.render.settings import read_render_settings
 from morphlab.stimuli.render.skin import skins
 
+pytestmark = pytest.mark.slow  # movies rendered and encoded (not in the quick lane)
+
 W, H = 160, 120
 FRONT = {"camera": {"mode": "fixed", "reference": "world", "azimuth": 0, "elevation": 5, "distance": 4.0,
                     "target_height": 0.9, "fov": 40}}  # fmt: skip

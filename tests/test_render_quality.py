@@ -14,6 +14,8 @@ from morphlab.stimuli.render.movie import figure_for
 from morphlab.stimuli.render.renderer import MovieRenderer, antialiasing, box_downsample
 from morphlab.stimuli.render.settings import read_render_settings
 
+pytestmark = pytest.mark.slow  # frames rendered with and without anti-aliasing (not in the quick lane)
+
 W, H = 160, 120
 # the figure against a plain background: its silhouette is every edge there is
 PLAIN = {"floor": {"pattern": "none"}, "light": {"shadows": False}}

@@ -11,6 +11,8 @@ from morphlab.analysis.run import analyze
 from morphlab.analysis.simulate import simulate_study, write_study
 from morphlab.resources import protocol_file
 
+pytestmark = pytest.mark.slow  # reports rendered in Chromium (not in the quick lane)
+
 PAPER_PLAN = protocol_file("paper_analysis.toml")
 
 CHROMIUM = Path("/usr/bin/chromium")

@@ -15,6 +15,8 @@ import pytest
 from morphlab.stimuli.example import builtin_prototypes
 from morphlab.stimuli.io.bvh import write_bvh
 
+pytestmark = pytest.mark.slow  # builds killed and resumed (not in the quick lane)
+
 MORPHLAB = Path(sys.executable).parent / "morphlab"
 
 

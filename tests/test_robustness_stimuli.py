@@ -24,6 +24,8 @@ from morphlab.stimuli.io.bvh import format_bvh, read_bvh, write_bvh
 from morphlab.stimuli.io.load import load_motion
 from morphlab.stimuli.physics.validate import validate
 
+pytestmark = pytest.mark.slow  # morphs and renders of hostile inputs (not in the quick lane)
+
 
 @pytest.fixture(scope="module")
 def walks(tmp_path_factory):

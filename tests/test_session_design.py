@@ -21,6 +21,8 @@ from tests.session_harness import REPO, display, session_command, xdisplay  # no
 from tests.stimset import PAPER_IDS, make_set
 from tests.test_session_orders import INFO, LATIN, _protocol
 
+pytestmark = pytest.mark.slow  # sessions in PsychoPy windows (not in the quick lane)
+
 PAPER = REPO / "protocols" / "session_paper.toml"
 DEMO = REPO / "protocols" / "session_demo.toml"
 KATA = [t for t in PAPER_IDS if t[1] == "kata"]

@@ -15,6 +15,8 @@ from morphlab.experiment import participant as pt
 from morphlab.experiment.protocol import read_protocol
 from tests.session_harness import REPO, xdisplay  # noqa: F401  (a fixture)
 
+pytestmark = pytest.mark.slow  # PsychoPy dialogs under Xvfb (not in the quick lane)
+
 PAPER = REPO / "protocols" / "session_paper.toml"
 HINT = "one to three capital letters then two to four digits, e.g. P07"
 

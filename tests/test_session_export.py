@@ -36,6 +36,8 @@ from tests.session_harness import REPO, session_command, xdisplay  # noqa: F401 
 from tests.stimset import PAPER_IDS, make_set
 from tests.test_export_safety import FIELDS, _one_line, _tree, make_db
 
+pytestmark = pytest.mark.slow  # real sessions run and exported (not in the quick lane)
+
 IDS = ("loco_walk", "loco_limp", "loco_pca")
 END_SCALE = """
 [[blocks.scales]]

@@ -11,6 +11,7 @@ import sqlite3
 import time
 
 import numpy as np
+import pytest
 
 from morphlab.experiment.protocol import read_protocol
 from tests.session_harness import (
@@ -24,6 +25,8 @@ from tests.session_harness import (
 )
 from tests.stimset import make_set
 from tests.test_session_window import _start, _trials
+
+pytestmark = pytest.mark.slow  # sessions killed mid-run (not in the quick lane)
 
 PAPER = REPO / "protocols" / "session_paper.toml"
 KILLS = 20

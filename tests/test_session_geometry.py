@@ -30,6 +30,8 @@ from morphlab.experiment.screens.layout import DESIGN_WIDTH, MARGIN, QUESTION, T
 from tests.session_harness import REPO, Events, session_command, xdisplay  # noqa: F401  (a fixture)
 from tests.stimset import make_set
 
+pytestmark = pytest.mark.slow  # sessions in PsychoPy windows (not in the quick lane)
+
 DEMO = REPO / "protocols" / "session_demo.toml"
 PAPER = REPO / "protocols" / "session_paper.toml"
 SHOTS = Path("/tmp/morphlab_geometry_shots")  # the rating pages, to look at

@@ -32,6 +32,8 @@ from tests.session_harness import REPO, display, session_command, xdisplay  # no
 from tests.stimset import PAPER_IDS, make_set
 from tests.test_faults_writers import fill, tmpfs  # noqa: F401  (a fixture)
 
+pytestmark = pytest.mark.slow  # real sessions run and merged (not in the quick lane)
+
 DEMO = REPO / "protocols" / "session_demo.toml"
 LOCO = [t for t in PAPER_IDS if t[1] == "locomotion"]
 SKIP = ("id", "session", "origin")  # renumbered (id: events and history), or set by the merge

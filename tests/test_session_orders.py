@@ -29,6 +29,8 @@ from morphlab.manifest import read_set
 from tests.session_harness import REPO, Events, Input, display, session_command, xdisplay  # noqa: F401  (fixtures)
 from tests.stimset import PAPER_IDS, make_set
 
+pytestmark = pytest.mark.slow  # sessions in PsychoPy windows (not in the quick lane)
+
 PAPER = REPO / "protocols" / "session_paper.toml"
 DEMO = REPO / "protocols" / "session_demo.toml"
 INFO = ["group=naive", "martial_arts=no", "martial_arts_years=0", "age=30", "sex=female", "vision=normal"]

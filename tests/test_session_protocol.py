@@ -23,7 +23,8 @@ from tests.stimset import PAPER_IDS, make_set
 PAPER = REPO / "protocols" / "session_paper.toml"
 INFO = ["group=naive", "martial_arts=no", "martial_arts_years=0", "age=30", "sex=female", "vision=normal"]
 
-pytestmark = pytest.mark.usefixtures("display")  # prepare() begins sessions only where a window can open
+# sessions prepared in PsychoPy windows (not in the quick lane); prepare() begins sessions only where a window can open
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("display")]
 
 
 @pytest.fixture(scope="module")

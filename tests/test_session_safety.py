@@ -32,7 +32,8 @@ INFO = ["group=naive", "martial_arts=no", "martial_arts_years=0", "age=30", "sex
 LOCO = [t for t in PAPER_IDS if t[1] == "locomotion"]
 NO_DISPLAY = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
 
-pytestmark = pytest.mark.usefixtures("display")  # prepare() begins sessions only where a window can open
+# sessions in PsychoPy windows (not in the quick lane); prepare() begins sessions only where a window can open
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("display")]
 
 
 @pytest.fixture(scope="module")

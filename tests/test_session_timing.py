@@ -30,6 +30,8 @@ from tests.session_harness import (
 from tests.stimset import PAPER_IDS, make_set
 from tests.test_session_window import _start, _trials
 
+pytestmark = pytest.mark.slow  # movies played in PsychoPy windows (not in the quick lane)
+
 DEMO = REPO / "protocols" / "session_demo.toml"
 LOCO = [t for t in PAPER_IDS if t[1] == "locomotion"]
 INFO = [f"--info={kv}" for kv in ("group=naive", "martial_arts=no", "martial_arts_years=0", "age=30")]

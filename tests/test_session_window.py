@@ -33,6 +33,8 @@ from tests.session_harness import (
 )
 from tests.stimset import PAPER_IDS, make_set
 
+pytestmark = pytest.mark.slow  # PsychoPy windows under Xvfb (not in the quick lane)
+
 PAPER = REPO / "protocols" / "session_paper.toml"
 TEXTS = {
     1: 'Füße, "gleiten"\nArme: äöü',  # xdotool types umlauts lower-case only

@@ -24,6 +24,8 @@ from morphlab.output import INDEX, LOCK
 from morphlab.stimuli import builtin_prototypes, write_bvh
 from morphlab.stimuli.core.ops import trim
 
+pytestmark = pytest.mark.slow  # stimulus sets built and rebuilt (not in the quick lane)
+
 PROTOCOL = """
 [morph]
 prototypes = ["walk.bvh", "limp.bvh"]

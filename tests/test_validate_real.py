@@ -34,6 +34,8 @@ from morphlab.stimuli.io.load import load_motion
 from morphlab.stimuli.physics.validate import METRICS, validate
 from tests.synthetic import chain_skeleton, smooth_motion
 
+pytestmark = pytest.mark.slow  # real motion capture morphed and validated (not in the quick lane)
+
 CMU = ("135_04", "135_05", "135_06", "135_07", "135_09", "135_10", "135_11")
 
 

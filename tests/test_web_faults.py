@@ -28,6 +28,8 @@ from tests.web_harness import (
     lost_and_duplicated,
 )
 
+pytestmark = pytest.mark.slow  # a server killed while participants answer (not in the quick lane)
+
 pytest.importorskip("starlette")
 pytest.importorskip("httpx")
 if not vendor.DEFAULT_NPM.joinpath("node_modules", "jspsych").is_dir():

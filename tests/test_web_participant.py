@@ -30,6 +30,8 @@ from tests.stimset import make_set
 from tests.web_browser import BrowserParticipant, chromium
 from tests.web_harness import DEMO, DEMO_IDS, INFO, ApiParticipant, Server, count, free_port, http_post, stored_answers
 
+pytestmark = pytest.mark.slow  # headless Chromium sessions (not in the quick lane)
+
 pytest.importorskip("playwright.sync_api")
 pytest.importorskip("httpx")
 if not vendor.DEFAULT_NPM.joinpath("node_modules", "jspsych").is_dir():

@@ -38,6 +38,8 @@ from tests.web_harness import (
 starlette = pytest.importorskip("starlette")
 from starlette.testclient import TestClient  # noqa: E402
 
+pytestmark = pytest.mark.slow  # a real server, browsers and kills (not in the quick lane)
+
 if not vendor.DEFAULT_NPM.joinpath("node_modules", "jspsych").is_dir():
     pytest.skip(f"jsPsych not installed in {vendor.DEFAULT_NPM} (run scripts/setup.sh)", allow_module_level=True)
 

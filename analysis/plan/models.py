@@ -22,6 +22,12 @@ from morphlab.analysis.plan.results import ModelOutcome
 from morphlab.analysis.plan.spec import ModelSpec, Plan
 
 CONTRAST_ADJUST = "holm"  # the pairwise contrasts of each factor's marginal means
+DDF_NAMES = {"satterthwaite": "Satterthwaite", "kenward-roger": "Kenward-Roger"}  # as reports name them
+
+
+def ddf_name(ddf: str) -> str:
+    """The name of a denominator df method (`morphlab.analysis.mixed.lmm.DDF`) as a report writes it."""
+    return DDF_NAMES[ddf]
 
 
 def effects(spec: ModelSpec) -> list[str]:
@@ -47,7 +53,7 @@ def fit_model(spec: ModelSpec, plan: Plan, rows: pd.DataFrame, source: str) -> M
     Returns
     -------
     ModelOutcome
-        The lmm fit (`morphlab.analysis.lmm`) with its marginal means (95% CIs, Satterthwaite df) per effect and
+        The lmm fit (`morphlab.analysis.lmm`) with its marginal means (95% CIs, the fit's df) per effect and
         the Holm-adjusted pairwise contrasts of each factor's means, or the clmm fit (`morphlab.analysis.clmm`:
         likelihood-ratio tests, thresholds, cell probabilities).
     """
@@ -62,7 +68,7 @@ def fit_model(spec: ModelSpec, plan: Plan, rows: pd.DataFrame, source: str) -> M
         warnings.simplefilter("ignore", MixedModelWarning)
         if spec.model == "clmm":
             return ModelOutcome(spec=spec, result=clmm(rows, link=spec.link, **common), rows=rows)
-        result = lmm(rows, slopes=spec.slopes, reml=spec.reml, **common)
+        result = lmm(rows, slopes=spec.slopes, reml=spec.reml, ddf=spec.ddf, **common)
     means = pd.concat([emmeans(result, e).assign(effect=e) for e in effects(spec)], ignore_index=True)
     pairs = pd.concat(
         [emm_contrasts(result, f, adjust=CONTRAST_ADJUST).assign(effect=f) for f in spec.factors], ignore_index=True
@@ -88,7 +94,7 @@ def fit_row(o: ModelOutcome) -> dict:
         "scale": o.spec.scale,
         "estimation": ("REML" if r.reml else "ML") if lmm_fit else r.method,
         "link": "" if lmm_fit else r.link,
-        "den_df": "Satterthwaite" if lmm_fit else "",
+        "den_df": ddf_name(r.ddf) if lmm_fit else "",
         "n_obs": r.n_obs,
         **{f"n_{group}": n for group, n in r.n_groups.items()},
         "loglik": r.loglik,

@@ -40,7 +40,8 @@ class ModelSpec:
 
     Fixed effects: the within and between factors, fully crossed (sum-to-zero contrasts); random intercepts of
     the plan's subject and of `stimulus`, and (lmm) by-subject random slopes of the within factors in `slopes`.
-    `reml` applies to "lmm", `link` ("logit" or "probit") to "clmm".
+    `reml` and `ddf` (the denominator df: "satterthwaite" or "kenward-roger") apply to "lmm", `link` ("logit" or
+    "probit") to "clmm".
     """
 
     id: str
@@ -53,6 +54,7 @@ class ModelSpec:
     between: tuple[str, ...] = ()
     slopes: tuple[str, ...] = ()
     reml: bool = True
+    ddf: str = "satterthwaite"
     link: str = "logit"
     paper: str = ""
     where: str = ""
@@ -220,6 +222,7 @@ def _model(a: AnovaTable, where: str) -> ModelSpec:
         between=tuple(a.between),
         slopes=tuple(a.slopes),
         reml=True if a.reml is None else a.reml,
+        ddf=a.ddf or "satterthwaite",
         link=a.link or "logit",
         paper=a.paper,
         where=where,

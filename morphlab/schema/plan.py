@@ -14,6 +14,7 @@ from typing import Annotated
 from pydantic import Field, model_validator
 
 from morphlab.analysis.mixed.clmm import LINKS
+from morphlab.analysis.mixed.lmm import DDF
 from morphlab.analysis.posthoc import PADJUST
 from morphlab.schema.core import ArrayOfTables, Distinct, Expect, Names, OneOf, Table, Text, fail
 
@@ -31,7 +32,7 @@ UNKNOWN_LEVELS = ("error", "drop", "keep")  # [plan].unknown_levels: what a leve
 RULE_LEVELS = ("row", "participant")  # exclude.rules[i].level: a matching row leaves out itself, or its participant
 MAX_FACTORS = 2  # within and between factors of one analysis, each
 MODELS = ("anova", "lmm", "clmm")  # [[anova]].model: ANOVA of cell means, linear or cumulative-link mixed model
-MIXED_OPTIONS = {"stimulus": ("lmm", "clmm"), "slopes": ("lmm",), "reml": ("lmm",), "link": ("clmm",)}
+MIXED_OPTIONS = {"stimulus": ("lmm", "clmm"), "slopes": ("lmm",), "reml": ("lmm",), "ddf": ("lmm",), "link": ("clmm",)}
 # a cell value an exclusion rule matches
 Value = Annotated[Text | int | float, Expect("a value (non-empty text or a number)")]
 
@@ -66,6 +67,10 @@ class AnovaTable(Table):
     )
     slopes: Names = Field([], description="lmm: within factors with by-participant random slopes")
     reml: bool | None = Field(None, description="lmm: REML (default true) or maximum likelihood (false)")
+    ddf: Annotated[str, OneOf(DDF)] | None = Field(
+        None,
+        description="lmm: the denominator df of its F tests and means (default satterthwaite; kenward-roger: REML)",
+    )
     link: Annotated[str, OneOf(LINKS)] | None = Field(None, description="clmm: the link function (default logit)")
     paper: str = Field("", description="what the paper printed, shown next to the result")
 
@@ -90,6 +95,11 @@ class AnovaTable(Table):
             fail(f'expected the stimulus column of the {self.model} (stimulus = "stimulus"), found none', "stimulus")
         if self.stimulus in (*self.within, *self.between):
             fail(f"expected a random factor, found {self.stimulus!r}, which is also a fixed factor", "stimulus")
+        if self.ddf == "kenward-roger" and self.reml is False:
+            fail(
+                "expected reml = true with ddf = 'kenward-roger' (Kenward-Roger's df are of REML fits), found false",
+                "ddf",
+            )
         for i, slope in enumerate(self.slopes):
             if slope not in self.within:
                 fail(f"expected a within factor ({', '.join(self.within) or 'none'}), found {slope!r}", "slopes", i)

@@ -5,11 +5,11 @@
     width = 640                # pixels, even (H.264 yuv420p)
     height = 480
     fps = 60                   # movie frame rate, 1 .. 1000 Hz; the motion is resampled to it (core.ops)
-    format = "mp4"             # "mp4" (H.264, yuv420p, constant rate, no audio) or "png" (a folder of frames)
+    format = "mp4"             # "mp4" (H.264, yuv420p, constant rate, no audio) or "png" (a folder of frames:
+                               # `stimuli render` only; a set is built to be shown, in mp4)
     crf = 18                   # H.264 quality (0 lossless .. 51)
     preset = "superfast"       # x264 speed/size trade-off (about the same quality at a given crf; slower:
-                               # smaller files). 640x480: 6 ms of CPU per frame against veryfast's 8, PSNR to the
-                               # rendered frames 39.8 against 38.5 dB, files 1.6x larger
+                               # smaller files; benchmarks/bench_render.py times the encoder)
     platform = "egl"           # "egl" or "osmesa" (render/platform.py)
     samples = 4                # anti-aliasing samples per pixel: 0 (off), 2, 4, 8 or 16 (MSAA, "auto"); 4, 9 or
                                # 16 (supersampling: a 2x2, 3x3 or 4x4 grid)

@@ -273,7 +273,8 @@ def test_a_schema_1_database_is_brought_up_to_date(tmp_path):
         for col in added:
             con.execute(f"ALTER TABLE {table} DROP COLUMN {col}")
     con.execute("DROP TABLE answer_history")
-    con.execute("UPDATE meta SET value = '1'")
+    con.execute("UPDATE meta SET value = '1' WHERE key = 'schema'")
+    con.execute("DELETE FROM meta WHERE key = 'responses_format'")  # a first-schema database stored no format
     con.commit()
     con.close()
     store = SessionDB(db, ("group",))

@@ -380,8 +380,8 @@ def _flag_table(parts: list[pd.DataFrame]) -> pd.DataFrame:
     return table.astype({"repetition": "int64", "trial": "Int64"})
 
 
-def _numbers(frame: pd.DataFrame, rule: ExcludeRule, plan: Plan) -> np.ndarray:
-    """A rule's column as floats (NaN where empty); InputError naming the rule when a cell is no number."""
+def _numbers(frame: pd.DataFrame, rule: ExcludeRule, plan: Plan | None) -> np.ndarray:
+    """A rule's column as floats (NaN where empty); InputError naming the rule (and plan) when a cell is no number."""
     col = frame[rule.column]
     if pd.api.types.is_numeric_dtype(col) and not pd.api.types.is_bool_dtype(col):
         return col.astype("Float64").to_numpy(dtype=float, na_value=np.nan)
@@ -392,7 +392,7 @@ def _numbers(frame: pd.DataFrame, rule: ExcludeRule, plan: Plan) -> np.ndarray:
         first = frame.iloc[bad[0]]
         field = "below" if rule.below is not None else "above"
         raise InputError(
-            plan.source,
+            plan.source if plan else "plan",
             f"{rule.where}.{field}",
             f"expected a column of numbers for {field}, found {text.iloc[bad[0]]!r} in column {rule.column!r} "
             f"(participant {first['participant']}, trial {first['trial']}) and {len(bad) - 1} more such cell(s)",
@@ -432,7 +432,7 @@ def _matches(rule: ExcludeRule, frame: pd.DataFrame, plan: Plan | None = None) -
                 f"{rule.where}.equals",
                 f"expected numbers: column {rule.column!r} holds numbers, found {words[0]!r}",
             )
-        targets = [float(v) if not isinstance(v, str) else _number(v) for v in rule.equals]
+        targets = [float(v) for v in rule.equals]  # each string a number: checked above
         return np.isin(col.astype("Float64").to_numpy(dtype=float, na_value=np.nan), targets)
     text = col.fillna("").astype(str).str.strip()
     return text.isin([v if isinstance(v, str) else f"{v:g}" for v in rule.equals]).to_numpy(dtype=bool)

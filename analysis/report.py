@@ -14,7 +14,9 @@ import html
 import io
 import itertools
 import textwrap
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -24,6 +26,7 @@ from matplotlib.ticker import MaxNLocator
 from morphlab.analysis.engine import format_effect, format_p
 from morphlab.analysis.plan import FIGURE_METRICS, AnovaOutcome, MetricsOutcome, ModelOutcome, PlanResult
 from morphlab.analysis.plan.models import ddf_name, effects
+from morphlab.analysis.plan.results import ClmmOutcome, LmmOutcome
 from morphlab.responses import SCALE_POINTS
 
 SIMULATED = "SIMULATED DATA: these responses come from simulated observers (analysis/simulate.py), not from people."
@@ -72,6 +75,12 @@ def repetition_text(res: PlanResult) -> str:
     )
 
 
+def _rows(frame: pd.DataFrame) -> Iterator[Any]:
+    """The rows of a result table as named tuples (`DataFrame.itertuples`). Typed Any: a field's type is its
+    column's, which the table's contract fixes and the checker cannot see (pandas-stubs gives any scalar)."""
+    return frame.itertuples()
+
+
 def _run_text(run) -> str:
     return f"run {run.run_id}, started {run.started}" if run is not None else ""
 
@@ -114,7 +123,7 @@ def anova_text(o: AnovaOutcome) -> str:
     lines += [
         f"    {' / '.join(str(getattr(r, f)) for f in factors)}: M = {r.mean:.2f}, SD = {_r(r.sd)}, n = {r.n}, "
         f"[{_r(r.ci_low)}, {_r(r.ci_high)}]"
-        for r in o.summary.itertuples()
+        for r in _rows(o.summary)
     ]
     return "\n".join(lines)
 
@@ -123,7 +132,7 @@ def posthoc_rows(table: pd.DataFrame) -> list[str]:
     return [
         f"{r.A} vs {r.B}: M = {r.mean_A:.2f} vs {r.mean_B:.2f}, t({r.dof:.0f}) = {r.T:.2f}, "
         f"p = {r.p_unc:.3f}, p_{r.p_adjust} = {r.p_corr:.3f}, d = {r.cohen_d:.2f}"
-        for r in table.itertuples()
+        for r in _rows(table)
     ]
 
 
@@ -134,7 +143,10 @@ TRIAL_ROWS = "every rating row, nothing averaged: one per participant, stimulus,
 def model_head(o: ModelOutcome) -> str:
     """What was fitted, in one line: the model, its estimation, the formula and the rows it saw."""
     r = o.result
-    how = ("REML" if r.reml else "ML") if o.spec.model == "lmm" else f"{r.link} link, {r.method}"
+    if isinstance(o, LmmOutcome):
+        how = "REML" if o.result.reml else "ML"
+    else:
+        how = f"{o.result.link} link, {o.result.method}"
     groups = ", ".join(f"{g} {n}" for g, n in r.n_groups.items())
     return f"{MODEL_NAMES[o.spec.model]}, {how}: {r.formula}; {r.n_obs} ratings (levels: {groups})"
 
@@ -142,10 +154,10 @@ def model_head(o: ModelOutcome) -> str:
 def variance_rows(o: ModelOutcome) -> list[str]:
     """The variance components, one line each (lmm: also the correlations of a random intercept and slopes)."""
     v = o.result.variance
-    if o.spec.model == "clmm":
-        return [f"{r.group}: (Intercept): variance = {r.variance:.3f}, SD = {r.sd:.3f}" for r in v.itertuples()]
+    if isinstance(o, ClmmOutcome):
+        return [f"{r.group}: (Intercept): variance = {r.variance:.3f}, SD = {r.sd:.3f}" for r in _rows(v)]
     out = []
-    for r in v.itertuples():
+    for r in _rows(v):
         if isinstance(r.var2, str):
             out.append(f"{r.group}: corr({r.var1}, {r.var2}) = {_r(r.sd_or_corr)}")
         else:
@@ -157,9 +169,14 @@ def variance_rows(o: ModelOutcome) -> list[str]:
 def tests_text(o: ModelOutcome) -> list[str]:
     """Each effect's test in APA style: F with the fit's denominator df (lmm) or the likelihood-ratio chi-square
     (clmm)."""
-    if o.spec.model == "clmm":
-        return [f"χ²({r.df}) = {r.chisq:.2f}, {format_p(r.p)}" for r in o.result.lrt.itertuples()]
-    return [f"F({r.num_df:.0f}, {r.den_df:.2f}) = {r.F:.2f}, {format_p(r.p)}" for r in o.result.anova.itertuples()]
+    if isinstance(o, ClmmOutcome):
+        return [f"χ²({r.df}) = {r.chisq:.2f}, {format_p(r.p)}" for r in _rows(o.result.lrt)]
+    return [f"F({r.num_df:.0f}, {r.den_df:.2f}) = {r.F:.2f}, {format_p(r.p)}" for r in _rows(o.result.anova)]
+
+
+def _effect_tests(o: ModelOutcome) -> pd.DataFrame:
+    """The tests of a model's effects as its engine gives them: type III F (lmm) or likelihood ratio (clmm)."""
+    return o.result.anova if isinstance(o, LmmOutcome) else o.result.lrt
 
 
 def _levels_text(row: dict, factors) -> str:
@@ -176,15 +193,15 @@ def model_text(o: ModelOutcome) -> str:
     if o.spec.paper:
         lines.append(f"  paper: {o.spec.paper}")
     lines += [f"  warning: {w}" for w in r.warnings]
-    if o.spec.model == "lmm":
-        lines.append(f"  type III F tests, {ddf_name(r.ddf)} df:")
+    if isinstance(o, LmmOutcome):
+        lines.append(f"  type III F tests, {ddf_name(o.result.ddf)} df:")
     else:
         lines.append("  likelihood-ratio tests (each term against the model without it):")
-    tests = o.result.anova if o.spec.model == "lmm" else o.result.lrt
+    tests = _effect_tests(o)
     lines += [f"    {e}: {t}" for e, t in zip(tests["effect"], tests_text(o), strict=True)]
     lines += ["  variance components:"] + [f"    {v}" for v in variance_rows(o)]
-    if o.spec.model == "lmm":
-        lines.append(f"  estimated marginal means (SE, {ddf_name(r.ddf)} df, 95% CI):")
+    if isinstance(o, LmmOutcome):
+        lines.append(f"  estimated marginal means (SE, {ddf_name(o.result.ddf)} df, 95% CI):")
         lines += [
             f"    {m['effect']} {_levels_text(m, factors)}: {m['emmean']:.2f} (SE {m['se']:.3f}, df {m['df']:.1f}) "
             f"[{m['lower']:.2f}, {m['upper']:.2f}]"
@@ -194,15 +211,15 @@ def model_text(o: ModelOutcome) -> str:
         lines += [
             f"    {c.contrast}: {c.estimate:.2f} (SE {c.se:.3f}), t({c.df:.1f}) = {c.t:.2f}, "
             f"{format_p(c.p).replace('p', 'p_holm', 1)}"
-            for c in o.contrasts.itertuples()
+            for c in _rows(o.contrasts)
         ]
     else:
         lines.append(
-            "  thresholds: " + ", ".join(f"{t.threshold} = {t.estimate:.2f}" for t in r.thresholds.itertuples())
+            "  thresholds: " + ", ".join(f"{t.threshold} = {t.estimate:.2f}" for t in _rows(o.result.thresholds))
         )
         lines.append("  predicted category probabilities (random effects at 0; 95% CI):")
-        for key, part in r.probabilities.groupby(factors, sort=False):
-            cells = ", ".join(f"{p.rating}: {p.prob:.2f} [{p.lower:.2f}, {p.upper:.2f}]" for p in part.itertuples())
+        for key, part in o.result.probabilities.groupby(factors, sort=False):
+            cells = ", ".join(f"{p.rating}: {p.prob:.2f} [{p.lower:.2f}, {p.upper:.2f}]" for p in _rows(part))
             lines.append(f"    {' / '.join(map(str, key if isinstance(key, tuple) else (key,)))}: {cells}")
     return "\n".join(lines)
 
@@ -224,7 +241,7 @@ def text_report(res: PlanResult, power: pd.DataFrame | None = None, run=None) ->
         out += [
             f"  {r.participant} {r.block}/{r.stimulus} showing {r.repetition}, trial {r.trial}: {r.flag} "
             f"[answers: {r.answers}]"
-            for r in sel.flagged.itertuples()
+            for r in _rows(sel.flagged)
         ] + [""]
     if res.dropped:
         out += ["Participants left out"] + [f"  {line}" for line in res.dropped_lines()] + [""]
@@ -235,7 +252,7 @@ def text_report(res: PlanResult, power: pd.DataFrame | None = None, run=None) ->
             out += [
                 f"    {r.block} {r.scale}, showing {r.repetition_a} vs {r.repetition_b}: n = {r.n}, "
                 f"r = {_r(r.pearson_r)}, rho = {_r(r.spearman_rho)}, identical {_share(r.identical)}"
-                for r in res.test_retest.itertuples()
+                for r in _rows(res.test_retest)
             ]
         out.append("")
     out += [anova_text(o) + "\n" for o in res.anovas]
@@ -249,9 +266,7 @@ def text_report(res: PlanResult, power: pd.DataFrame | None = None, run=None) ->
         for coding, part in fro.shares.groupby("coding", sort=False):
             out.append(f"  coding: {coding}")
             for cat, rows in part.groupby("label", sort=False):
-                cells = ", ".join(
-                    f"{r.group} {r.n_reporting}/{r.n_group} ({100 * r.share:.0f}%)" for r in rows.itertuples()
-                )
+                cells = ", ".join(f"{r.group} {r.n_reporting}/{r.n_group} ({100 * r.share:.0f}%)" for r in _rows(rows))
                 paper = rows["paper"].iloc[0]
                 out.append(f"    {cat}: {cells}" + (f"   [paper: {paper}]" if paper else ""))
         if fro.agreement is not None:
@@ -259,7 +274,7 @@ def text_report(res: PlanResult, power: pd.DataFrame | None = None, run=None) ->
             out += [
                 f"    {r.label}: kappa = {r.kappa:.2f}, agreement {100 * r.agreement:.1f}% of {r.n_reports} reports "
                 f"({r.keyword_positive} vs {r.manual_positive} positive)"
-                for r in fro.agreement.itertuples()
+                for r in _rows(fro.agreement)
             ]
         out.append("")
     if res.metrics:
@@ -267,7 +282,7 @@ def text_report(res: PlanResult, power: pd.DataFrame | None = None, run=None) ->
         out += [
             f"  {r.block} {r.scale} ~ {r.metric}: n = {r.n}, Pearson r = {r.pearson_r:.2f} (p = {r.pearson_p:.3f}), "
             f"Spearman rho = {r.spearman_rho:.2f} (p = {r.spearman_p:.3f})"
-            for r in res.metrics.correlations.itertuples()
+            for r in _rows(res.metrics.correlations)
         ]
         if res.metrics.unmatched:
             out.append(f"  rated stimuli without metrics: {', '.join(res.metrics.unmatched)}")
@@ -280,7 +295,7 @@ def text_report(res: PlanResult, power: pd.DataFrame | None = None, run=None) ->
         out += [
             f"  {r.analysis} {r.effect}: F({r.df1:.0f}, {r.df2:.0f}) power = {r.power:.3f} "
             f"[{r.power_low:.3f}, {r.power_high:.3f}], GG {r.power_GG:.3f}, median F = {r.median_F:.2f}"
-            for r in power.itertuples()
+            for r in _rows(power)
         ]
         out.append("")
     if res.notes:
@@ -411,7 +426,7 @@ def model_plot(o: ModelOutcome) -> Figure:
     probability of each rating per cell with 95% CIs (`probability_plot`); levels in the plan's order."""
     factors = list(o.spec.factors)
     levels = {f: list(o.rows[f].cat.categories) for f in factors}
-    if o.spec.model == "clmm":
+    if isinstance(o, ClmmOutcome):
         return probability_plot(o.result.probabilities, factors, levels, o.spec.title)
     cells = o.emmeans[o.emmeans["effect"] == effects(o.spec)[-1]]
     means = cells.rename(columns={"emmean": "mean", "lower": "ci_low", "upper": "ci_high"})
@@ -567,16 +582,16 @@ def _p_text(frame: pd.DataFrame) -> pd.DataFrame:
 
 def _tests_table(o: ModelOutcome) -> pd.DataFrame:
     """The tests of a model's effects, each written out after its effect (`tests_text`)."""
-    table = _p_text(o.result.anova if o.spec.model == "lmm" else o.result.lrt)
+    table = _p_text(_effect_tests(o))
     table.insert(1, "test", tests_text(o))
     return table
 
 
-def probability_table(o: ModelOutcome) -> pd.DataFrame:
+def probability_table(o: ClmmOutcome) -> pd.DataFrame:
     """A clmm's cell probabilities wide: one row per cell, one column per rating, "prob [lower, upper]"."""
     probs = o.result.probabilities
     factors = list(o.spec.factors)
-    text = probs.assign(cell=[f"{r.prob:.3f} [{r.lower:.3f}, {r.upper:.3f}]" for r in probs.itertuples()])
+    text = probs.assign(cell=[f"{r.prob:.3f} [{r.lower:.3f}, {r.upper:.3f}]" for r in _rows(probs)])
     cells = pd.MultiIndex.from_frame(probs[factors].drop_duplicates())  # the engine's order: the plan's levels
     wide = text.pivot(index=factors, columns="rating", values="cell").reindex(cells).reset_index()
     wide.columns = [*factors, *(f"P({r})" for r in wide.columns[len(factors) :])]
@@ -600,16 +615,17 @@ def _model_section(o: ModelOutcome, png: bytes) -> str:
             + "</ul>"
         )
     else:
-        fine = "not singular, converged" if o.spec.model == "lmm" else "converged, Hessian positive definite"
+        fine = "not singular, converged" if isinstance(o, LmmOutcome) else "converged, Hessian positive definite"
         parts.append(f"<p class='note' id='warnings-{sid}'>Fit: no warnings ({fine}).</p>")
-    if o.spec.model == "lmm":
+    if isinstance(o, LmmOutcome):
+        ddf = ddf_name(o.result.ddf)
         parts += [
-            f"<p><b>Type III F tests</b> ({ddf_name(r.ddf)} denominator df)</p>",
+            f"<p><b>Type III F tests</b> ({ddf} denominator df)</p>",
             _table(_tests_table(o), f"table-model-{sid}"),
             "<p><b>Variance components</b></p>",
             _table(r.variance.fillna(""), f"table-variance-{sid}"),
             _img(png, f"estimated marginal means of {sid}"),
-            f"<p><b>Estimated marginal means</b> (95% CI, {ddf_name(r.ddf)} df; averaged over the other factors with "
+            f"<p><b>Estimated marginal means</b> (95% CI, {ddf} df; averaged over the other factors with "
             "equal weights)</p>",
             _table(o.emmeans.fillna(""), f"table-emmeans-{sid}"),
             "<p><b>Pairwise contrasts</b> of each factor's means (Holm-adjusted within the factor)</p>",
@@ -628,7 +644,7 @@ def _model_section(o: ModelOutcome, png: bytes) -> str:
             "method, clipped to 0..1)</p>",
             _table(probability_table(o), f"table-probabilities-{sid}"),
             "<p><b>Thresholds</b></p>",
-            _table(_p_text(r.thresholds), f"table-thresholds-{sid}"),
+            _table(_p_text(o.result.thresholds), f"table-thresholds-{sid}"),
             "<p><b>Fixed-effect coefficients</b> (sum-to-zero coding; Wald z tests)</p>",
             _table(_p_text(r.fixed), f"table-fixed-{sid}"),
         ]

@@ -364,10 +364,10 @@ def _header_hint(raw: pd.DataFrame, missing: list[str]) -> str:
 
 def _fail_where(source, where, bad: pd.Series, column: str, expected: str, found: pd.Series) -> None:
     """Raise for the first bad row, naming how many more rows share the problem."""
-    bad = np.asarray(bad, dtype=bool)
-    if not bad.any():
+    hit = np.asarray(bad, dtype=bool)
+    if not hit.any():
         return
-    idx = np.flatnonzero(bad)
+    idx = np.flatnonzero(hit)
     first = idx[0]
     more = ""
     if len(idx) > 1:

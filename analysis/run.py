@@ -98,8 +98,7 @@ def analyze(
         raise InputError("power_sims", None, f"expected a whole number >= 0, found {power_sims!r}")
     check_seed(seed)
     include = check_include(include)
-    simulated = isinstance(data, SimulatedStudy)
-    given = [] if simulated else [data] if isinstance(data, (str, Path)) else list(data)
+    given = [] if isinstance(data, SimulatedStudy) else [data] if isinstance(data, (str, Path)) else list(data)
     inputs = [("plan", plan_path), ("--coding", coding), ("--metrics", metrics), *(("--data", p) for p in given)]
     check_out_folder(out_dir, [(k, v) for k, v in inputs if v is not None])
     plan = read_plan(plan_path)
@@ -110,7 +109,7 @@ def analyze(
             f'expected a plan with an ANOVA (model = "anova"; the power simulation covers ANOVAs), found only mixed '
             f"models in {plan.source}",
         )
-    if simulated:  # our own data: the folder is claimed first, to hold them
+    if isinstance(data, SimulatedStudy):  # our own data: the folder is claimed first, to hold them
         folder = RunFolder(out_dir, KIND, force=force)
         try:
             paths = write_study(data, folder)
@@ -126,8 +125,9 @@ def analyze(
         folder = RunFolder(out_dir, KIND, force=force)
     # sessions under two protocols pooled, what was left out, flagged showings, mixed-model fit warnings: on
     # stderr and in the report
-    for line in [*files.notes, *res.selection.lines(), *res.dropped_lines(), *res.model_warnings()] if log else ():
-        log(line)
+    if log:
+        for line in [*files.notes, *res.selection.lines(), *res.dropped_lines(), *res.model_warnings()]:
+            log(line)
     with folder:
         power = plan_power(plan, res.participants, n_sims=power_sims, seed=seed) if power_sims > 0 else None
         for name, table in _tables(res, power).items():

@@ -9,19 +9,31 @@ Free reports are an empty report or one of a few fixed phrases. Everything they 
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Sequence
 from typing import Literal
+from typing import Protocol as Interface
 
 import numpy as np
 
-from morphlab.experiment.protocol import Block, Protocol
+from morphlab.experiment.protocol import Block, Field
 from morphlab.responses import SCALE_POINTS
 
-# What an observer does on a rating page, at seconds after its onset: rate (scale row, value), type a report, continue
+# What an observer does on a rating page, at seconds after its onset: rate (scale row, value) by a click or by the
+# lab's digit key (key; the browser participant's answer sources), type a report, continue
 Action = (
-    tuple[float, Literal["rate"], tuple[int, int]]
+    tuple[float, Literal["rate", "key"], tuple[int, int]]
     | tuple[float, Literal["text"], str]
     | tuple[float, Literal["continue"], None]
 )
+
+
+class HasFields(Interface):
+    """What `SimulatedObserver.info` reads of a protocol (an `experiment.protocol.Protocol`, or the fields a served
+    page names): its participant fields."""
+
+    @property
+    def fields(self) -> Sequence[Field]: ...
+
 
 REPORTS = ("", "", "the feet seem to slide", "arms pass through the body", "movement looks jerky at times")
 
@@ -43,7 +55,7 @@ class SimulatedObserver:
         self.offset = self.rng.normal(0, 0.6)
         self.step_s = self.read_s = step_s
 
-    def info(self, protocol: Protocol, given: dict[str, str]) -> dict[str, str]:
+    def info(self, protocol: HasFields, given: dict[str, str]) -> dict[str, str]:
         """Participant fields: the given values, the others drawn from the allowed values."""
         out = dict(given)
         for f in protocol.fields:

@@ -28,10 +28,10 @@ import json
 import math
 import re
 import subprocess
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
-from typing import Any
+from typing import Any, TypedDict
 
 from morphlab import versions
 from morphlab.errors import InputError
@@ -154,7 +154,48 @@ def _probe_png(folder: Path) -> Probe:
     return Probe(w, h, None, len(frames))
 
 
-def set_hash(entries: list[dict[str, Any]]) -> str:
+class FileDigest(TypedDict):
+    """An input file as an entry's ``sources`` and ``segmentations`` list it."""
+
+    path: str
+    sha256: str
+
+
+class MotionSummary(TypedDict):
+    """The morphed motion an entry's movie shows (its ``motion``)."""
+
+    name: str
+    frames: int
+    fps: float
+    duration_s: float
+
+
+class StimulusEntry(TypedDict):
+    """One stimulus as the build writes it into ``stimuli``: the fields `read_set` checks (id .. height, renderer)
+    and what the build adds. A reader gets `Entry`, whose ``data`` is the entry as the file holds it (a set of
+    another minor version may add other fields)."""
+
+    id: str
+    block: str
+    method: str
+    file: str  # relative to the set folder (check_file_name)
+    sha256: str  # of the movie (movie_digest)
+    content_hash: str  # of the stimulus' inputs
+    fps: float
+    frames: int
+    duration_s: float  # frames / fps
+    width: int
+    height: int
+    schedule: dict[str, Any]  # the protocol's schedule table as written
+    sources: list[FileDigest]
+    segmentations: list[FileDigest]
+    render: dict[str, Any]  # the render settings, with the camera as placed
+    renderer: str  # the OpenGL renderer that drew the movie
+    metrics: dict[str, Any]  # the validation metrics (NaN and infinities as null)
+    motion: MotionSummary
+
+
+def set_hash(entries: Sequence[Mapping[str, object]]) -> str:
     """The set's content hash: SHA-256 over every entry's id, content hash, file, movie sha256 and renderer."""
     keys = ("id", "content_hash", "file", "sha256", "renderer")
     doc = [[e.get(k) for k in keys] for e in entries]
@@ -162,7 +203,7 @@ def set_hash(entries: list[dict[str, Any]]) -> str:
 
 
 def document(*, created: str, protocol: str, protocol_sha256: str, software: dict[str, Any],
-             entries: list[dict[str, Any]], complete: bool) -> dict[str, Any]:  # fmt: skip
+             entries: list[StimulusEntry], complete: bool) -> dict[str, Any]:  # fmt: skip
     """The manifest document of a set (what the build writes)."""
     return {
         "format": FORMAT,
@@ -249,7 +290,7 @@ def _number_in(lo: float, hi: float) -> Callable[[object], bool]:
     return lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and lo <= v <= hi
 
 
-_FIELDS = {
+_FIELDS: dict[str, tuple[Callable[[object], bool], str]] = {  # a checked field: its test and what it expects
     "id": (lambda v: isinstance(v, str) and ID.fullmatch(v) is not None, "an id of letters, digits and _ . + -"),
     "block": (_text, "non-empty text"),
     "method": (_text, "non-empty text"),
@@ -353,9 +394,9 @@ def check_movie(sset: StimulusSet, entry: Entry, where: str | None = None, *, fu
     its size, frame count and rate as ffmpeg reads them). Call it just before a movie is shown."""
     source = sset.folder / MANIFEST
     where = where or f"stimulus {entry.id}"
-    if not (entry.path.is_file() or entry.path.is_dir()):
-        raise InputError(source, f"{where}.file", f"movie {entry.file!r} not found in {str(sset.folder)!r}")
     actual = movie_digest(entry.path)
+    if actual is None:
+        raise InputError(source, f"{where}.file", f"movie {entry.file!r} not found in {str(sset.folder)!r}")
     if actual != entry.sha256:
         raise InputError(
             source,
@@ -400,7 +441,10 @@ __all__ = [
     "SHEET",
     "VERSION",
     "Entry",
+    "FileDigest",
+    "MotionSummary",
     "Probe",
+    "StimulusEntry",
     "StimulusSet",
     "check_file_name",
     "check_movie",

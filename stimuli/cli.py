@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from morphlab.cli import Parser as CommandParser
 
 HELP = argparse.RawDescriptionHelpFormatter
 NEGATIVE_VALUE = re.compile(r"^-\.?\d")  # "-0.5,1.5", "-.5": no option of these parsers starts with a digit
@@ -19,12 +23,12 @@ class SignedValues(argparse.ArgumentParser):
     argparse reads the words. Options taking one value are joined, also when abbreviated; words after "--" are
     left alone. Options are known from add_argument (so not those added through argument groups)."""
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         self.valued: set[str] = set()  # the option strings that take one value
         self.named: set[str] = set()  # every option string
         super().__init__(*args, **kwargs)  # adds --help through add_argument
 
-    def add_argument(self, *args, **kwargs):
+    def add_argument(self, *args: Any, **kwargs: Any) -> argparse.Action:
         action = super().add_argument(*args, **kwargs)
         self.named.update(action.option_strings)
         if action.nargs is None and action.option_strings:
@@ -57,7 +61,9 @@ class SignedValues(argparse.ArgumentParser):
         return super().parse_known_args(joined, namespace)
 
 
-def register(jobs) -> None:
+def register(jobs: argparse._SubParsersAction[CommandParser]) -> None:
+    from morphlab.cli import Parser as CommandParser  # here: morphlab.cli imports this module
+
     p = jobs.add_parser(
         "stimuli",
         help="regenerate stimuli: morph, validate, build",
@@ -66,7 +72,7 @@ def register(jobs) -> None:
         formatter_class=HELP,
     )
 
-    class Parser(SignedValues, type(p)):  # the command parser's own behaviour (its one-line errors) kept
+    class Parser(SignedValues, CommandParser):  # the command parser's own behaviour (its one-line errors) kept
         pass
 
     sub = p.add_subparsers(dest="stimuli_cmd", metavar="CMD", required=True, parser_class=Parser)

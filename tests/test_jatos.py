@@ -541,8 +541,9 @@ def test_conflicting_duplicates_are_refused(exported, demo_set, tmp_path, capsys
     [(None, "found a folder"), (b"", "found none"), (b"\x00\xff\x10garbage", "expected UTF-8 text"),
      (b'{"morphlab": 1}\n{"kind": "ans', "line 2: expected a JSON record of the study page"),
      (b"[1, 2]\n", "line 1: expected a JSON object"), (b"not json at all\n", "line 1: expected a JSON record"),
-     (b"PK\x03\x04broken", "found a broken one"), ("missing", "file not found")],
-    ids=["folder", "empty", "binary", "truncated", "list", "text", "zip", "missing"],
+     (b"PK\x03\x04broken", "found a broken one"), ("missing", "file not found"),
+     (b"1" * 5000 + b"\n", "line 1: expected a JSON record")],
+    ids=["folder", "empty", "binary", "truncated", "list", "text", "zip", "missing", "huge-number"],
 )  # fmt: skip
 def test_unreadable_results_are_refused_in_one_line(demo_set, tmp_path, capsys, content, says):
     results = tmp_path / "results.txt"

@@ -242,9 +242,10 @@ def optimise(dev: ProfiledDeviance) -> tuple[np.ndarray, list[str]]:
         theta = np.where(re.lower == 0, np.maximum(res.x, 0.0), res.x)
         # the deviance is even in a random intercept's theta, so theta = 0 is always stationary: leave it
         # unless it is a minimum along each such axis (probe small steps inwards)
-        start = _escape_boundary(dev, theta, res.fun)
-        if start is None:
+        better = _escape_boundary(dev, theta, res.fun)
+        if better is None:
             break
+        start = better
     notes = []
     _, grad = dev.fun_grad(theta)
     free = ~((re.lower == 0) & (theta <= 0) & (grad > 0))  # a gradient pushing into the bound is fine
@@ -323,7 +324,7 @@ class LmmResult:
     contrasts: str
     formula: str
     dropped_rows: int
-    model: object = field(repr=False)  # the fitted internals, for emmeans()
+    model: FittedLmm = field(repr=False)  # the fitted internals, for emmeans()
     ddf: str = "satterthwaite"
 
     @property
@@ -362,10 +363,10 @@ class FittedLmm:
     fixed_terms: tuple
     factors: ds.Factors
     xtx: np.ndarray
-    satterthwaite: object  # satterthwaite.Satterthwaite
-    deviance: object = field(default=None, repr=False)  # the ProfiledDeviance, for Kenward-Roger
+    satterthwaite: Satterthwaite
+    deviance: ProfiledDeviance | None = field(default=None, repr=False)  # for Kenward-Roger
     reml: bool = True
-    _kenward_roger: object = field(default=None, init=False, repr=False)
+    _kenward_roger: KenwardRoger | None = field(default=None, init=False, repr=False)
 
     def tests(self, ddf: str, function: str = "lmm", argument: str = "ddf"):
         """Satterthwaite or Kenward-Roger (computed on first use) tests of this fit: `vcov`, `df(L)`,

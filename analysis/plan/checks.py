@@ -66,7 +66,9 @@ def check_data(plan: Plan, data: pd.DataFrame, source: str | Path) -> None:
                 )
 
 
-def unknown_levels(plan: Plan, data: pd.DataFrame, source: str | Path) -> tuple[pd.DataFrame, list[str], dict]:
+def unknown_levels(
+    plan: Plan, data: pd.DataFrame, source: str | Path
+) -> tuple[pd.DataFrame, list[str], dict[str, list[str]]]:
     """Rows whose block, scale or analysis factor level the plan does not know, under [plan].unknown_levels.
 
     Known: the blocks and scales the plan analyses (or lists under [levels].block / .scale), the free-report
@@ -93,7 +95,8 @@ def unknown_levels(plan: Plan, data: pd.DataFrame, source: str | Path) -> tuple[
             hit, known_levels, _ = found.get((col, level), (np.zeros(len(data), bool), set(), field_name))
             found[(col, level)] = (hit | (unknown & (values == level)), known_levels | levels, field_name)
     leave_out = np.zeros(len(data), bool)
-    notes, reasons = [], {}
+    notes: list[str] = []
+    reasons: dict[str, list[str]] = {}  # participant -> their rows' unknown levels
     for (col, level), (hit, levels, field_name) in found.items():
         who = sorted(set(data.loc[hit, plan.subject].astype(str)))
         first = data[hit].iloc[0]

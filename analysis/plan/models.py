@@ -12,13 +12,14 @@ cell stays in. The engines (morphlab.analysis.mixed) are checked against R in te
 from __future__ import annotations
 
 import warnings
+from typing import TypedDict
 
 import pandas as pd
 
 from morphlab.analysis.mixed.clmm import clmm
 from morphlab.analysis.mixed.emmeans import emm_contrasts, emmeans
 from morphlab.analysis.mixed.lmm import MixedModelWarning, lmm
-from morphlab.analysis.plan.results import ModelOutcome
+from morphlab.analysis.plan.results import ClmmOutcome, LmmOutcome, ModelOutcome
 from morphlab.analysis.plan.spec import ModelSpec, Plan
 
 CONTRAST_ADJUST = "holm"  # the pairwise contrasts of each factor's marginal means
@@ -28,6 +29,16 @@ DDF_NAMES = {"satterthwaite": "Satterthwaite", "kenward-roger": "Kenward-Roger"}
 def ddf_name(ddf: str) -> str:
     """The name of a denominator df method (`morphlab.analysis.mixed.lmm.DDF`) as a report writes it."""
     return DDF_NAMES[ddf]
+
+
+class _Common(TypedDict):
+    """The arguments that both engines (`lmm`, `clmm`) take alike."""
+
+    dv: str
+    fixed: str
+    subject: str
+    stimulus: str
+    source: str
 
 
 def effects(spec: ModelSpec) -> list[str]:
@@ -53,11 +64,11 @@ def fit_model(spec: ModelSpec, plan: Plan, rows: pd.DataFrame, source: str) -> M
     Returns
     -------
     ModelOutcome
-        The lmm fit (`morphlab.analysis.lmm`) with its marginal means (95% CIs, the fit's df) per effect and
-        the Holm-adjusted pairwise contrasts of each factor's means, or the clmm fit (`morphlab.analysis.clmm`:
-        likelihood-ratio tests, thresholds, cell probabilities).
+        An `LmmOutcome`: the lmm fit (`morphlab.analysis.lmm`) with its marginal means (95% CIs, the fit's df)
+        per effect and the Holm-adjusted pairwise contrasts of each factor's means; or a `ClmmOutcome`: the clmm
+        fit (`morphlab.analysis.clmm`: likelihood-ratio tests, thresholds, cell probabilities).
     """
-    common = dict(
+    common = _Common(
         dv="value",
         fixed=" * ".join(spec.factors),
         subject=plan.subject,
@@ -67,14 +78,14 @@ def fit_model(spec: ModelSpec, plan: Plan, rows: pd.DataFrame, source: str) -> M
     with warnings.catch_warnings():  # the warnings are in result.warnings, reported with the model
         warnings.simplefilter("ignore", MixedModelWarning)
         if spec.model == "clmm":
-            return ModelOutcome(spec=spec, result=clmm(rows, link=spec.link, **common), rows=rows)
+            return ClmmOutcome(spec=spec, result=clmm(rows, link=spec.link, **common), rows=rows)
         result = lmm(rows, slopes=spec.slopes, reml=spec.reml, ddf=spec.ddf, **common)
     means = pd.concat([emmeans(result, e).assign(effect=e) for e in effects(spec)], ignore_index=True)
     pairs = pd.concat(
         [emm_contrasts(result, f, adjust=CONTRAST_ADJUST).assign(effect=f) for f in spec.factors], ignore_index=True
     )
     first = ["effect", *spec.factors]
-    return ModelOutcome(
+    return LmmOutcome(
         spec=spec,
         result=result,
         rows=rows,
@@ -85,21 +96,28 @@ def fit_model(spec: ModelSpec, plan: Plan, rows: pd.DataFrame, source: str) -> M
 
 def fit_row(o: ModelOutcome) -> dict:
     """One fitted model in one row: what was fitted on which rows, its log-likelihood and its warnings."""
-    r, lmm_fit = o.result, o.spec.model == "lmm"
+    singular: bool | str  # "" for a clmm, which has no singular-fit check
+    if isinstance(o, LmmOutcome):
+        estimation, link, den_df = "REML" if o.result.reml else "ML", "", ddf_name(o.result.ddf)
+        singular, converged = o.result.singular, not any("converge" in w for w in o.result.warnings)
+    else:
+        estimation, link, den_df = o.result.method, o.result.link, ""
+        singular, converged = "", o.result.converged
+    r = o.result
     return {
         "analysis": o.spec.id,
         "model": o.spec.model,
         "formula": r.formula,
         "block": o.spec.block,
         "scale": o.spec.scale,
-        "estimation": ("REML" if r.reml else "ML") if lmm_fit else r.method,
-        "link": "" if lmm_fit else r.link,
-        "den_df": ddf_name(r.ddf) if lmm_fit else "",
+        "estimation": estimation,
+        "link": link,
+        "den_df": den_df,
         "n_obs": r.n_obs,
         **{f"n_{group}": n for group, n in r.n_groups.items()},
         "loglik": r.loglik,
-        "singular": r.singular if lmm_fit else "",
-        "converged": not any("converge" in w for w in r.warnings) if lmm_fit else r.converged,
+        "singular": singular,
+        "converged": converged,
         "warnings": "; ".join(r.warnings),
         "contrasts": r.contrasts,
     }

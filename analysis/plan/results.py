@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeAlias
 
 import pandas as pd
 
@@ -25,18 +25,35 @@ class AnovaOutcome:
 
 
 @dataclass(frozen=True)
-class ModelOutcome:
-    """A fitted mixed model of a plan (model = "lmm" or "clmm")."""
+class LmmOutcome:
+    """A fitted linear mixed model of a plan (model = "lmm"), with its marginal means and contrasts."""
 
     spec: ModelSpec
-    result: LmmResult | ClmmResult
+    result: LmmResult
     rows: pd.DataFrame  # the model's input: every rating row, factors as Categoricals in the plan's level order
-    emmeans: pd.DataFrame | None = None  # lmm: marginal means with 95% CIs per effect (each factor, then all)
-    contrasts: pd.DataFrame | None = None  # lmm: pairwise contrasts of each factor's marginal means, Holm-adjusted
+    emmeans: pd.DataFrame  # marginal means with 95% CIs per effect (each factor, then all)
+    contrasts: pd.DataFrame  # pairwise contrasts of each factor's marginal means, Holm-adjusted
 
     @property
     def n_stimuli(self) -> int:
         return int(self.result.n_groups[self.spec.stimulus])
+
+
+@dataclass(frozen=True)
+class ClmmOutcome:
+    """A fitted cumulative-link mixed model of a plan (model = "clmm")."""
+
+    spec: ModelSpec
+    result: ClmmResult
+    rows: pd.DataFrame  # the model's input, as in `LmmOutcome.rows`
+
+    @property
+    def n_stimuli(self) -> int:
+        return int(self.result.n_groups[self.spec.stimulus])
+
+
+# A fitted mixed model of a plan: isinstance tells the kind (as spec.model does) and narrows result to its type.
+ModelOutcome: TypeAlias = LmmOutcome | ClmmOutcome
 
 
 @dataclass(frozen=True)
@@ -83,8 +100,8 @@ class PlanResult:
     free_reports: FreeReportOutcome | None
     metrics: MetricsOutcome | None
     notes: tuple[str, ...]
+    selection: Selection  # the data files, what was left out before the analyses, flagged showings
     dropped: tuple[Dropped, ...] = ()
-    selection: Selection | None = None  # the data files, what was left out before the analyses, flagged showings
     repetitions: int = 1  # the most showings of one movie to one participant (column repetition)
     test_retest: pd.DataFrame | None = None  # with repetitions > 1: per block, scale and pair of showings
     models: tuple[ModelOutcome, ...] = ()
@@ -92,7 +109,7 @@ class PlanResult:
     @property
     def data_files(self) -> tuple[str, ...]:
         """Every data file analysed."""
-        return self.selection.files if self.selection else (self.data_source,)
+        return self.selection.files
 
     def dropped_lines(self) -> list[str]:
         """One line per participant and reason, naming the analyses they were left out of."""

@@ -26,7 +26,7 @@ from morphlab.analysis.plan.results import (
     PlanResult,
     PosthocOutcome,
 )
-from morphlab.analysis.plan.spec import AnovaSpec, ModelSpec, Plan, PosthocSpec
+from morphlab.analysis.plan.spec import AnovaSpec, FreeReportSpec, MetricsSpec, ModelSpec, Plan, PosthocSpec
 from morphlab.analysis.posthoc import adjust_p, pairwise_tests
 from morphlab.errors import InputError
 
@@ -114,17 +114,19 @@ def run_plan(
         summary = cell_summary(kept, [*spec.within, *spec.between])
         outcomes.append(AnovaOutcome(spec=spec, result=result, cells=kept, summary=summary))
     models = []
-    for spec in plan.models:
-        rows = as_ordered_factors(plan, spec, trial_rows(spec, plan, data, source))
-        notes += level_notes(plan, spec, rows)
-        dropped += _dropped(spec, plan, rows, (), everyone, unknown)
-        models.append(fit_model(spec, plan, rows, source))
+    for model in plan.models:
+        rows = as_ordered_factors(plan, model, trial_rows(model, plan, data, source))
+        notes += level_notes(plan, model, rows)
+        dropped += _dropped(model, plan, rows, (), everyone, unknown)
+        models.append(fit_model(model, plan, rows, source))
     by_id = {o.spec.id: o for o in outcomes}
     posthocs = tuple(_posthoc_vs_reference(p, by_id[p.anova].cells, plan, source) for p in plan.posthocs)
-    held = _metrics(plan, data, metrics) if metrics is not None and plan.metrics else None
-    if held is not None and len(held.figure) < len(plan.metrics.figure):
-        absent = [c for c in plan.metrics.figure if c not in held.figure]
-        notes.append(f"figure metrics (metrics.figure) not in the metrics file: {', '.join(absent)}")
+    held = None
+    if metrics is not None and plan.metrics is not None:
+        held = _metrics(plan, plan.metrics, data, metrics)
+        if len(held.figure) < len(plan.metrics.figure):
+            absent = [c for c in plan.metrics.figure if c not in held.figure]
+            notes.append(f"figure metrics (metrics.figure) not in the metrics file: {', '.join(absent)}")
     return PlanResult(
         plan=plan,
         data_source=source,
@@ -133,7 +135,7 @@ def run_plan(
         anovas=tuple(outcomes),
         models=tuple(models),
         posthocs=posthocs,
-        free_reports=_free(plan, data, coding) if plan.free_reports else None,
+        free_reports=_free(plan, plan.free_reports, data, coding) if plan.free_reports is not None else None,
         metrics=held,
         notes=tuple(dict.fromkeys(notes)),
         dropped=tuple(dropped),
@@ -189,7 +191,9 @@ def _dropped(
             reason = f"no {spec.block}/{spec.scale} ratings"
         elif who in map(str, incomplete):
             have = cells[cells[plan.subject].astype(str) == who]
-            gaps = combos.difference(pd.MultiIndex.from_frame(have[within].astype(str))) if within else []
+            gaps: pd.MultiIndex | list[tuple[str, ...]] = (
+                combos.difference(pd.MultiIndex.from_frame(have[within].astype(str))) if combos is not None else []
+            )
             shown = [", ".join(f"{f}={v!r}" for f, v in zip(within, c, strict=True)) for c in gaps[:3]]
             reason = f"no answer for {'; '.join(shown)}{f' and {len(gaps) - 3} more cells' if len(gaps) > 3 else ''}"
         else:
@@ -222,8 +226,7 @@ def _posthoc_vs_reference(spec: PosthocSpec, cells: pd.DataFrame, plan: Plan, so
     return PosthocOutcome(spec=spec, table=mine.drop(columns=["at"]).reset_index(drop=True))
 
 
-def _free(plan: Plan, data: pd.DataFrame, coding) -> FreeReportOutcome:
-    spec = plan.free_reports
+def _free(plan: Plan, spec: FreeReportSpec, data: pd.DataFrame, coding) -> FreeReportOutcome:
     reports = rsp.free_reports(data)
     people = fr.participants_of(data)
     coded = fr.code_reports(reports, spec)
@@ -247,10 +250,10 @@ def _free(plan: Plan, data: pd.DataFrame, coding) -> FreeReportOutcome:
     )
 
 
-def _metrics(plan: Plan, data: pd.DataFrame, path) -> MetricsOutcome:
+def _metrics(plan: Plan, spec: MetricsSpec, data: pd.DataFrame, path) -> MetricsOutcome:
     table = mx.read_metrics(path)
     rated = set(rsp.ratings(data)["scale"])
-    absent = [s for s in plan.metrics.scales if s not in rated]
+    absent = [s for s in spec.scales if s not in rated]
     if absent:
         raise InputError(
             plan.source,
@@ -258,11 +261,11 @@ def _metrics(plan: Plan, data: pd.DataFrame, path) -> MetricsOutcome:
             f"expected scales the data rate ({', '.join(sorted(rated))}), "
             f"found {', '.join(map(repr, absent))}, which has no rating rows",
         )
-    means = mx.stimulus_means(data, plan.metrics.scales)
+    means = mx.stimulus_means(data, spec.scales)
     return MetricsOutcome(
         means=means,
         metrics=table,
         correlations=mx.correlation_table(means, table),
         unmatched=tuple(mx.unmatched_stimuli(means, table)),
-        figure=tuple(c for c in plan.metrics.figure if c in mx.metric_columns(table)),
+        figure=tuple(c for c in spec.figure if c in mx.metric_columns(table)),
     )

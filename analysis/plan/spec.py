@@ -211,6 +211,7 @@ def _anova(a: AnovaTable, where: str) -> AnovaSpec:
 
 
 def _model(a: AnovaTable, where: str) -> ModelSpec:
+    assert a.stimulus is not None  # the schema requires the stimulus column of a mixed model (AnovaTable)
     return ModelSpec(
         id=a.id,
         title=a.title or a.id,
@@ -249,7 +250,9 @@ def _posthoc(p: PosthocTable, where: str) -> PosthocSpec:
 def _free_reports(f: FreeReportsTable) -> FreeReportSpec:
     categories = []
     for cid, c in f.categories.items():
-        words = {lang: tuple(getattr(c, lang)) for lang in ("en", "de") if lang in c.model_fields_set}  # as written
+        words: dict[str, tuple[str, ...]] = {  # as written
+            lang: tuple(getattr(c, lang)) for lang in ("en", "de") if lang in c.model_fields_set
+        }
         categories.append(Category(id=cid, label=c.label or cid, words=words, paper=c.paper))
     return FreeReportSpec(categories=tuple(categories), group=f.group, by=f.by, negations=tuple(f.negations))
 

@@ -47,7 +47,7 @@ import shutil
 import tempfile
 import uuid
 import zipfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -198,7 +198,7 @@ def plan(study: Study, participants: list[str] | None) -> dict:
                 f"the protocol's orders have {count} lists, more than a page holds ({MAX_LISTS}): give the "
                 "participants (--participants N, or --participant-ids FILE)",
             )
-        lists = range(count)
+        lists: Iterable[int] = range(count)
         keyed = None
     else:
         keyed = {id_digest(p): assign_list(protocol, p) for p in participants}
@@ -414,8 +414,10 @@ def export_web(
         study = Study(protocol, stimuli, Path(scratch) / "check.db")  # the served session's checks and settings
         try:
             p = study.protocol
+            issued: list[str] = []  # the ids made up here (--participants): none for an id file or every list
+            ids: list[str] | None
             if participants is not None:
-                ids = issue_ids(p, participants)
+                ids = issued = issue_ids(p, participants)
             elif participant_ids is not None:
                 ids = read_ids(p, participant_ids)
             else:
@@ -440,7 +442,7 @@ def export_web(
     n = len(ids) if ids is not None else 0
     whom = f"{n} participants" if ids is not None else f"any id of the pattern ({doc['list_count']} lists)"
     log(f"{len(study.movies)} movies, {whom}, to {out}" + (f" and {archive}" if archive else ""))
-    return Exported(Path(out), ids if participants is not None else [], archive)
+    return Exported(Path(out), issued, archive)
 
 
 def _movie_bytes(entry) -> bytes:

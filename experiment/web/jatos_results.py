@@ -36,6 +36,7 @@ import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, NoReturn
 
 from morphlab.errors import InputError
 from morphlab.experiment import participant as pt
@@ -45,10 +46,15 @@ from morphlab.experiment.web.study import FRONT_END, Refused, Study
 from morphlab.output import connect_sqlite, os_errors, sqlite_errors
 from morphlab.responses import FREE_REPORT
 
+if TYPE_CHECKING:
+    from morphlab.experiment.database import SessionDB
+    from morphlab.experiment.protocol import Protocol
+    from morphlab.experiment.stimuli import SessionStimuli
+
 KINDS = ("begin", "movie", "answer", "done", "end")
 MAX_ARCHIVE = 1 << 30  # bytes of result data an archive may unpack to
 _DATA = re.compile(r"(?:^|/)study_result_(\d+)/comp_result_(\d+)/data\.txt$")
-_SPACE = re.compile(r"\s*")
+_INK = re.compile(r"\S")  # where the next JSON value begins
 
 
 @dataclass(frozen=True)
@@ -60,9 +66,14 @@ class Record:
 
     def who(self) -> str:
         """The record's run for messages: its JATOS worker and participant."""
-        ids = self.data.get("jatos") if isinstance(self.data.get("jatos"), dict) else {}
-        worker, who = ids.get("worker"), self.data.get("participant")
+        worker, who = _jatos_ids(self.data).get("worker"), self.data.get("participant")
         return f"JATOS worker {str(worker)[:40]!r} (participant {str(who)[:80]!r})"
+
+
+def _jatos_ids(data: dict) -> dict:
+    """A record's JATOS ids (worker, study result, component result); empty where it has none."""
+    ids = data.get("jatos")
+    return ids if isinstance(ids, dict) else {}
 
 
 def read_results(path: str | Path) -> list[Record]:
@@ -108,20 +119,22 @@ def _parse(path: Path, name: str, raw: bytes) -> list[Record]:
     except UnicodeDecodeError as exc:
         raise InputError(path, name or None, f"expected UTF-8 text, found byte {exc.object[exc.start]:#04x} at "
                          f"offset {exc.start}") from None  # fmt: skip
-    decoder, out, pos, line, counted = json.JSONDecoder(), [], 0, 1, 0
+    decoder, pos, line, counted = json.JSONDecoder(), 0, 1, 0
+    out: list[Record] = []
     while True:
-        pos = _SPACE.match(text, pos).end()
-        if pos >= len(text):
+        ink = _INK.search(text, pos)
+        if ink is None:
             return out
+        pos = ink.start()
         line += text.count("\n", counted, pos)
         counted = pos
         where = f"{name}, line {line}" if name else line
         try:
             value, pos = decoder.raw_decode(text, pos)
-        except ValueError as exc:
-            found = text[counted : counted + 40]
+        except ValueError as exc:  # a JSONDecodeError, or Python's limit on the digits of an integer
+            found, why = text[counted : counted + 40], exc.msg if isinstance(exc, json.JSONDecodeError) else exc
             raise InputError(
-                path, where, f"expected a JSON record of the study page, found {found!r} ({exc.msg})"
+                path, where, f"expected a JSON record of the study page, found {found!r} ({why})"
             ) from None
         if not isinstance(value, dict):
             raise InputError(
@@ -130,7 +143,7 @@ def _parse(path: Path, name: str, raw: bytes) -> list[Record]:
         out.append(Record(where, value))
 
 
-def check_records(path: Path, records: list[Record], protocol, stimuli) -> None:
+def check_records(path: Path, records: list[Record], protocol: Protocol, stimuli: SessionStimuli) -> None:
     """Each record is of this protocol and the sets (see the module docstring), before anything is stored.
 
     Raises
@@ -143,7 +156,7 @@ def check_records(path: Path, records: list[Record], protocol, stimuli) -> None:
     for rec in records:
         d = rec.data
 
-        def fail(detail: str):
+        def fail(detail: str) -> NoReturn:
             raise InputError(path, rec.where, f"{rec.who()}: {detail}")
 
         found = d.get("morphlab")
@@ -185,10 +198,10 @@ def check_records(path: Path, records: list[Record], protocol, stimuli) -> None:
         elif d["kind"] == "movie":
             seq, stimulus = d.get("seq"), d.get("stimulus")
             seq = seq if type(seq) is int else None  # (a list or a bool is no trial's number)
-            if plans[who].get(seq) != stimulus or stimulus is None:
+            shows = None if seq is None else plans[who].get(seq)
+            if shows != stimulus or stimulus is None:
                 fail(
-                    f"trial {str(seq)[:20]} of this participant shows {plans[who].get(seq)!r}, the record says "
-                    f"{str(stimulus)[:80]!r}"
+                    f"trial {str(seq)[:20]} of this participant shows {shows!r}, the record says {str(stimulus)[:80]!r}"
                 )
             entry = stimuli.stimuli[stimulus]
             if d.get("sha256") != entry.sha256:
@@ -198,14 +211,14 @@ def check_records(path: Path, records: list[Record], protocol, stimuli) -> None:
                 )
 
 
-def _runs(db, session: int) -> set[str]:
+def _runs(db: SessionDB, session: int) -> set[str]:
     """The page's run ids of a session's page loads (``web-run`` events)."""
     with sqlite_errors(db.path):
         rows = db.con.execute("SELECT detail FROM events WHERE session = ? AND kind = 'web-run'", (session,))
         return {r[0] for r in rows}
 
 
-def _stored_answer(db, answer_id: str) -> tuple | None:
+def _stored_answer(db: SessionDB, answer_id: str) -> tuple | None:
     """The answer stored under the page's answer id: (session, stimulus, repetition, scale, part, value, text)."""
     with sqlite_errors(db.path):
         return db.con.execute(
@@ -220,9 +233,9 @@ def _apply(study: Study, d: dict, results: Path, warn: Callable[[str], None]) ->
     stored = db.session_of(who)
     kind = d["kind"]
     if kind == "begin":
-        web = stored is not None and json.loads(stored["software"]).get("front_end") == FRONT_END
+        web = stored if stored is not None and json.loads(stored["software"]).get("front_end") == FRONT_END else None
         info = d.get("info")
-        if web and isinstance(info, dict):
+        if web is not None and isinstance(info, dict):
             try:
                 given = pt.check_info(study.protocol, {k: str(v) for k, v in info.items()}, "participant form")
             except InputError as exc:
@@ -233,15 +246,16 @@ def _apply(study: Study, d: dict, results: Path, warn: Callable[[str], None]) ->
                     f"participant {who!r} has a session whose participant form has other answers: a "
                     "second session of one id (a conflicting duplicate)",
                 )
-        before = _runs(db, stored["session"]) if web else set()
+        before = _runs(db, web["session"]) if web is not None else set()
         state = study.begin(d)
         if state["state"] == "new":
             raise Refused(409, "a page load of a participant without a session and without the form's answers")
         new = state["state"] == "running" and d.get("run") not in before
         if new:
-            ids = d.get("jatos") if isinstance(d.get("jatos"), dict) else {}
+            ids, begun = _jatos_ids(d), db.session_of(who)
+            assert begun is not None  # the begin ran: the participant has a session
             note = {k: str(ids.get(k))[:64] for k in ("worker", "study_result", "component_result")}
-            db.event(db.session_of(who)["session"], "jatos", json.dumps({**note, "results": results.name}))
+            db.event(begun["session"], "jatos", json.dumps({**note, "results": results.name}))
         return new
     if stored is None:
         raise Refused(404, f"no session of participant {who!r} (its page load is not in the results)")
@@ -266,7 +280,7 @@ def _apply(study: Study, d: dict, results: Path, warn: Callable[[str], None]) ->
         if known is not None:
             row = next((r for r in db.trials(sid) if r.seq == d.get("seq")), None)
             scale = d.get("scale")
-            given = (
+            sent = (
                 sid,
                 row and row.stimulus,
                 row and row.repetition,
@@ -275,7 +289,7 @@ def _apply(study: Study, d: dict, results: Path, warn: Callable[[str], None]) ->
                 None if scale == FREE_REPORT else d.get("value"),
                 d.get("text") if scale == FREE_REPORT else None,
             )
-            if tuple(known) != given:
+            if tuple(known) != sent:
                 raise Refused(
                     409, f"the answer id {answer_id!r} is stored with another answer (a conflicting duplicate)"
                 )
@@ -293,8 +307,9 @@ def _replay(study: Study, records: list[Record], results: Path, warn: Callable[[
     """Every record through `_apply`, in order; how many stored something new."""
     new = 0
     for rec in records:
+        where = f"{results}, {rec.where}"
         try:
-            new += _apply(study, rec.data, results, lambda text, rec=rec: warn(f"{results}, {rec.where}: {text}"))
+            new += _apply(study, rec.data, results, lambda text: warn(f"{where}: {text}"))
         except Refused as exc:
             raise InputError(results, rec.where, f"{rec.who()}: {exc.message}") from None
     return new

@@ -26,20 +26,21 @@ import time
 import urllib.error
 import urllib.parse
 import urllib.request
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from types import SimpleNamespace
+from typing import TYPE_CHECKING, Any, Literal, overload
 from typing import Protocol as Interface
 
 from morphlab.errors import InputError
 from morphlab.experiment.protocol import Block, Field, FreeReport, Scale
-from morphlab.experiment.simulate import SimulatedObserver
+from morphlab.experiment.simulate import Action, SimulatedObserver
+
+if TYPE_CHECKING:  # playwright is imported where a browser is launched: the module loads without it
+    from playwright.sync_api import Browser, BrowserContext, ElementHandle, Page, Request
 
 ADVANCE_KEYS = {"space": " ", "return": "Enter", "enter": "Enter"}  # PsychoPy key names -> the browser's
 PROBE_TIMEOUT_S = 10
 VIEWPORT = (1280, 900)
-
-Action = tuple[float, str, object]  # (seconds after the page showed, "rate"|"key"|"text"|"continue", argument)
 
 
 class Answers(Interface):
@@ -50,10 +51,17 @@ class Answers(Interface):
     def form(self, fields: list[dict]) -> dict[str, str]:
         """The participant form's values by field name (the page's ``config.fields``)."""
 
-    def rating(self, trial: dict, scales: list[dict], values: dict[int, int], text: str) -> list[Action]:
+    def rating(self, trial: dict, scales: list[dict], values: dict[int, int], text: str) -> Sequence[Action]:
         """Timed actions for one rating page: ``rate``/``key`` (scale row, value) by a click or the digit key,
         ``text`` (the report typed), ``continue``. `values`: rows answered already (a resumed page), `text`: the
         report in the box."""
+
+
+@dataclass(frozen=True)
+class PageFields:
+    """The participant fields a served page names: what `SimulatedObserver.info` reads of a protocol."""
+
+    fields: tuple[Field, ...]
 
 
 class ObserverAnswers:
@@ -76,7 +84,7 @@ class ObserverAnswers:
                   high=f["max"], required=f["required"])
             for f in config["fields"]
         )  # fmt: skip
-        self.protocol = SimpleNamespace(fields=fields)  # what SimulatedObserver.info reads of a protocol
+        self.protocol = PageFields(fields)
         self.blocks = {
             name: Block(
                 id=name,
@@ -92,7 +100,7 @@ class ObserverAnswers:
     def form(self, fields: list[dict]) -> dict[str, str]:
         return self.observer.info(self.protocol, {})
 
-    def rating(self, trial: dict, scales: list[dict], values: dict[int, int], text: str) -> list[Action]:
+    def rating(self, trial: dict, scales: list[dict], values: dict[int, int], text: str) -> Sequence[Action]:
         return self.observer.plan(self.blocks[trial["block"]], values, text)
 
 
@@ -166,7 +174,7 @@ def chromium_executable() -> str:
 
 
 @contextlib.contextmanager
-def launch(headed: bool = False) -> Iterator[object]:
+def launch(headed: bool = False) -> Iterator[Browser]:
     """A launched Chromium (Playwright's Browser), closed at the end.
 
     Raises
@@ -228,7 +236,7 @@ class PageParticipant:
         page's own), the page's script errors.
     """
 
-    def __init__(self, browser, url: str, answers: Answers, participant: str | None = None, *,
+    def __init__(self, browser: Browser, url: str, answers: Answers, participant: str | None = None, *,
                  viewport: tuple[int, int] = VIEWPORT, scale: float = 1.0, patience_s: float = 60):  # fmt: skip
         self.browser, self.url, self.answers, self.participant = browser, url, answers, participant
         self.viewport, self.scale, self.patience_s = viewport, scale, patience_s
@@ -238,7 +246,15 @@ class PageParticipant:
         self.requests: list[str] = []
         self.foreign: list[str] = []
         self.errors: list[str] = []
-        self.context = self.page = None
+        self.context: BrowserContext | None = None
+        self._page: Page | None = None
+
+    @property
+    def page(self) -> Page:
+        """The open window's page (`open`)."""
+        if self._page is None:
+            raise RuntimeError("the participant's window is not open: call open() first")
+        return self._page
 
     # --- the tab ---------------------------------------------------------------------------------------------------
     def open(self) -> PageParticipant:
@@ -248,7 +264,7 @@ class PageParticipant:
         width, height = self.viewport
         self.context = self.browser.new_context(viewport={"width": width, "height": height},
                                                 device_scale_factor=self.scale)  # fmt: skip
-        self.page = self.context.new_page()
+        self._page = self.context.new_page()
         self.page.on("request", self._request)
         self.page.on("pageerror", lambda exc: self.errors.append(str(exc)))
         try:
@@ -272,24 +288,29 @@ class PageParticipant:
     def close(self) -> None:
         if self.context is not None:
             self.context.close()
-            self.context = self.page = None
+            self.context, self._page = None, None
 
     def reopen(self) -> None:
         """Close the window and open the link again (a participant coming back)."""
         self.close()
         self.open()
 
-    def _request(self, request) -> None:
+    def _request(self, request: Request) -> None:
         url = request.url
         self.requests.append(url)
         if not (url.startswith(self.origin + "/") or url.startswith(("blob:", "data:"))):
             self.foreign.append(url)
 
-    def state(self, expression: str):
+    def state(self, expression: str) -> Any:
         """`expression` over the page's ``{state, config}`` (None before the page published them)."""
         return self.page.evaluate(f"window.morphlab ? (({{state, config}}) => ({expression}))(window.morphlab) : null")
 
     # --- answering -------------------------------------------------------------------------------------------------
+    @overload
+    def run(self, stop_after: None = None) -> Outcome: ...
+    @overload
+    def run(self, stop_after: int) -> Outcome | None: ...
+
     def run(self, stop_after: int | None = None) -> Outcome | None:
         """Answer every page to the completion page.
 
@@ -302,7 +323,7 @@ class PageParticipant:
             When the page refuses (its message), the participant completed the session already, the form is
             refused (its problems), or the page shows the same thing for `patience_s`.
         """
-        if self.page is None:
+        if self._page is None:
             self.open()
         page, rated, began = self.page, 0, time.monotonic()
         seen, since = None, time.monotonic()
@@ -324,7 +345,7 @@ class PageParticipant:
                 if end.get("state") == "completed":
                     raise InputError(self.url, None, f"participant {who!r} completed this session already; a "
                                      "completed participant cannot start again")  # fmt: skip
-                return Outcome(who, rated, time.monotonic() - began, page.inner_text(".ml-text").strip())
+                return Outcome(str(who), rated, time.monotonic() - began, page.inner_text(".ml-text").strip())
             if kind == "form":
                 self._form()
             elif kind == "fullscreen":
@@ -340,7 +361,7 @@ class PageParticipant:
             else:
                 time.sleep(0.05)
 
-    def _screen(self) -> tuple:
+    def _screen(self) -> list[Any]:
         """What the page shows now: (kind, something that changes with each page)."""
         return self.page.evaluate(
             """() => {
@@ -383,14 +404,14 @@ class PageParticipant:
                 self.page.select_option(f'select[name="f{i}"]', index=f["choices"].index(values[f["name"]]) + 1)
             else:
                 self.page.fill(f'input[name="f{i}"]', str(values[f["name"]]))
-        form = self.page.query_selector(".ml-form")
+        form = self._element(".ml-form")
         self.page.click("#jspsych-survey-html-form-next")
         form.wait_for_element_state("hidden", timeout=self.patience_s * 1000)  # replaced by the next page
 
     def _text(self) -> None:
         from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
-        text = self.page.query_selector(".jspsych-content .ml-text")
+        text = self._element(".jspsych-content .ml-text")
         time.sleep(self.answers.read_s)
         key = self.state("config.texts.advance_key")
         self.page.keyboard.press(ADVANCE_KEYS.get(key.lower(), key))
@@ -402,29 +423,41 @@ class PageParticipant:
         page, shown = self.page, time.monotonic()
         trial = self.state("state.step.trial")
         scales = self.state(f"config.blocks[{json.dumps(trial['block'])}].scales")
-        checked = {i: int(el.get_attribute("value")) for i in range(len(scales))
-                   for el in [page.query_selector(f'input[name="s{i}"]:checked')] if el}  # fmt: skip
-        area = page.query_selector("textarea")
-        for at, kind, arg in self.answers.rating(trial, scales, checked, area.input_value()):
-            time.sleep(max(0.0, shown + at - time.monotonic()))
-            if kind in ("rate", "key"):
-                self._answer(kind, *arg)
-                if first_only:
-                    return False
-            elif kind == "text":
-                area.fill(str(arg))
+        checked = {i: value for i in range(len(scales)) if (value := self._checked(i)) is not None}
+        area = self._element("textarea")
+        for action in self.answers.rating(trial, scales, checked, area.input_value()):
+            time.sleep(max(0.0, shown + action[0] - time.monotonic()))
+            match action:
+                case (_, "rate" | "key" as kind, arg):
+                    self._answer(kind, *arg)
+                    if first_only:
+                        return False
+                case (_, "text", report):
+                    area.fill(str(report))
         for i, s in enumerate(scales):
-            el = page.query_selector(f'input[name="s{i}"]:checked')
-            if el:
-                self.given[(trial["seq"], s["scale"], s["part"])] = int(el.get_attribute("value"))
+            if (value := self._checked(i)) is not None:
+                self.given[(trial["seq"], s["scale"], s["part"])] = value
         self.given[(trial["seq"], "free_report", "whole")] = area.input_value()
-        form = page.query_selector(".ml-rating")
+        form = self._element(".ml-rating")
         with page.expect_response(lambda r: r.url.endswith("/api/done"), timeout=self.patience_s * 1000) as done:
             page.click("#jspsych-survey-html-form-next")
         form.wait_for_element_state("hidden", timeout=self.patience_s * 1000)  # the next page, or this one again
         return done.value.ok
 
-    def _answer(self, kind: str, row: int, value: int) -> None:
+    def _element(self, selector: str) -> ElementHandle:
+        """The element at `selector` of the page shown now (`_screen` saw it)."""
+        found = self.page.query_selector(selector)
+        if found is None:  # the page went on between looking and answering
+            raise InputError(self.url, None, f"the page changed while it was answered (no {selector} any more)")
+        return found
+
+    def _checked(self, row: int) -> int | None:
+        """The value checked on scale `row` of the rating page, None while none is."""
+        found = self.page.query_selector(f'input[name="s{row}"]:checked')
+        value = found.get_attribute("value") if found else None
+        return None if value is None else int(value)
+
+    def _answer(self, kind: Literal["rate", "key"], row: int, value: int) -> None:
         """One scale answered by a click, or by the digit key (the marked scale moved to `row` with Up/Down);
         returns once the server stored it."""
         page = self.page

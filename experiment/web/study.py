@@ -68,10 +68,8 @@ class Refused(Exception):
         self.status, self.message, self.extra = status, message, extra
 
 
-def _text(body: dict, key: str, limit: int, *, required: bool = True) -> str | None:
+def _text(body: dict, key: str, limit: int) -> str:
     value = body.get(key)
-    if value is None and not required:
-        return None
     if not isinstance(value, str) or len(value) > limit:
         raise Refused(400, f"expected {key} as a text of at most {limit} characters")
     return value
@@ -273,7 +271,7 @@ class Study:
             raise Refused(409, f"this study changed since your session began ({exc.detail}); please tell the "
                           "researcher") from None  # fmt: skip
         self.db.begin_run(stored["session"], run, self._environment(body, params))
-        return self._running(participant, resumed=self.db.session_of(participant)["runs"] > 1)
+        return self._running(participant, resumed=self._session(participant)["runs"] > 1)
 
     def _running(self, participant: str, resumed: bool) -> dict:
         names = (["resume"] if resumed else []) + ["instructions"]
@@ -297,11 +295,12 @@ class Study:
             except Refused:  # what the browser said of itself is kept where it makes sense, else left out
                 return None
 
-        def size(key: str):
+        def size(key: str) -> list[int] | None:
             value = env.get(key)
-            ok = isinstance(value, list) and len(value) == 2
-            sides = [number("v", 100_000, {"v": v}) for v in value] if ok else [None]
-            return [int(v) for v in sides] if None not in sides else None
+            if not (isinstance(value, list) and len(value) == 2):
+                return None
+            sides = [int(v) for v in (number("v", 100_000, {"v": v}) for v in value) if v is not None]
+            return sides if len(sides) == 2 else None
 
         def text(key: str):
             value = env.get(key)

@@ -54,7 +54,7 @@ def document_model(kind: str) -> Any:
     return getattr(importlib.import_module(k.module), k.model)
 
 
-def kind_of(doc: dict, source: str | Path) -> str:
+def kind_of(doc: dict[str, Any], source: str | Path) -> str:
     """A study file's kind, by its tables; InputError naming the file when it has none of them."""
     for kind in KINDS.values():
         if any(t in doc for t in kind.tables):
@@ -70,7 +70,7 @@ def kind_of(doc: dict, source: str | Path) -> str:
     )
 
 
-def json_schema_of(kind: str) -> dict:
+def json_schema_of(kind: str) -> dict[str, Any]:
     """The JSON Schema of a kind's files."""
     from morphlab.schema.core import json_schema
 

@@ -45,21 +45,21 @@ class AtLeastOne:
     what: str
 
     def __get_pydantic_core_schema__(self, source: Any, handler: Any) -> core_schema.CoreSchema:
-        def check(values: list) -> list:
+        def check(values: list[Any]) -> list[Any]:
             if not values:
                 fail(f"expected at least one {self.what}, found an empty list")
             return values
 
         return core_schema.no_info_after_validator_function(check, handler(source))
 
-    def __get_pydantic_json_schema__(self, schema: core_schema.CoreSchema, handler: Any) -> dict:
+    def __get_pydantic_json_schema__(self, schema: core_schema.CoreSchema, handler: Any) -> dict[str, Any]:
         return {**handler(schema), "minItems": 1}
 
 
-def _order(allowed: tuple[str, ...]) -> Any:
-    """An order: one of ``allowed``, or a deprecated name, read as its successor so that a protocol and its
-    unfinished sessions keep working (a resumed session reads its stored order back)."""
-    return Annotated[str, OneOf((*allowed, *DEPRECATED_ORDERS)), AfterValidator(lambda v: DEPRECATED_ORDERS.get(v, v))]
+def _successor(order: str) -> str:
+    """An order as read: a deprecated name is its successor, so that a protocol and its unfinished sessions keep
+    working (a resumed session reads its stored order back)."""
+    return DEPRECATED_ORDERS.get(order, order)
 
 
 def _geometry(key: str) -> Range:
@@ -77,8 +77,9 @@ Code = Annotated[str, Field(pattern=f"^({COMPLETION_CODE})?$"), Expect("1..64 le
 Param = Annotated[
     str, Field(pattern=f"^({QUERY_PARAM})?$"), Expect("a query parameter name (letters, digits, _; e.g. STUDY_ID)")
 ]
-Order = _order(ORDERS)
-BlockOrder = _order(BLOCK_ORDERS)
+# an order: one of the allowed names, or a deprecated one (read as its successor)
+Order = Annotated[str, OneOf((*ORDERS, *DEPRECATED_ORDERS)), AfterValidator(_successor)]
+BlockOrder = Annotated[str, OneOf((*BLOCK_ORDERS, *DEPRECATED_ORDERS)), AfterValidator(_successor)]
 
 
 class SessionTable(Table):

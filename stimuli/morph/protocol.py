@@ -49,7 +49,7 @@ from morphlab.schema.morph import (
     Steps,
     gb,
 )
-from morphlab.stimuli.core.motion import Motion
+from morphlab.stimuli.core.motion import MarkerMotion, Motion
 from morphlab.stimuli.morph.defaults import DEFAULT_LAMBDA, DEFAULT_METHOD, DEFAULT_REFERENCE, DEFAULT_STEPS
 from morphlab.stimuli.morph.schedule import Schedule, constant, per_primitive, piecewise, ramp
 
@@ -143,9 +143,9 @@ def schedule_of(fields: ScheduleFields, source, prefix: str = "morph") -> Schedu
             return constant(fields.weights, extrapolate)
         if key == "per_primitive":
             return per_primitive(np.array(fields.per_primitive), extrapolate)
-        if key == "ramp":
+        if key == "ramp" and fields.ramp is not None:
             return ramp(fields.ramp.start, fields.ramp.end, extrapolate)
-        if key == "piecewise":
+        if key == "piecewise" and fields.piecewise is not None:
             return piecewise(fields.piecewise.knots, np.array(fields.piecewise.values), extrapolate)
     except ArgumentError as exc:  # an ArgumentError is also a TypeError
         raise InputError(source, f"{prefix}.{key}", extrapolate_hint(exc.detail, False)) from None
@@ -217,6 +217,12 @@ class PreparedJob:
     model: MorphModel
 
 
+def _skeletal(motion: Motion | MarkerMotion, path: Path) -> Motion:
+    if not isinstance(motion, Motion):
+        raise InputError(path, None, "expected a skeletal motion (.bvh or .amc); marker files cannot be morphed")
+    return motion
+
+
 def prepare_job(job: MorphJob) -> PreparedJob:
     """Load the prototypes and segmentations of a job, segment, and build the morph model.
 
@@ -226,10 +232,8 @@ def prepare_job(job: MorphJob) -> PreparedJob:
     from morphlab.stimuli.morph.segmentation import KATA_JOINTS, segment_like
     from morphlab.stimuli.morph.segmentation_file import read_segmentation
 
-    protos = [load_motion(p) for p in job.prototypes]
-    for p, m in zip(job.prototypes, protos, strict=True):
-        if not isinstance(m, Motion):
-            raise InputError(p, None, "expected a skeletal motion (.bvh or .amc); marker files cannot be morphed")
+    loaded = [load_motion(p) for p in job.prototypes]  # every file read before any is refused for its kind
+    protos = [_skeletal(m, p) for p, m in zip(job.prototypes, loaded, strict=True)]
     check_job_size(job, protos)
     files = [read_segmentation(s) for s in job.segmentations]
     # one file may be the template of the first prototype only; a count mismatch is reported by build_model

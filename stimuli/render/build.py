@@ -44,12 +44,12 @@ from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypedDict, cast
+from typing import TYPE_CHECKING, Any, cast
 
 from morphlab import manifest
 from morphlab.errors import InputError
 from morphlab.extras import require
-from morphlab.manifest import FORMAT, MANIFEST, SHEET, movie_digest, sha256_file
+from morphlab.manifest import FORMAT, MANIFEST, SHEET, FileDigest, StimulusEntry, movie_digest, sha256_file
 from morphlab.output import RunFolder, os_errors, write_bytes
 from morphlab.stimuli.render.protocol import SetProtocol, Stimulus, read_set_protocol
 
@@ -98,13 +98,6 @@ def code_hash() -> str:
 
 def _canonical(doc: object) -> bytes:
     return json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
-
-
-class FileDigest(TypedDict):
-    """An input file as a manifest entry's ``sources`` and ``segmentations`` list it."""
-
-    path: str
-    sha256: str
 
 
 Inputs = dict[str, list[FileDigest]]  # "sources", "segmentations"
@@ -253,7 +246,7 @@ class Done:
     worker process's task raised (an interrupt, a bug), with the worker's traceback as a note, for the build to
     raise."""
 
-    entry: dict[str, Any] | None = None
+    entry: StimulusEntry | None = None
     data: bytes | None = None
     error: tuple[str, str | int | None, str] | None = None
     exception: BaseException | None = None
@@ -305,7 +298,8 @@ def run_task(task: Task, out: str | None, worker: Worker, position: int | None =
     finally:
         if bar is not None:
             bar.close()
-    entry = {
+    assert info.sha256 is not None  # a movie written to a path has its digest (a RunFolder's frames have none)
+    entry: StimulusEntry = {
         "id": s.id,
         "block": s.block,
         "method": s.method,
@@ -419,7 +413,7 @@ def build_set(
         folder = run.folder
         sw, code, given = software(), code_hash(), _inputs(sset)  # once: every stimulus sees the same
         old = {} if force else _old_entries(folder)
-        entries: dict[str, dict[str, Any]] = {}
+        entries: dict[str, StimulusEntry] = {}
         tasks = []
         for s in sset.stimuli:
             h = _content_hash(s, sset, given, sw, code)
@@ -427,7 +421,7 @@ def build_set(
             if prev and prev["content_hash"] == h and prev["file"] == s.file:
                 if movie_digest(folder / s.file) == prev["sha256"]:
                     run.keep(s.file)
-                    entries[s.id] = prev
+                    entries[s.id] = cast(StimulusEntry, prev)  # of this content hash: written by this code
                     continue
             tasks.append(Task(s, sset.morph, h, given))
         created = datetime.now(UTC).replace(microsecond=0).isoformat()

@@ -2,8 +2,8 @@
 
 A renderer pays a fixed cost for every draw (pyrender's Python bookkeeping per primitive and pass), so the 17
 parts of an avatar drawn one by one cost more than their pixels. Merged, the whole figure is one draw per pass;
-each frame its vertices are moved here (one gather and one matrix product) and uploaded once. A part not seen in a frame collapses to a point,
-which draws nothing.
+each frame its vertices are moved here (one gather and one matrix product) and uploaded once. A part not seen in
+a frame collapses to a point, which draws nothing.
 """
 
 from __future__ import annotations

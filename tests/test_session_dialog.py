@@ -110,7 +110,7 @@ def test_rating_page_texts_in_the_protocol(tmp_path):
     assert off.texts.progress == ""
     with pytest.raises(InputError, match=r"texts\.progress: expected a text with \{k\} and \{n\}"):
         _protocol(tmp_path, ('progress = "Movie {k} of {n}"', 'progress = "Movie {trial}"'))
-    with pytest.raises(InputError, match=r"participant\.id_hint: expected str"):
+    with pytest.raises(InputError, match=r"participant\.id_hint: expected text, found 7"):
         _protocol(tmp_path, (f'id_hint = "{HINT}"', "id_hint = 7"))
 
 

@@ -18,6 +18,10 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SCREEN = (1280, 1024)
+# a click makes the text box editable when the rating page takes the click, once per frame (a software-rendered
+# page under load: up to ~0.2 s); a key pressed in the same frame reaches the box before that and is not typed
+# (a person cannot click and type within one frame of a real display; a script can)
+FOCUS_S = 0.3
 KEY_GAP = 0.05  # >= 50 ms between synthetic key presses for the ptb keyboard backend (../shared/SETUP.md)
 
 
@@ -172,7 +176,7 @@ class Page:
             focus = i
         rest = self.text[len(text) :]
         if rest:
-            out.append(("nav", lambda: inp.click(*lay.text_pos), None))
+            out.append(("nav", lambda: (inp.click(*lay.text_pos), time.sleep(FOCUS_S)), None))
             for ch in rest:  # one step per character: a kill can fall between any two
                 out.append(("type", lambda ch=ch: inp.type(ch), ch))
         if self.continue_by == "mouse":

@@ -59,6 +59,13 @@ def _check_database(db, participants: list[ApiParticipant]) -> None:
         assert con.execute("SELECT COUNT(*) FROM sessions").fetchone() == (len(participants),)
 
 
+def _progress(db, than: int, timeout: float = 60.0) -> None:
+    """Wait until the database holds more than `than` answers (at most `timeout` s; the test then says so)."""
+    end = time.monotonic() + timeout
+    while _answers(db) <= than and time.monotonic() < end:
+        time.sleep(0.05)
+
+
 @pytest.mark.parametrize("kills", [3, pytest.param(20, marks=pytest.mark.slow)])
 def test_the_server_killed_at_random_moments_loses_and_duplicates_nothing(demo_set, tmp_path, kills):
     """SIGKILL at `kills` seeded random moments while three participants at a time answer over HTTP (each new
@@ -101,6 +108,7 @@ def test_the_server_killed_at_random_moments_loses_and_duplicates_nothing(demo_s
             with sqlite3.connect(db) as con:
                 assert con.execute("PRAGMA integrity_check").fetchone() == ("ok",)
             server.start()
+            _progress(db, answered[-1])  # the next kill after an answer: a loaded machine restarts slowly
         killing.clear()
         for t in threads:
             t.join(180)

@@ -270,17 +270,11 @@ def r_ready(packages: tuple[str, ...] = ("lme4", "lmerTest", "emmeans", "ordinal
     return None
 
 
-@pytest.mark.slow  # R refits every design
-def test_reference_script_reproduces_the_stored_values(tmp_path):
-    """Where R is installed, make_reference.R re-run on the stored designs gives the stored reference values."""
-    reason = r_ready()
-    if reason:
-        pytest.skip(reason)
-    run = subprocess.run(["Rscript", str(DATA / "make_reference.R"), str(tmp_path)], capture_output=True, text=True)
-    assert run.returncode == 0, run.stderr[-2000:]
-    fresh = pd.read_csv(tmp_path / "reference.csv", keep_default_na=False, dtype={"value": str})
+def assert_same_reference(stored: pd.DataFrame, written: Path) -> None:
+    """The values a re-run reference script wrote are the stored ones: the same keys, values to 1e-6 relative."""
+    fresh = pd.read_csv(written, keep_default_na=False, dtype={"value": str})
     keys = ["design", "fit", "table", "key", "quantity"]
-    both = REFERENCE.merge(fresh, on=keys, how="outer", suffixes=("_stored", "_fresh"), indicator=True)
+    both = stored.merge(fresh, on=keys, how="outer", suffixes=("_stored", "_fresh"), indicator=True)
     assert (both["_merge"] == "both").all()
     a, b = both.value_stored.astype(float), both.value_fresh.astype(float)
     # lme4's BOBYQA (nloptr) does not stop at the same point on every run for the 6-parameter slope model
@@ -292,6 +286,17 @@ def test_reference_script_reproduces_the_stored_values(tmp_path):
         np.isclose(a, b, rtol=1e-6, atol=1e-9, equal_nan=True),
     )
     assert close.all(), both[~close].head(10).to_string()
+
+
+@pytest.mark.slow  # R refits every design
+def test_reference_script_reproduces_the_stored_values(tmp_path):
+    """Where R is installed, make_reference.R re-run on the stored designs gives the stored reference values."""
+    reason = r_ready()
+    if reason:
+        pytest.skip(reason)
+    run = subprocess.run(["Rscript", str(DATA / "make_reference.R"), str(tmp_path)], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert_same_reference(REFERENCE, tmp_path / "reference.csv")
 
 
 # --- properties that need no R ---

@@ -36,39 +36,17 @@ import morphlab.analysis as ma
 from morphlab.analysis.mixed import design as ds
 from morphlab.analysis.mixed.satterthwaite import type3_contrasts
 from morphlab.errors import InputError
-from tests.test_mixed import emm_values, load, r_ready
+from tests.test_mixed import LMM_TOL, assert_same_reference, emm_values, load, r_ready
 
 DATA = Path(__file__).parent / "data" / "mixed"
 DESIGNS = pd.read_csv(DATA / "designs.csv", keep_default_na=False).set_index("name")
 REFERENCE = pd.read_csv(DATA / "kr_reference.csv", keep_default_na=False, dtype={"value": str})
 KR_DESIGNS = list(dict.fromkeys(REFERENCE.design))
 
-# (table, quantity) -> (rel, abs)
-KR_TOL = {
-    ("fixef", "Estimate"): (1e-5, 1e-8),
-    ("fixef", "Std. Error"): (1e-4, 0),
-    ("fixef", "df"): (1e-3, 0),
-    ("fixef", "t value"): (1e-4, 1e-6),
-    ("fixef", "Pr(>|t|)"): (1e-3, 1e-8),
-    ("anova", "Sum Sq"): (1e-4, 1e-8),
-    ("anova", "Mean Sq"): (1e-4, 1e-8),
-    ("anova", "NumDF"): (0, 0),
-    ("anova", "DenDF"): (1e-3, 0),
-    ("anova", "F value"): (1e-4, 1e-8),
-    ("anova", "Pr(>F)"): (1e-3, 1e-8),
+# (table, quantity) -> (rel, abs): test_mixed.py's for the tables both references have, and pbkrtest's own
+KR_TOL = {k: v for k, v in LMM_TOL.items() if k[0] in ("fixef", "anova", "emmeans", "contrast")} | {
     ("kr", "F.scaling"): (0, 1e-6),
     ("kr", "FstatU"): (1e-4, 1e-8),
-    ("emmeans", "emmean"): (1e-6, 1e-8),
-    ("emmeans", "SE"): (1e-4, 0),
-    ("emmeans", "df"): (1e-3, 0),
-    ("emmeans", "lower.CL"): (1e-4, 1e-6),
-    ("emmeans", "upper.CL"): (1e-4, 1e-6),
-    ("contrast", "estimate"): (1e-5, 1e-8),
-    ("contrast", "SE"): (1e-4, 0),
-    ("contrast", "df"): (1e-3, 0),
-    ("contrast", "t.ratio"): (1e-4, 1e-6),
-    ("contrast", "p.tukey"): (1e-3, 1e-8),
-    ("contrast", "p.holm"): (1e-3, 1e-8),
 }
 
 
@@ -302,15 +280,4 @@ def test_reference_script_reproduces_the_stored_values(tmp_path):
         pytest.skip(reason)
     run = subprocess.run(["Rscript", str(DATA / "make_kr_reference.R"), str(tmp_path)], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr[-2000:]
-    fresh = pd.read_csv(tmp_path / "kr_reference.csv", keep_default_na=False, dtype={"value": str})
-    keys = ["design", "fit", "table", "key", "quantity"]
-    both = REFERENCE.merge(fresh, on=keys, how="outer", suffixes=("_stored", "_fresh"), indicator=True)
-    assert (both["_merge"] == "both").all()
-    a, b = both.value_stored.astype(float), both.value_fresh.astype(float)
-    loose = both.design == "slopes_3level"  # lme4's BOBYQA stops at slightly different points (test_mixed.py)
-    close = np.where(
-        loose,
-        np.isclose(a, b, rtol=2e-3, atol=1e-4, equal_nan=True),
-        np.isclose(a, b, rtol=1e-6, atol=1e-9, equal_nan=True),
-    )
-    assert close.all(), both[~close].head(10).to_string()
+    assert_same_reference(REFERENCE, tmp_path / "kr_reference.csv")

@@ -699,7 +699,8 @@ def test_status_killed_writes_nothing(tmp_path):
 
 def test_export_of_several_databases_killed(tmp_path):
     """SIGKILL of an export of two databases when its first temporary file appears, when the first wide file
-    appears, and at 60 % of a clean run's time: no file under a final name is incomplete (each is the clean run's),
+    appears, and when half the wide files exist (an observed moment: a warm rerun is faster than the clean run, so
+    a fraction of its time can come too late): no file under a final name is incomplete (each is the clean run's),
     the run folder's index does not say complete, the inputs are as they were, and a rerun into the folder gives
     the clean run's files."""
     a = _big(tmp_path / "in" / "lab a.db", 250)
@@ -713,16 +714,14 @@ def test_export_of_several_databases_killed(tmp_path):
     assert len(reference) == len(TIDY) + 500 + 3
     inputs = _tree(tmp_path / "in")
     report = []
-    for i, moment in enumerate(("first .part", "first wide file", 0.6)):
+    moments = {"first .part": ("*.part", 1), "first wide file": ("wide/P*.csv", 1),
+               "half the wide files": ("wide/P*.csv", 250)}  # fmt: skip
+    for i, (moment, (pattern, count)) in enumerate(moments.items()):
         out = tmp_path / f"out{i}"
         proc = subprocess.Popen([*cmd, str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        if isinstance(moment, float):
-            time.sleep(moment * took)
-        else:
-            pattern = "*.part" if moment == "first .part" else "wide/P*.csv"
-            deadline = time.monotonic() + max(4 * took, 60)
-            while not list(out.glob(pattern)) and time.monotonic() < deadline and proc.poll() is None:
-                time.sleep(0.002)
+        deadline = time.monotonic() + max(4 * took, 60)
+        while len(list(out.glob(pattern))) < count and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.002)
         assert proc.poll() is None, f"{moment}: the export ended before the kill ({proc.returncode})"
         proc.send_signal(signal.SIGKILL)
         assert proc.wait(30) == -signal.SIGKILL

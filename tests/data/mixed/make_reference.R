@@ -13,39 +13,9 @@ suppressPackageStartupMessages({
   library(emmeans)
   library(ordinal)
 })
-options(contrasts = c("contr.sum", "contr.poly"))
 emm_options(lmer.df = "satterthwaite")  # lmerTest's df (the default, Kenward-Roger, needs pbkrtest)
-
-args <- commandArgs(trailingOnly = FALSE)
-here <- dirname(normalizePath(sub("^--file=", "", args[grep("^--file=", args)])))
-trailing <- commandArgs(trailingOnly = TRUE)
-out_dir <- if (length(trailing) >= 1) trailing[1] else here
-
-rows <- list()
-add <- function(design, fit, table, key, quantity, value) {
-  rows[[length(rows) + 1]] <<- data.frame(
-    design = design, fit = fit, table = table, key = key, quantity = quantity,
-    value = sprintf("%.15g", as.numeric(value)), stringsAsFactors = FALSE
-  )
-}
-
-read_design <- function(name) {
-  d <- read.csv(file.path(here, paste0(name, ".csv")), stringsAsFactors = FALSE)
-  for (col in setdiff(names(d), "rating")) d[[col]] <- factor(d[[col]])
-  d
-}
-
-# "a:b" -> cells of a and b; "a|b" -> a within each level of b
-spec_parts <- function(spec) {
-  parts <- strsplit(spec, "|", fixed = TRUE)[[1]]
-  list(specs = strsplit(parts[1], ":", fixed = TRUE)[[1]],
-       by = if (length(parts) > 1) strsplit(parts[2], ":", fixed = TRUE)[[1]] else character(0))
-}
-
-level_key <- function(df, factors) {
-  if (length(factors) == 0) return(rep("", nrow(df)))
-  apply(sapply(factors, function(f) paste0(f, "=", as.character(df[[f]]))), 1, paste, collapse = ",")
-}
+here <- dirname(normalizePath(sub("^--file=", "", grep("^--file=", commandArgs(FALSE), value = TRUE))))
+source(file.path(here, "reference_common.R"))
 
 lmm_fit <- function(name, d, fixed, random, reml, emm_specs) {
   fit <- if (reml) "reml" else "ml"
@@ -59,37 +29,8 @@ lmm_fit <- function(name, d, fixed, random, reml, emm_specs) {
     add(name, fit, "varcorr", key, "vcov", vc$vcov[i])
     add(name, fit, "varcorr", key, "sdcor", vc$sdcor[i])
   }
-  co <- summary(m)$coefficients
-  for (i in seq_len(nrow(co))) {
-    for (q in c("Estimate", "Std. Error", "df", "t value", "Pr(>|t|)")) {
-      add(name, fit, "fixef", rownames(co)[i], q, co[i, q])
-    }
-  }
-  a <- anova(m, type = 3)
-  for (i in seq_len(nrow(a))) {
-    for (q in c("Sum Sq", "Mean Sq", "NumDF", "DenDF", "F value", "Pr(>F)")) {
-      add(name, fit, "anova", rownames(a)[i], q, a[i, q])
-    }
-  }
-  for (spec in emm_specs) {
-    sp <- spec_parts(spec)
-    emm <- emmeans(m, specs = sp$specs, by = if (length(sp$by)) sp$by else NULL)
-    e <- as.data.frame(emm)
-    keys <- paste(spec, level_key(e, c(sp$specs, sp$by)), sep = "|")
-    for (q in c("emmean", "SE", "df", "lower.CL", "upper.CL")) {
-      for (i in seq_len(nrow(e))) add(name, fit, "emmeans", keys[i], q, e[[q]][i])
-    }
-    for (adj in c("tukey", "holm")) {
-      pr <- as.data.frame(pairs(emm, adjust = adj))
-      keys <- paste(spec, level_key(pr, sp$by), pr$contrast, sep = "|")
-      for (i in seq_len(nrow(pr))) {
-        if (adj == "tukey") {
-          for (q in c("estimate", "SE", "df", "t.ratio")) add(name, fit, "contrast", keys[i], q, pr[[q]][i])
-        }
-        add(name, fit, "contrast", keys[i], paste0("p.", adj), pr$p.value[i])
-      }
-    }
-  }
+  lmm_tests(name, fit, m, "Satterthwaite")
+  lmm_emmeans(name, fit, m, emm_specs)
 }
 
 clmm_options <- function(opt) {
@@ -140,7 +81,7 @@ clmm_fit <- function(name, d, fixed, random, opt, emm_specs) {
   }
 }
 
-designs <- read.csv(file.path(here, "designs.csv"), stringsAsFactors = FALSE, na.strings = character(0))
+designs <- read_designs()
 for (r in seq_len(nrow(designs))) {
   ds <- designs[r, ]
   d <- read_design(ds$name)
@@ -153,6 +94,4 @@ for (r in seq_len(nrow(designs))) {
     for (opt in opts) clmm_fit(ds$name, d, ds$fixed, ds$random, opt, emm_specs)
   }
 }
-out <- do.call(rbind, rows)
-write.csv(out, file.path(out_dir, "reference.csv"), row.names = FALSE)
-cat("wrote", nrow(out), "values to", file.path(out_dir, "reference.csv"), "\n")
+write_rows("reference.csv")

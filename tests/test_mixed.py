@@ -271,7 +271,8 @@ def r_ready(packages: tuple[str, ...] = ("lme4", "lmerTest", "emmeans", "ordinal
 
 
 def assert_same_reference(stored: pd.DataFrame, written: Path) -> None:
-    """The values a re-run reference script wrote are the stored ones: the same keys, values to 1e-6 relative."""
+    """The values a re-run reference script wrote are the stored ones: the same keys, values to 1e-6 relative
+    (2e-3 for slopes_3level)."""
     fresh = pd.read_csv(written, keep_default_na=False, dtype={"value": str})
     keys = ["design", "fit", "table", "key", "quantity"]
     both = stored.merge(fresh, on=keys, how="outer", suffixes=("_stored", "_fresh"), indicator=True)

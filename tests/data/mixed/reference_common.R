@@ -1,6 +1,6 @@
 # What make_reference.R and make_kr_reference.R share: where they read and write, the row writer, the design reader,
 # and the lmerTest / emmeans tables of one LMM fit. Each script sources it after loading its packages and setting
-# emm_options(lmer.df = ...), which decides the emmeans df, and `here`, the scripts' folder.
+# `here` (the scripts' folder) and emm_options(lmer.df = ...), which decides the emmeans df.
 options(contrasts = c("contr.sum", "contr.poly"))
 
 trailing <- commandArgs(trailingOnly = TRUE)
